@@ -1,0 +1,238 @@
+"""Vehicle parameters: the one place where every number of the car lives.
+
+The paper's Table 1 (vehicle specification) is empty in the converted text, so mjcoop
+uses a plausible compact four-wheel in-wheel-motor EV built around the paper's
+16 kW / 125 Nm in-wheel motors with a reduction gear. The README's parameter table
+gives the basis of each value. ``models/vehicle.xml`` carries the same nominal values so
+that it opens on its own in MuJoCo's viewer; ``mjcoop.model`` applies these dataclasses
+onto it through ``mujoco.MjSpec`` and a test checks that the two agree.
+
+All values are SI (kg, m, s, N, Pa, rad). Instances are frozen; use
+:func:`dataclasses.replace` or :func:`override` to vary them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import InputError
+
+GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True)
+class ChassisParams:
+    """Mass and geometry of the whole car (sprung plus four unsprung corners)."""
+
+    mass_kg: float = 1400.0
+    """Total vehicle mass with driver: compact EV, 4 in-wheel motors add ~80 kg unsprung."""
+    unsprung_mass_kg: float = 40.0
+    """Per corner: wheel, tyre, hub, disc, caliper and ~20 kg in-wheel motor with gear."""
+    wheelbase_m: float = 2.55
+    cg_to_front_m: float = 1.12
+    """L_f, centre of mass to front axle (56 % of the static load on the front axle)."""
+    cg_height_m: float = 0.55
+    """h_g of the whole car above the road, used by eq 14-15."""
+    track_m: float = 1.50
+    yaw_inertia_kgm2: float = 2100.0
+    """Sprung-mass yaw inertia, ~ m (a b) as for compact cars."""
+    pitch_inertia_kgm2: float = 1900.0
+    roll_inertia_kgm2: float = 450.0
+    drag_coefficient: float = 0.30
+    frontal_area_m2: float = 2.2
+    air_density_kgm3: float = 1.2
+
+    @property
+    def cg_to_rear_m(self) -> float:
+        """L_r, centre of mass to rear axle."""
+        return self.wheelbase_m - self.cg_to_front_m
+
+    @property
+    def sprung_mass_kg(self) -> float:
+        return self.mass_kg - 4.0 * self.unsprung_mass_kg
+
+
+@dataclass(frozen=True)
+class SuspensionParams:
+    """Per-corner vertical suspension (a slide joint with a linear spring and damper)."""
+
+    front_stiffness_npm: float = 24000.0
+    """~1.3 Hz ride frequency of the ~350 kg front sprung corner."""
+    rear_stiffness_npm: float = 24000.0
+    """~1.5 Hz ride frequency of the ~270 kg rear sprung corner."""
+    front_damping_nspm: float = 1800.0
+    """About 0.3 of critical damping."""
+    rear_damping_nspm: float = 1600.0
+    travel_m: float = 0.10
+    """Bump and rebound stop, each way from the static position."""
+
+
+@dataclass(frozen=True)
+class TireParams:
+    """Tyre geometry and the parts of the tyre model that are not the mu-slip curve."""
+
+    radius_m: float = 0.31
+    """Unloaded radius, 195/65 R15 (0.316 m) rounded."""
+    vertical_stiffness_npm: float = 250000.0
+    vertical_damping_nspm: float = 400.0
+    wheel_inertia_kgm2: float = 0.9
+    """Spin inertia of rim, tyre, hub and disc (without the motor rotor, see MotorParams)."""
+    relaxation_length_m: float = 0.25
+    """Longitudinal and lateral relaxation length sigma of the transient-slip model."""
+    cornering_stiffness_per_load: float = 16.0
+    """Lateral slip stiffness per unit load, C_alpha / F_z (1/rad); ~60 kN/rad at 3.7 kN."""
+    low_speed_mps: float = 1.5
+    """Below this speed the low-speed damping of the transient-slip model fades in."""
+    low_speed_damping_nspm: float = 4000.0
+    """Contact-patch damping at standstill, about critical for the tyre's spring."""
+    rolling_resistance: float = 0.010
+    """Rolling resistance coefficient f_r (rolling resistance force = f_r F_z)."""
+
+    @property
+    def static_rolling_radius_m(self) -> float:
+        """Loaded radius under the average static corner load: what a wheel-speed sensor
+        calibration yields, used by controllers to turn wheel speed into a speed."""
+        return self.radius_m
+
+
+@dataclass(frozen=True)
+class BrakeAxleParams:
+    """Caliper of one axle for eq 6: T_fb = 2 mu_disk P A_cyl r_eff."""
+
+    mu_disk: float
+    cylinder_area_m2: float
+    effective_radius_m: float
+
+    @property
+    def torque_per_pa(self) -> float:
+        return 2.0 * self.mu_disk * self.cylinder_area_m2 * self.effective_radius_m
+
+
+@dataclass(frozen=True)
+class BrakeParams:
+    """Friction brakes. One booster pressure feeds both axles; the rear sees
+    ``rear_pressure_ratio`` times the front pressure (the booster brake line, Fig 13)."""
+
+    front: BrakeAxleParams = field(
+        default_factory=lambda: BrakeAxleParams(0.40, math.pi * 0.057**2 / 4.0, 0.115)
+    )
+    """57 mm piston, 0.115 m effective radius: 23.5 Nm/bar, typical for a 1.4 t car."""
+    rear: BrakeAxleParams = field(
+        default_factory=lambda: BrakeAxleParams(0.40, math.pi * 0.038**2 / 4.0, 0.105)
+    )
+    """38 mm piston, 0.105 m effective radius: 9.5 Nm/bar."""
+    rear_pressure_ratio: float = 1.0
+    max_pressure_pa: float = 160e5
+    """Booster and line pressure ceiling, 160 bar."""
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """In-wheel motor with reduction gear (paper 2.1: 16 kW, 125 Nm)."""
+
+    max_torque_nm: float = 125.0
+    """At the rotor."""
+    max_power_w: float = 16000.0
+    gear_ratio: float = 5.0
+    """N, rotor turns per wheel turn: 625 Nm at the wheel."""
+    rotor_inertia_kgm2: float = 0.012
+    """Reflected to the wheel as N^2 J_m = 0.30 kg m^2 (a joint armature)."""
+    max_regen_power_w: float = 16000.0
+    """Battery-side limit on recuperated power per motor; lower it for a full battery."""
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Integration settings."""
+
+    timestep_s: float = 0.001
+    """Default physics rate 1 kHz: the tyre's transient-slip mode (~160 rad/s) needs
+    omega dt < 0.3 for accuracy; halving it changes stopping distances by < 1 %."""
+    max_time_s: float = 60.0
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Everything that defines the car."""
+
+    chassis: ChassisParams = field(default_factory=ChassisParams)
+    suspension: SuspensionParams = field(default_factory=SuspensionParams)
+    tire: TireParams = field(default_factory=TireParams)
+    brake: BrakeParams = field(default_factory=BrakeParams)
+    motor: MotorParams = field(default_factory=MotorParams)
+    sim: SimParams = field(default_factory=SimParams)
+
+    def validate(self) -> None:
+        """Raise :class:`InputError` naming the first parameter that makes no sense."""
+        for section in dataclasses.fields(self):
+            _validate_positive(getattr(self, section.name), section.name)
+        c = self.chassis
+        if not 0.0 < c.cg_to_front_m < c.wheelbase_m:
+            raise InputError(
+                f"chassis.cg_to_front_m: must lie strictly between 0 and wheelbase_m "
+                f"({c.wheelbase_m} m), got {c.cg_to_front_m}"
+            )
+        if c.sprung_mass_kg <= 0.0:
+            raise InputError("chassis.unsprung_mass_kg: four corners must weigh less than mass_kg")
+
+
+_MAY_BE_ZERO = {
+    "rolling_resistance",
+    "drag_coefficient",
+    "vertical_damping_nspm",
+    "low_speed_damping_nspm",
+    "front_damping_nspm",
+    "rear_damping_nspm",
+    "rotor_inertia_kgm2",
+    "max_regen_power_w",
+    "rear_pressure_ratio",
+}
+
+
+def _validate_positive(obj: Any, path: str) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        name = f"{path}.{f.name}"
+        if dataclasses.is_dataclass(value):
+            _validate_positive(value, name)
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{name}: must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise InputError(f"{name}: must be finite, got {value}")
+        if f.name in _MAY_BE_ZERO:
+            if value < 0.0:
+                raise InputError(f"{name}: must be >= 0, got {value}")
+        elif value <= 0.0:
+            raise InputError(f"{name}: must be > 0, got {value}")
+
+
+def override(params: VehicleParams, changes: dict[str, Any], where: str = "vehicle") -> VehicleParams:
+    """Return ``params`` with nested ``changes`` applied, e.g.
+    ``{"chassis": {"mass_kg": 1500}, "brake": {"front": {"mu_disk": 0.35}}}``.
+
+    Unknown keys raise :class:`InputError` naming the key and the allowed ones.
+    """
+    return _override(params, changes, where)
+
+
+def _override(obj: Any, changes: dict[str, Any], path: str) -> Any:
+    if not isinstance(changes, dict):
+        raise InputError(f"{path}: must be a table of parameters, got {changes!r}")
+    names = {f.name: f for f in dataclasses.fields(obj)}
+    updates: dict[str, Any] = {}
+    for key, value in changes.items():
+        if key not in names:
+            allowed = ", ".join(sorted(names))
+            raise InputError(f"{path}.{key}: unknown parameter; allowed: {allowed}")
+        current = getattr(obj, key)
+        if dataclasses.is_dataclass(current):
+            updates[key] = _override(current, value, f"{path}.{key}")
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise InputError(f"{path}.{key}: must be a number, got {value!r}")
+            updates[key] = float(value)
+    return dataclasses.replace(obj, **updates)
