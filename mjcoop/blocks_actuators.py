@@ -1,0 +1,369 @@
+"""Discrete-time actuator blocks for the step loop (paper 2.1-2.2).
+
+Each block discretises its continuous model (:mod:`mjcoop.actuators`) exactly for
+inputs held over a period (zero-order hold, ``control.c2d(..., "zoh")``) once, in its
+constructor. A pure delay must be a whole number of periods and is an exact sample
+buffer. ``step()`` does plain float or preallocated-numpy arithmetic only: no
+python-control call, no new arrays.
+
+Timing convention (all blocks): ``step(u)`` holds ``u`` over ``[t_k, t_k + period_s)``
+and returns the output at ``t_k + period_s``. In the linear range a block's output
+sequence therefore equals the continuous model's response to the piecewise-constant
+input, sampled at the period ends, to rounding error.
+
+Non-finite commands: a NaN command is treated as 0 (no torque / no pressure: what an
+inverter or booster does with an invalid frame) and counted in ``nan_commands`` so the
+loop can report it; +-inf is clamped like any other out-of-range command.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+
+from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
+from .actuators import validate_motor_params, booster_state_space, mech_model
+from .blocks import Block
+from .errors import InputError
+from .params import BrakeParams, ChassisParams, MotorParams, TireParams
+
+
+def _check_period(period_s) -> float:
+    if isinstance(period_s, bool) or not isinstance(period_s, (int, float)) \
+            or not math.isfinite(period_s) or period_s <= 0.0:
+        raise InputError(f"period_s: must be a finite number of seconds > 0, got {period_s!r}")
+    return float(period_s)
+
+
+def whole_periods(delay_s: float, period_s: float, name: str) -> int:
+    """``delay_s`` as a whole number of periods; :class:`InputError` naming ``name``
+    otherwise (tolerance 1e-6 of a period, for decimal rounding)."""
+    n = delay_s / period_s
+    k = round(n)
+    if abs(n - k) > 1e-6:
+        raise InputError(
+            f"{name}: must be a whole number of block periods (period_s = {period_s:g} s), "
+            f"got {delay_s:g} s = {n:.4g} periods"
+        )
+    return int(k)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class MotorBlock(Block):
+    """Torque dynamics (eq 1) and torque-speed envelope of ``n`` in-wheel motors.
+
+    ``step(cmd, wheel_speed_rad_s=None)``: ``cmd`` is the torque command per motor in N m
+    at the rotor, shape ``(n,)`` or a scalar for all; ``wheel_speed_rad_s`` the signed
+    wheel speeds, shape ``(n,)`` (None: keep the last ones, see :meth:`set_speed`;
+    initially 0). Returns the actual rotor torques, shape ``(n,)``: a read-only view of
+    the block's buffer, overwritten by the next step (copy it to keep it).
+
+    Signs: positive torque and positive speed are forward; rotor speed is
+    ``N * wheel speed``. Per step:
+
+    1. NaN -> 0 (counted), clamp to +-max_torque_nm;
+    2. delay by ``delay_s / period_s`` periods (exact buffer);
+    3. clamp the delayed command to the envelope at the current speed, then the exact
+       ZOH first-order lag ``x <- a x + (1 - a) r``; the state is clamped to the same
+       envelope (no wind-up when the speed rises).
+
+    Envelope at rotor speed w: ``|T| <= max_torque_nm``; driving (``T w > 0``):
+    ``|T w| <= max_power_w``; regenerating (``T w < 0``): ``|T w| <= max_regen_power_w``.
+    A non-finite speed gives a zero envelope (no torque). Inside the envelope the block
+    is linear and exact.
+    """
+
+    def __init__(self, params: MotorParams, dyn_params: MotorDynamicsParams, period_s: float,
+                 n: int = 4):
+        validate_motor_params(params)
+        dyn_params.validate()
+        self.period_s = _check_period(period_s)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InputError(f"n: number of motors must be an integer >= 1, got {n!r}")
+        self.n = n
+        self.params = params
+        self.dyn_params = dyn_params
+        self.delay_steps = whole_periods(dyn_params.delay_s, self.period_s,
+                                         "motor_dynamics.delay_s")
+        tau = dyn_params.time_constant_s
+        sysd = control.c2d(control.ss([[-1.0 / tau]], [[1.0 / tau]], [[1.0]], [[0.0]]),
+                           self.period_s, "zoh")
+        self._a = float(sysd.A[0, 0])
+        self._b = float(sysd.B[0, 0] * sysd.C[0, 0])
+        self._tmax = float(params.max_torque_nm)
+        self._pmax = float(params.max_power_w)
+        self._pregen = float(params.max_regen_power_w)
+        self._gear = float(params.gear_ratio)
+        self._range = range(n)
+        self._xa = np.zeros(n)
+        self._out = _readonly(self._xa)
+        self.reset()
+
+    def reset(self) -> None:
+        n = self.n
+        self._x = [0.0] * n
+        self._xa[:] = 0.0
+        self._buf = [[0.0] * n for _ in range(self.delay_steps)]
+        self._i = 0
+        self.nan_commands = 0
+        self._speed = [0.0] * n
+        self._lo = [-self._tmax] * n
+        self._hi = [self._tmax] * n
+        self.set_speed(0.0)
+
+    def set_speed(self, wheel_speed_rad_s) -> None:
+        """Set the wheel speeds (rad/s, signed, shape (n,) or scalar) used by the envelope."""
+        sp = wheel_speed_rad_s
+        if isinstance(sp, np.ndarray):
+            sp = sp.tolist()
+        if isinstance(sp, (int, float)):
+            sp = [sp] * self.n
+        if len(sp) != self.n:
+            raise InputError(f"wheel_speed_rad_s: expected {self.n} values, got {len(sp)}")
+        tmax, pmax, pregen, gear = self._tmax, self._pmax, self._pregen, self._gear
+        lo, hi, speed = self._lo, self._hi, self._speed
+        for i in self._range:
+            v = float(sp[i])
+            speed[i] = v
+            w = gear * v
+            if w != w or w in (math.inf, -math.inf):
+                lo[i] = hi[i] = 0.0
+            elif w == 0.0:
+                lo[i], hi[i] = -tmax, tmax
+            else:
+                aw = -w if w < 0.0 else w
+                ld = pmax / aw
+                if ld > tmax:
+                    ld = tmax
+                lr = pregen / aw
+                if lr > tmax:
+                    lr = tmax
+                if w > 0.0:
+                    lo[i], hi[i] = -lr, ld
+                else:
+                    lo[i], hi[i] = -ld, lr
+
+    def step(self, u, wheel_speed_rad_s=None):
+        if wheel_speed_rad_s is not None:
+            self.set_speed(wheel_speed_rad_s)
+        if isinstance(u, np.ndarray):
+            u = u.tolist()
+        if isinstance(u, (int, float)):
+            u = [u] * self.n
+        if len(u) != self.n:
+            raise InputError(f"motor command: expected {self.n} values, got {len(u)}")
+        tmax, a, b = self._tmax, self._a, self._b
+        x, lo, hi = self._x, self._lo, self._hi
+        d = self.delay_steps
+        row = self._buf[self._i] if d else None
+        for i in self._range:
+            c = float(u[i])
+            if c != c:
+                self.nan_commands += 1
+                c = 0.0
+            elif c > tmax:
+                c = tmax
+            elif c < -tmax:
+                c = -tmax
+            if d:
+                r = row[i]
+                row[i] = c
+            else:
+                r = c
+            l, h = lo[i], hi[i]
+            if r > h:
+                r = h
+            elif r < l:
+                r = l
+            y = a * x[i] + b * r
+            if y > h:
+                y = h
+            elif y < l:
+                y = l
+            x[i] = y
+        if d:
+            self._i = self._i + 1 if self._i + 1 < d else 0
+        self._xa[:] = x
+        return self._out
+
+    @property
+    def output(self):
+        return self._out
+
+    @property
+    def state(self) -> np.ndarray:
+        """``[x (n), delayed commands oldest first (delay_steps x n)]``."""
+        d = self.delay_steps
+        rows = [self._buf[(self._i + k) % d] for k in range(d)]
+        return np.array(self._x + [v for r in rows for v in r])
+
+    def envelope(self, wheel_speed_rad_s) -> tuple[np.ndarray, np.ndarray]:
+        """``(lowest, highest)`` rotor torque allowed at these wheel speeds, shape (n,)
+        (for controllers and plots; leaves the block's speeds unchanged)."""
+        saved = list(self._speed)
+        self.set_speed(wheel_speed_rad_s)
+        lo, hi = np.array(self._lo), np.array(self._hi)
+        self.set_speed(saved)
+        return lo, hi
+
+
+class DrivetrainBlock(Block):
+    """The in-wheel mechanical system of eq 2-4 for one wheel, discretised exactly (ZOH).
+
+    ``step(torque_nm, load_nm=0.0)``: rotor torque T_m (N m at the rotor) and load T_L
+    (N m, resisting on the vehicle inertia) held over the period; returns the tyre torque
+    ``T_w = K_t theta_t`` in N m at the wheel (``normalised=True``: divided by
+    ``N kappa`` as in the Bode analysis). State ``[h_m, theta_a, h_w, theta_t, h_v]``.
+
+    Not needed by a loop whose plant already integrates wheel and vehicle inertia (that
+    would count them twice); it is the time-domain twin of ``G_mech`` for checks.
+    """
+
+    def __init__(self, drivetrain: DrivetrainParams, period_s: float, *,
+                 motor: MotorParams | None = None, tire: TireParams | None = None,
+                 chassis: ChassisParams | None = None, normalised: bool = False):
+        self.period_s = _check_period(period_s)
+        sysc = mech_model(drivetrain, motor, tire, chassis, normalised=normalised,
+                          with_load=True)
+        sysd = control.c2d(sysc, self.period_s, "zoh")
+        self._ad = np.ascontiguousarray(sysd.A, dtype=float)
+        self._b0 = np.ascontiguousarray(sysd.B[:, 0], dtype=float)
+        self._b1 = np.ascontiguousarray(sysd.B[:, 1], dtype=float)
+        self._c = np.ascontiguousarray(sysd.C[0, :], dtype=float)
+        self._x = np.zeros(5)
+        self._tmp = np.zeros(5)
+        self._tmp2 = np.zeros(5)
+        self.reset()
+
+    def reset(self) -> None:
+        self._x[:] = 0.0
+        self._y = 0.0
+
+    def step(self, u, load_nm: float = 0.0):
+        np.dot(self._ad, self._x, out=self._tmp)
+        np.multiply(self._b0, float(u), out=self._tmp2)
+        np.add(self._tmp, self._tmp2, out=self._x)
+        if load_nm:
+            np.multiply(self._b1, float(load_nm), out=self._tmp2)
+            self._x += self._tmp2
+        self._y = float(self._c @ self._x)
+        return self._y
+
+    @property
+    def output(self) -> float:
+        return self._y
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._x.copy()
+
+
+class BoosterBlock(Block):
+    """Electric booster: pressure command (Pa) -> output pressure (Pa), both floats.
+
+    Per step:
+
+    1. NaN -> 0 (counted in ``nan_commands``), clamp the command to 0..max_pressure_pa;
+    2. dead time of ``dead_time_s / period_s`` periods (exact buffer);
+    3. the exact ZOH step of the second-order model in ``x = [P, dP/dt]``;
+    4. rate limit: ``|dP/dt| <= rate_limit_pa_s`` on the state and
+       ``|P[k+1] - P[k]| <= rate_limit_pa_s * period_s`` on the output;
+    5. range: 0 <= P <= max_pressure_pa (dP/dt zeroed if it points outward).
+
+    Steps 4-5 never act in the linear range (small changes, inside the range), where the
+    block equals the continuous model exactly.
+    """
+
+    def __init__(self, params: BoosterParams, period_s: float):
+        params.validate()
+        self.period_s = _check_period(period_s)
+        self.params = params
+        self.delay_steps = whole_periods(params.dead_time_s, self.period_s,
+                                         "booster.dead_time_s")
+        sysd = control.c2d(booster_state_space(params), self.period_s, "zoh")
+        a, b = np.asarray(sysd.A, dtype=float), np.asarray(sysd.B, dtype=float)
+        self._a11, self._a12 = float(a[0, 0]), float(a[0, 1])
+        self._a21, self._a22 = float(a[1, 0]), float(a[1, 1])
+        self._b1, self._b2 = float(b[0, 0]), float(b[1, 0])
+        self._rate = float(params.rate_limit_pa_s)
+        self._dp_max = self._rate * self.period_s
+        self._pmax = float(params.max_pressure_pa)
+        self.reset()
+
+    def reset(self) -> None:
+        self._buf = [0.0] * self.delay_steps
+        self._i = 0
+        self._p = 0.0
+        self._v = 0.0
+        self.nan_commands = 0
+
+    def step(self, u):
+        u = float(u)
+        if u != u:
+            self.nan_commands += 1
+            u = 0.0
+        if u < 0.0:
+            u = 0.0
+        elif u > self._pmax:
+            u = self._pmax
+        if self.delay_steps:
+            i = self._i
+            ref = self._buf[i]
+            self._buf[i] = u
+            self._i = i + 1 if i + 1 < self.delay_steps else 0
+        else:
+            ref = u
+        p, v = self._p, self._v
+        pn = self._a11 * p + self._a12 * v + self._b1 * ref
+        vn = self._a21 * p + self._a22 * v + self._b2 * ref
+        rate = self._rate
+        if vn > rate:
+            vn = rate
+        elif vn < -rate:
+            vn = -rate
+        if pn > p + self._dp_max:
+            pn = p + self._dp_max
+        elif pn < p - self._dp_max:
+            pn = p - self._dp_max
+        if pn >= self._pmax:
+            pn = self._pmax
+            if vn > 0.0:
+                vn = 0.0
+        elif pn <= 0.0:
+            pn = 0.0
+            if vn < 0.0:
+                vn = 0.0
+        self._p, self._v = pn, vn
+        return pn
+
+    @property
+    def output(self) -> float:
+        return self._p
+
+    @property
+    def state(self) -> np.ndarray:
+        """``[P, dP/dt, delayed commands oldest first]``."""
+        d = self.delay_steps
+        delayed = [self._buf[(self._i + k) % d] for k in range(d)]
+        return np.array([self._p, self._v, *delayed])
+
+
+def caliper_pressures(p_out: float, brake_params: BrakeParams) -> tuple[float, float]:
+    """``(front_pa, rear_pa)`` from the booster output: the rear line sees
+    ``rear_pressure_ratio`` times the front (the booster brake line)."""
+    return p_out, p_out * brake_params.rear_pressure_ratio
+
+
+def caliper_torques(p_out: float, brake_params: BrakeParams) -> tuple[float, float]:
+    """Eq 6 per wheel, ``T_fb = 2 mu_disk P A_cyl r_eff``: ``(front_nm, rear_nm)``
+    (magnitudes; the friction torque opposes wheel rotation)."""
+    front_pa, rear_pa = caliper_pressures(p_out, brake_params)
+    return (brake_params.front.torque_per_pa * front_pa,
+            brake_params.rear.torque_per_pa * rear_pa)

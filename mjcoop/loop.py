@@ -1,0 +1,188 @@
+"""The step loop: one scheduler owns time.
+
+Per physics step (``timestep_s``, 1 kHz by default):
+
+1. every controller period: sensors -> controller -> commands (Python, at its rate);
+2. every block period: motor block (torque command -> rotor torque), booster block
+   (pressure command -> line pressure), caliper pressures -> brake torque (eq 6), steering;
+   the results go into MuJoCo (``ctrl`` for the motors and steering servos, the spin
+   joints' ``dof_frictionloss`` for the brakes);
+3. ``mj_step``: inside it MuJoCo calls the tyre-force callback (mjcoop.tire), which also
+   records the row of traces for this instant into a preallocated array and checks for
+   divergence.
+
+The hot path holds no allocation, no name lookup and no logging: ids are resolved once
+(mjcoop.model), recording is a row write inside the compiled kernel.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from . import model as model_mod
+from .actuator_loop import ActuatorChain
+from .controller import (Commands, Controller, ControllerContext, NoController, Sensors,
+                         pedal_pressure_pa)
+from .errors import InputError, SimulationDiverged
+from .result import PLANT_CHANNELS, WHEELS, Result
+from .scenario import Scenario
+from .tire import (BAD_NAMES, N_COLUMNS, S_BAD, S_BAD_VALUE, S_SPEED, SCALAR_COLUMNS,
+                   WHEEL_COLUMNS, TireForces)
+
+
+def make_controller(name: str) -> Controller:
+    """The controller called ``name`` (``none``, ``abs``, ``coop``)."""
+    if name == "none":
+        return NoController()
+    if name == "abs":
+        from controllers.abs import AbsController
+
+        return AbsController()
+    if name == "coop":
+        from controllers.coop import CoopController
+
+        return CoopController()
+    raise InputError(f"controller: unknown {name!r}; allowed: none, abs, coop")
+
+
+def periods_in_steps(period_s: float, timestep_s: float, what: str) -> int:
+    """A period as an integer number of physics steps, or :class:`InputError`."""
+    n = period_s / timestep_s
+    k = int(round(n))
+    if k < 1 or abs(n - k) > 1e-6 * max(1.0, n):
+        raise InputError(
+            f"{what}: period {period_s * 1e3:g} ms is not a whole number of physics steps "
+            f"({timestep_s * 1e3:g} ms)"
+        )
+    return k
+
+
+@dataclass
+class RunOptions:
+    """Loop options that are not part of the scenario."""
+
+    controller: Controller | None = None
+    """A controller instance to use instead of ``scenario.controller``'s."""
+    booster: object | None = None
+    """A booster block (same interface as mjcoop's) to use instead of the model, e.g. a
+    CAN booster from hil/."""
+    record_every: int = 1
+
+
+def run(scenario: Scenario, options: RunOptions | None = None) -> Result:
+    """Run ``scenario`` headless and return its :class:`Result`."""
+    opts = options or RunOptions()
+    car = model_mod.build(scenario.vehicle)
+    return _run(car, scenario, opts)
+
+
+def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
+    m = car.model
+    d = mujoco.MjData(m)
+    p = sc.vehicle
+    dt = car.timestep_s
+    ctrl = opts.controller or make_controller(sc.controller)
+    ctx = ControllerContext(vehicle=p, rolling_radius_m=car.rolling_radius_m, physics_timestep_s=dt)
+    ctrl.reset(ctx)
+    ctrl_every = periods_in_steps(ctrl.period_s, dt, f"controller {ctrl.name}")
+    chain = ActuatorChain(car, dt, booster=opts.booster)
+    chain.reset()
+    chain_every = chain.every
+
+    n_steps = int(math.ceil(sc.max_time_s / dt)) + 1
+    tire = TireForces(car, d, sc.road, n_rows=n_steps + 2)
+    n_ctrl = n_steps // ctrl_every + 2
+    sig_buf = np.zeros((n_ctrl, ctrl.signals.size))
+    sig_t = np.zeros(n_ctrl)
+
+    sensors = Sensors()
+    cmd = Commands()
+    act = tire.act
+    st = tire.state
+    steer_t, steer_a = sc.steering_table()
+    steering = bool(sc.steering)
+    brake_step = int(round(sc.brake_start_s / dt))
+    demand = sc.demand_decel_mps2
+    pedal = pedal_pressure_pa(demand, p, car.rolling_radius_m)
+    v_stop = sc.stop_speed_mps
+    qvel = d.qvel
+    sdata = d.sensordata
+    spin = car.spin_dofs
+    acc = car.accel_sensor_adr
+    gyro_z = car.gyro_sensor_adr + 2
+    steer_act = car.steer_actuators
+    step = mujoco.mj_step
+
+    wall0 = _time.perf_counter()
+    with tire:
+        model_mod.initial_state(car, d, sc.speed_mps)
+        j = 0
+        k = 0
+        stopped_step = -1
+        for k in range(n_steps):
+            braking = k >= brake_step
+            if k % ctrl_every == 0:
+                sensors.wheel_speed_rad_s[:] = qvel[spin]
+                sensors.motor_torque_nm[:] = chain.motor_torque_nm
+                sensors.booster_pressure_pa = chain.booster_pressure_pa
+                sensors.accel_x_mps2 = sdata[acc]
+                sensors.yaw_rate_rad_s = sdata[gyro_z]
+                sensors.demand_decel_mps2 = demand if braking else 0.0
+                sensors.pedal_pressure_pa = pedal if braking else 0.0
+                ctrl.step(d.time, sensors, cmd)
+                sig_buf[j] = ctrl.signals
+                sig_t[j] = d.time
+                j += 1
+            if k % chain_every == 0:
+                if steering:
+                    a = float(np.interp(d.time, steer_t, steer_a))
+                    d.ctrl[steer_act[0]] = a
+                    d.ctrl[steer_act[1]] = a
+                    sensors.steer_angle_rad = a
+                chain.update(cmd, qvel[spin], d, act)
+                act[0] = sensors.demand_decel_mps2
+            step(m, d)
+            if st[S_BAD] != 0.0:
+                raise SimulationDiverged(d.time, BAD_NAMES[int(st[S_BAD])], float(st[S_BAD_VALUE]))
+            if braking and st[S_SPEED] < v_stop:
+                stopped_step = k
+                break
+        mujoco.mj_forward(m, d)  # records the final instant
+    wall = _time.perf_counter() - wall0
+    return _result(sc, car, ctrl, tire, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
+
+
+def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result:
+    from .summary import summarize
+
+    rows = tire.rows
+    rec = tire.rec[:rows]
+    traces: dict[str, np.ndarray] = {}
+    for i, name in enumerate(SCALAR_COLUMNS):
+        traces[name] = rec[:, i].copy()
+    base = len(SCALAR_COLUMNS)
+    for i, name in enumerate(WHEEL_COLUMNS):
+        traces[name] = rec[:, base + 4 * i: base + 4 * i + 4].copy()
+    assert base + 4 * len(WHEEL_COLUMNS) == N_COLUMNS
+    units = {k: v[0] for k, v in PLANT_CHANNELS.items()}
+    # controller signals, zero-order held onto the physics time base
+    t = traces["time_s"]
+    idx = np.searchsorted(sig_t, t, side="right") - 1
+    idx = np.clip(idx, 0, max(len(sig_t) - 1, 0))
+    ctraces = {}
+    for name, (sl, unit, n) in ctrl.signal_slices().items():
+        col = sig_buf[idx, sl] if len(sig_t) else np.zeros((len(t), n))
+        ctraces[name] = col[:, 0].copy() if n == 1 else col.copy()
+        units[f"controller_{name}"] = unit
+    res = Result(scenario=sc, traces=traces, controller_traces=ctraces, units=units,
+                 road_patches=sc.road.to_dicts())
+    res.summary = summarize(res, car, wall_time_s=wall, steps=steps, stopped=stopped)
+    return res
+
+
+__all__ = ["run", "RunOptions", "make_controller", "WHEELS"]

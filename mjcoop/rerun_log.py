@@ -1,0 +1,693 @@
+"""Log :class:`~mjcoop.result.Result` objects to rerun (``.rrd`` files or a live viewer).
+
+Everything is sent by columns (``send_columns``) on one ``sim_time`` timeline (a rerun
+*duration* timeline, nanoseconds, taken from the ``time_s`` trace), never by per-step
+``log`` calls. See ``docs/rerun.md`` for the entity-path scheme and the blueprint layout.
+
+Units of the stored scalars: SI, except two conversions done for display, which the
+series names say (``[km/h]``, ``[bar]``):
+
+* every trace whose unit is ``m/s`` is stored in km/h (``value * 3.6``);
+* every trace whose unit is ``Pa`` is stored in bar (``value / 1e5``).
+
+Everything else (slip, N, N m, m/s^2, rad, rad/s, friction coefficients, integer codes)
+is stored as recorded. The 3D scene is in metres, world frame right-handed, z up.
+
+No network: this module sets ``TELEMETRY_ENABLED=false`` (the switch the installed
+rerun SDK reads for its OpenTelemetry export) before it imports rerun, writes files
+through a ``RecordingStream`` of its own (never the global one), and only
+:func:`stream` opens a connection or spawns a viewer, and only when asked to.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import uuid
+import warnings
+import zlib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Must happen before rerun is imported: the SDK's tracing reads it at first use, the
+# native side at start-up. rerun 0.41 has no `RERUN_TELEMETRY_ENABLED`; its usage
+# analytics live in the viewer/CLI only (config file, `rerun analytics disable`).
+TELEMETRY_ENV = {"TELEMETRY_ENABLED": "false"}
+os.environ.update(TELEMETRY_ENV)
+
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+
+from .result import PLANT_CHANNELS, WHEELS  # noqa: E402
+
+__all__ = [
+    "APPLICATION_ID",
+    "TIMELINE",
+    "RATE_3D_HZ",
+    "SURFACE_COLORS",
+    "TELEMETRY_ENV",
+    "log_result",
+    "blueprint",
+    "save_rrd",
+    "stream",
+    "entity_paths",
+]
+
+APPLICATION_ID = "mjcoop"
+TIMELINE = "sim_time"
+RATE_3D_HZ = 50.0
+"""Rate of the 3D transforms (the time series keep every sample)."""
+
+# --- display units -----------------------------------------------------------------
+
+# unit as recorded -> (unit as stored, function applied). Everything else: unchanged.
+_DISPLAY_UNITS: dict[str, tuple[str, Any]] = {
+    "m/s": ("km/h", lambda v: v * 3.6),
+    "Pa": ("bar", lambda v: v / 1e5),
+}
+_UNIT_PRETTY = {"m/s^2": "m/s²", "N m": "N·m", "1": "-"}
+
+# --- entity paths ------------------------------------------------------------------
+
+# plant trace -> (path under the prefix, {w} = wheel, label)
+_PLANT_PATHS: dict[str, tuple[str, str]] = {
+    "x_m": ("vehicle/x", "x"),
+    "y_m": ("vehicle/y", "y"),
+    "z_m": ("vehicle/z", "z"),
+    "yaw_rad": ("vehicle/yaw", "yaw"),
+    "pitch_rad": ("vehicle/pitch", "pitch"),
+    "yaw_rate_rad_s": ("vehicle/yaw_rate", "yaw rate"),
+    "vehicle_speed_mps": ("vehicle/speed", "vehicle speed"),
+    "vehicle_accel_mps2": ("vehicle/accel", "vehicle accel"),
+    "demand_decel_mps2": ("vehicle/demand_decel", "demanded decel"),
+    "booster_pressure_cmd_pa": ("booster/pressure_cmd", "booster pressure cmd"),
+    "booster_pressure_pa": ("booster/pressure", "booster pressure"),
+    "wheel_speed_rad_s": ("wheel/{w}/omega", "{w} wheel spin"),
+    "wheel_linear_speed_mps": ("wheel/{w}/speed", "{w} wheel speed"),
+    "slip": ("wheel/{w}/slip", "{w} slip"),
+    "slip_angle_rad": ("wheel/{w}/slip_angle", "{w} slip angle"),
+    "fz_n": ("wheel/{w}/fz", "{w} Fz"),
+    "fx_n": ("wheel/{w}/fx", "{w} Fx"),
+    "fy_n": ("wheel/{w}/fy", "{w} Fy"),
+    "road_mu": ("wheel/{w}/road_mu", "{w} road mu"),
+    "caliper_pressure_pa": ("wheel/{w}/pressure", "{w} caliper pressure"),
+    "brake_torque_nm": ("wheel/{w}/brake_torque", "{w} brake torque"),
+    "motor_torque_cmd_nm": ("wheel/{w}/motor_torque_cmd", "{w} motor torque cmd"),
+    "motor_torque_nm": ("wheel/{w}/motor_torque", "{w} motor torque"),
+    "wheel_x_m": ("wheel/{w}/x", "{w} wheel x"),
+    "wheel_y_m": ("wheel/{w}/y", "{w} wheel y"),
+}
+_CONTROLLER_PATHS: dict[str, tuple[str, str]] = {
+    "mu_est": ("controller/{w}/mu_est", "{w} mu est"),
+    "t_limit_nm": ("controller/{w}/t_limit", "{w} T_limit"),
+    "abs_phase": ("controller/{w}/abs_phase", "{w} ABS phase"),
+    "mode": ("controller/mode", "mode"),
+}
+_SUFFIX_UNITS = (  # for traces not in the tables, longest first
+    ("_mps2", "m/s^2"),
+    ("_rad_s", "rad/s"),
+    ("_mps", "m/s"),
+    ("_rad", "rad"),
+    ("_pa", "Pa"),
+    ("_nm", "N m"),
+    ("_n", "N"),
+    ("_m", "m"),
+    ("_s", "s"),
+)
+
+# --- colours -----------------------------------------------------------------------
+
+_WHEEL_RGB = {"fl": (31, 119, 180), "fr": (214, 39, 40), "rl": (44, 160, 44), "rr": (255, 127, 14)}
+_VEHICLE_RGB = (225, 225, 225)  # light: the viewer theme is dark
+_SCALAR_RGB = {
+    "vehicle/speed": _VEHICLE_RGB,
+    "vehicle/accel": _VEHICLE_RGB,
+    "vehicle/demand_decel": (140, 140, 140),
+    "booster/pressure": (148, 103, 189),
+    "booster/pressure_cmd": (190, 170, 215),
+    "controller/mode": (140, 86, 75),
+}
+SURFACE_COLORS: dict[str, tuple[int, int, int]] = {
+    "dry_asphalt": (90, 90, 95),
+    "asphalt": (90, 90, 95),
+    "dry": (90, 90, 95),
+    "wet_asphalt": (45, 75, 125),
+    "wet": (45, 75, 125),
+    "concrete": (160, 160, 150),
+    "dry_concrete": (160, 160, 150),
+    "wet_concrete": (100, 120, 150),
+    "cobblestone": (130, 100, 80),
+    "gravel": (150, 120, 80),
+    "snow": (235, 240, 250),
+    "packed_snow": (210, 220, 235),
+    "ice": (160, 220, 245),
+    "wet_ice": (120, 200, 235),
+}
+"""Fixed colour per road surface name; other names get a colour hashed from the name."""
+
+
+def _surface_rgb(surface: str) -> tuple[int, int, int]:
+    key = str(surface).strip().lower().replace(" ", "_").replace("-", "_")
+    if key in SURFACE_COLORS:
+        return SURFACE_COLORS[key]
+    h = zlib.crc32(key.encode())
+    return (64 + (h & 0x7F), 64 + ((h >> 8) & 0x7F), 64 + ((h >> 16) & 0x7F))
+
+
+def _shade(rgb: tuple[int, int, int], toward: float, variant: int) -> list[int]:
+    """Blend toward black (toward < 0) or white (> 0); each variant (2nd run ...) lighter."""
+    r, g, b = (float(c) for c in rgb)
+    if toward < 0:
+        r, g, b = (c * (1.0 + toward) for c in (r, g, b))
+    elif toward > 0:
+        r, g, b = (c + (255.0 - c) * toward for c in (r, g, b))
+    k = min(0.6, 0.45 * variant)
+    r, g, b = (c + (255.0 - c) * k for c in (r, g, b))
+    return [int(round(r)), int(round(g)), int(round(b)), 255]
+
+
+def _series_style(path: str, variant: int) -> tuple[list[int], float]:
+    parts = path.split("/")
+    width = max(1.0, 2.0 - 0.7 * variant)
+    if len(parts) >= 3 and parts[1] in _WHEEL_RGB:
+        base = _WHEEL_RGB[parts[1]]
+        leaf = parts[-1]
+        toward = {"motor_torque": -0.45, "motor_torque_cmd": 0.45, "road_mu": -0.45}.get(leaf, 0.0)
+        if leaf in ("motor_torque_cmd", "road_mu"):
+            width = max(1.0, width - 0.8)
+        return _shade(base, toward, variant), width
+    return _shade(_SCALAR_RGB.get(path, (100, 100, 100)), 0.0, variant), width
+
+
+# --- helpers -----------------------------------------------------------------------
+
+
+def _norm_prefix(prefix: str) -> str:
+    p = str(prefix).strip("/")
+    return f"{p}/" if p else ""
+
+
+def _unit_of(name: str, units: Mapping[str, str], table: Mapping[str, Any] | None) -> str:
+    if name in units:
+        return units[name]
+    if table is not None and name in table:
+        return table[name][0]
+    for suffix, unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            return unit
+    return "1"
+
+
+def _stem(name: str) -> str:
+    for suffix, _ in _SUFFIX_UNITS:
+        if name.endswith(suffix) and len(name) > len(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
+def _display(values: np.ndarray, unit: str) -> tuple[np.ndarray, str]:
+    arr = np.asarray(values, dtype=np.float64)
+    if unit in _DISPLAY_UNITS:
+        shown, fn = _DISPLAY_UNITS[unit]
+        return fn(arr), shown
+    return arr, unit
+
+
+def _sim_time_ns(time_s: np.ndarray) -> np.ndarray:
+    """Seconds -> integer nanoseconds, rounded (the SDK's own float path truncates)."""
+    return np.rint(np.asarray(time_s, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def _time_column(ns: np.ndarray) -> rr.TimeColumn:
+    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
+def _signals(result: Any, n: int) -> list[tuple[str, str, str, np.ndarray, bool]]:
+    """(relative path, label, unit as stored, 1-D float64 values, is_code) for every trace."""
+    units = dict(getattr(result, "units", {}) or {})
+    out: list[tuple[str, str, str, np.ndarray, bool]] = []
+    groups = (
+        (result.traces, _PLANT_PATHS, PLANT_CHANNELS, "other"),
+        (getattr(result, "controller_traces", {}) or {}, _CONTROLLER_PATHS, None, "controller"),
+    )
+    for traces, paths, table, root in groups:
+        for name, values in traces.items():
+            if name == "time_s":
+                continue
+            arr = np.asarray(values)
+            if arr.shape[:1] != (n,) or arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[1] != 4):
+                warnings.warn(
+                    f"rerun_log: skipping trace {name!r} of shape {arr.shape} "
+                    f"(expected ({n},) or ({n}, 4))",
+                    stacklevel=3,
+                )
+                continue
+            is_code = arr.dtype.kind in "iub"
+            unit = _unit_of(name, units, table)
+            if name in paths:
+                path_t, label_t = paths[name]
+            elif root == "controller" or arr.ndim == 2:
+                stem = _stem(name)
+                path_t = f"{root}/{{w}}/{stem}" if arr.ndim == 2 else f"{root}/{stem}"
+                label_t = f"{{w}} {stem}" if arr.ndim == 2 else stem
+            else:
+                stem = _stem(name)
+                path_t, label_t = f"{root}/{stem}", stem
+            if arr.ndim == 2 and "{w}" not in path_t:  # a per-wheel array under a scalar name
+                path_t, label_t = f"{path_t}/{{w}}", f"{{w}} {label_t}"
+            columns = [arr[:, i] for i in range(4)] if arr.ndim == 2 else [arr]
+            wheels = WHEELS if arr.ndim == 2 else ("",)
+            for w, col in zip(wheels, columns):
+                shown, shown_unit = _display(col, unit)
+                out.append((path_t.format(w=w), label_t.format(w=w), shown_unit, shown, is_code))
+    return out
+
+
+def entity_paths(result: Any, prefix: str = "") -> dict[str, str]:
+    """Entity path -> series name (with unit) of every time series :func:`log_result` writes."""
+    n = len(np.asarray(result.traces["time_s"]))
+    p = _norm_prefix(prefix)
+    return {p + path: _series_name(p, label, unit) for path, label, unit, _, _ in _signals(result, n)}
+
+
+def _series_name(prefix: str, label: str, unit: str) -> str:
+    tag = f"{prefix[:-1]}: " if prefix else ""
+    return f"{tag}{label} [{_UNIT_PRETTY.get(unit, unit)}]"
+
+
+# --- markdown ----------------------------------------------------------------------
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, np.generic):
+        return _fmt(v.item())
+    if isinstance(v, (list, tuple)) and all(isinstance(x, (int, float, np.generic)) for x in v):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v).replace("|", "\\|").replace("\n", " ")
+
+
+def _dict_md(d: Mapping[str, Any], level: int = 2) -> str:
+    flat = [(k, v) for k, v in d.items() if not isinstance(v, Mapping)]
+    nested = [(k, v) for k, v in d.items() if isinstance(v, Mapping)]
+    lines: list[str] = []
+    if flat:
+        lines += ["| key | value |", "|---|---|"]
+        lines += [f"| {k} | {_fmt(v)} |" for k, v in flat]
+        lines.append("")
+    for k, v in nested:
+        lines += [f"{'#' * min(level, 6)} {k}", "", _dict_md(v, level + 1)]
+    return "\n".join(lines)
+
+
+def _scenario_md(result: Any) -> str:
+    scenario = getattr(result, "scenario", None)
+    to_dict = getattr(scenario, "to_dict", None)
+    if callable(to_dict):
+        d = to_dict()
+        body = _dict_md(d) if isinstance(d, Mapping) else f"```\n{d!r}\n```"
+    else:
+        body = f"```\n{scenario!r}\n```"
+    return f"# Scenario\n\n{body}\n"
+
+
+def _summary_md(result: Any) -> str:
+    summary = getattr(result, "summary", {}) or {}
+    return "# Summary\n\n" + (_dict_md(summary) if summary else "(empty)\n")
+
+
+def _road_md(patches: list[Mapping[str, Any]]) -> str:
+    lines = ["# Road", "", "| start [m] | end [m] | side | surface | peak mu | colour |", "|---|---|---|---|---|---|"]
+    for p in patches:
+        r, g, b = _surface_rgb(p.get("surface", ""))
+        lines.append(
+            f"| {_fmt(float(p['start_m']))} | {_fmt(float(p['end_m']))} | {p.get('side', 'both')} "
+            f"| {p.get('surface', '')} | {_fmt(float(p.get('peak_mu', float('nan'))))} "
+            f"| #{r:02x}{g:02x}{b:02x} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _channels_md(names: Mapping[str, str]) -> str:
+    lines = ["# Channels", "", f"Timeline `{TIMELINE}` (duration). Speeds in km/h, pressures in bar, "
+             "else SI.", "", "| entity | series |", "|---|---|"]
+    lines += [f"| `{k}` | {v} |" for k, v in names.items()]
+    return "\n".join(lines) + "\n"
+
+
+# --- 3D ----------------------------------------------------------------------------
+
+
+def _quat_zy(yaw: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """xyzw of R_z(yaw) R_y(pitch): heading, then nose-down pitch (+y is left)."""
+    sz, cz = np.sin(yaw / 2), np.cos(yaw / 2)
+    sy, cy = np.sin(pitch / 2), np.cos(pitch / 2)
+    return np.stack([-sz * sy, cz * sy, sz * cy, cz * cy], axis=1)
+
+
+def _subsample(time_s: np.ndarray, rate_hz: float) -> np.ndarray:
+    n = len(time_s)
+    if n < 2 or rate_hz <= 0:
+        return np.arange(n)
+    dt = float(np.median(np.diff(time_s)))
+    stride = max(1, int(round((1.0 / rate_hz) / dt))) if dt > 0 else 1
+    idx = np.arange(0, n, stride)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+def _rolling_radius(tr: Mapping[str, np.ndarray]) -> float:
+    if "wheel_linear_speed_mps" in tr and "wheel_speed_rad_s" in tr:
+        v = np.asarray(tr["wheel_linear_speed_mps"], dtype=float).ravel()
+        w = np.asarray(tr["wheel_speed_rad_s"], dtype=float).ravel()
+        ok = np.abs(w) > 1.0
+        if ok.any():
+            r = float(np.median(v[ok] / w[ok]))
+            if 0.05 < r < 2.0:
+                return r
+    return 0.31
+
+
+def _log_3d(rec: rr.RecordingStream, result: Any, p: str, ns: np.ndarray, variant: int, rate_hz: float) -> None:
+    tr = result.traces
+    world = f"{p}world"
+    rec.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    _log_road(rec, world, getattr(result, "road_patches", []) or [], tr)
+    if not all(k in tr for k in ("x_m", "y_m", "yaw_rad")) or len(ns) == 0:
+        return
+    t = np.asarray(tr["time_s"], dtype=float)
+    idx = _subsample(t, rate_hz)
+    tcol = _time_column(ns[idx])
+    x = np.asarray(tr["x_m"], dtype=float)
+    y = np.asarray(tr["y_m"], dtype=float)
+    yaw = np.asarray(tr["yaw_rad"], dtype=float)
+    radius = _rolling_radius(tr)
+    z = np.asarray(tr["z_m"], dtype=float) if "z_m" in tr else np.full_like(x, radius + 0.25)
+    pitch = np.asarray(tr["pitch_rad"], dtype=float) if "pitch_rad" in tr else np.zeros_like(x)
+
+    body = f"{world}/vehicle"
+    rec.send_columns(
+        body,
+        indexes=[tcol],
+        columns=rr.Transform3D.columns(
+            translation=np.stack([x[idx], y[idx], z[idx]], axis=1),
+            quaternion=_quat_zy(yaw[idx], pitch[idx]),
+        ),
+        strict=True,
+    )
+    # chassis size from the wheel positions in the body frame at the first sample
+    bx = {"fl": 1.12, "fr": 1.12, "rl": -1.43, "rr": -1.43}
+    by = {"fl": 0.75, "fr": -0.75, "rl": 0.75, "rr": -0.75}
+    has_wheels = "wheel_x_m" in tr and "wheel_y_m" in tr
+    if has_wheels:
+        wx = np.asarray(tr["wheel_x_m"], dtype=float)
+        wy = np.asarray(tr["wheel_y_m"], dtype=float)
+        dx, dy = wx[0] - x[0], wy[0] - y[0]
+        c, s = math.cos(yaw[0]), math.sin(yaw[0])
+        for i, w in enumerate(WHEELS):
+            bx[w], by[w] = c * dx[i] + s * dy[i], -s * dx[i] + c * dy[i]
+    wheelbase = abs((bx["fl"] + bx["fr"]) / 2 - (bx["rl"] + bx["rr"]) / 2) or 2.55
+    track = abs((by["fl"] + by["rl"]) / 2 - (by["fr"] + by["rr"]) / 2) or 1.5
+    cx = sum(bx.values()) / 4
+    rec.log(
+        f"{body}/chassis",
+        rr.Boxes3D(
+            centers=[[cx, 0.0, 0.05]],
+            half_sizes=[[(wheelbase + 1.6) / 2, (track + 0.2) / 2, 0.35]],
+            colors=[_shade((70, 110, 170), 0.0, variant)[:3] + [150]],
+            fill_mode=rr.components.FillMode.Solid,
+            labels=[p[:-1] or "vehicle"],
+        ),
+        static=True,
+    )
+    path_idx = idx if len(idx) <= 2000 else idx[:: int(math.ceil(len(idx) / 2000))]
+    rec.log(
+        f"{world}/path",
+        rr.LineStrips3D([np.stack([x[path_idx], y[path_idx], np.full(len(path_idx), 0.01)], axis=1)],
+                        colors=[_shade((70, 110, 170), 0.0, variant)], radii=0.03),
+        static=True,
+    )
+    if not has_wheels:
+        return
+    omega = np.asarray(tr["wheel_speed_rad_s"], dtype=float) if "wheel_speed_rad_s" in tr else np.zeros((len(t), 4))
+    # wheel spin angle (trapezoidal integral of the spin rate), so locking is visible
+    spin = np.zeros_like(omega)
+    if len(t) > 1:
+        spin[1:] = np.cumsum(0.5 * (omega[1:] + omega[:-1]) * np.diff(t)[:, None], axis=0)
+    spin = np.mod(spin, 2 * math.pi)
+    for i, w in enumerate(WHEELS):
+        ent = f"{world}/wheel_{w}"
+        rec.send_columns(
+            ent,
+            indexes=[tcol],
+            columns=rr.Transform3D.columns(
+                translation=np.stack([wx[idx, i], wy[idx, i], np.full(len(idx), radius)], axis=1),
+                quaternion=_quat_zy(yaw[idx], spin[idx, i]),
+            ),
+            strict=True,
+        )
+        rec.log(
+            f"{ent}/tyre",
+            rr.Cylinders3D(
+                lengths=[0.2], radii=[radius], centers=[[0.0, 0.0, 0.0]],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=[1, 0, 0], degrees=90.0)],
+                colors=[[40, 40, 40, 255]], fill_mode=rr.components.FillMode.Solid,
+            ),
+            static=True,
+        )
+        rec.log(
+            f"{ent}/spoke",
+            rr.Boxes3D(half_sizes=[[radius * 0.95, 0.11, 0.04]], colors=[_shade(_WHEEL_RGB[w], 0.0, variant)],
+                       fill_mode=rr.components.FillMode.Solid),
+            static=True,
+        )
+
+
+def _log_road(rec: rr.RecordingStream, world: str, patches: list[Mapping[str, Any]], tr: Mapping[str, Any]) -> None:
+    if not patches:
+        return
+    half_w = 2.0
+    if "wheel_y_m" in tr and len(tr["wheel_y_m"]):
+        half_w = max(2.0, float(np.nanmax(np.abs(np.asarray(tr["wheel_y_m"], dtype=float)[0]))) + 1.0)
+    centers, halves, colors, labels = [], [], [], []
+    for p in patches:
+        x0, x1 = float(p["start_m"]), float(p["end_m"])
+        side = str(p.get("side", "both")).lower()
+        y0, y1 = {"left": (0.0, half_w), "right": (-half_w, 0.0)}.get(side, (-half_w, half_w))
+        centers.append([(x0 + x1) / 2, (y0 + y1) / 2, -0.01])
+        halves.append([abs(x1 - x0) / 2, (y1 - y0) / 2, 0.01])
+        colors.append(list(_surface_rgb(p.get("surface", ""))) + [255])
+        labels.append(f"{p.get('surface', '?')} mu={_fmt(float(p.get('peak_mu', float('nan'))))}")
+    rec.log(
+        f"{world}/road",
+        rr.Boxes3D(centers=centers, half_sizes=halves, colors=colors, labels=labels, fill_mode=rr.components.FillMode.Solid),
+        static=True,
+    )
+
+
+# --- public API --------------------------------------------------------------------
+
+
+def log_result(
+    result: Any,
+    rec: rr.RecordingStream,
+    prefix: str = "",
+    *,
+    variant: int = 0,
+    rate_3d_hz: float = RATE_3D_HZ,
+) -> dict[str, str]:
+    """Log one Result into ``rec`` under ``prefix`` (e.g. ``"coop/"``), by columns.
+
+    ``variant`` picks the colour shade (0: first run, 1: second run of a compare, lighter
+    and thinner). Returns entity path -> series name of the time series written.
+    """
+    if not isinstance(rec, rr.RecordingStream):
+        raise TypeError(f"rec must be a rerun.RecordingStream, got {type(rec).__name__}")
+    if "time_s" not in result.traces:
+        raise ValueError("result.traces has no 'time_s'")
+    p = _norm_prefix(prefix)
+    t = np.asarray(result.traces["time_s"], dtype=np.float64)
+    if t.ndim != 1:
+        raise ValueError(f"time_s must be 1-D, got shape {t.shape}")
+    n = len(t)
+    ns = _sim_time_ns(t)
+    written: dict[str, str] = {}
+    if n:
+        tcol = _time_column(ns)
+        for path, label, unit, values, is_code in _signals(result, n):
+            ent = p + path
+            name = _series_name(p, label, unit)
+            color, width = _series_style(path, variant)
+            rec.log(
+                ent,
+                rr.SeriesLines(
+                    names=name, colors=color, widths=width,
+                    interpolation_mode=rr.components.InterpolationMode.StepAfter if is_code else None,
+                ),
+                static=True,
+            )
+            rec.send_columns(ent, indexes=[tcol], columns=rr.Scalars.columns(scalars=values), strict=True)
+            written[ent] = name
+    _log_3d(rec, result, p, ns, variant, rate_3d_hz)
+    md = rr.MediaType.MARKDOWN
+    rec.log(f"{p}info/scenario", rr.TextDocument(_scenario_md(result), media_type=md), static=True)
+    rec.log(f"{p}info/summary", rr.TextDocument(_summary_md(result), media_type=md), static=True)
+    rec.log(f"{p}info/road", rr.TextDocument(_road_md(getattr(result, "road_patches", []) or []), media_type=md),
+            static=True)
+    rec.log(f"{p}info/channels", rr.TextDocument(_channels_md(written), media_type=md), static=True)
+    return written
+
+
+# panel name -> relative paths ({w} expands over the listed wheels)
+def _panels() -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]]]:
+    def wheels(tmpl: str, ws: Iterable[str] = WHEELS) -> list[str]:
+        return [tmpl.format(w=w) for w in ws]
+
+    main = [
+        ("(a) speeds front [km/h]", ["vehicle/speed", *wheels("wheel/{w}/speed", ("fl", "fr"))]),
+        ("(b) speeds rear [km/h]", ["vehicle/speed", *wheels("wheel/{w}/speed", ("rl", "rr"))]),
+        ("slip [-]", wheels("wheel/{w}/slip")),
+        ("pressure [bar]", ["booster/pressure_cmd", "booster/pressure", *wheels("wheel/{w}/pressure")]),
+        ("torque front [N·m]", [f"wheel/{w}/{k}" for w in ("fl", "fr")
+                                for k in ("brake_torque", "motor_torque_cmd", "motor_torque")]),
+        ("torque rear [N·m]", [f"wheel/{w}/{k}" for w in ("rl", "rr")
+                               for k in ("brake_torque", "motor_torque_cmd", "motor_torque")]),
+        ("mu est / road mu [-]", [*wheels("controller/{w}/mu_est"), *wheels("wheel/{w}/road_mu")]),
+        ("T_limit [N·m]", wheels("controller/{w}/t_limit")),
+    ]
+    more = [
+        ("accel / demand [m/s²]", ["vehicle/accel", "vehicle/demand_decel"]),
+        ("Fz [N]", wheels("wheel/{w}/fz")),
+        ("Fx [N]", wheels("wheel/{w}/fx")),
+        ("Fy [N]", wheels("wheel/{w}/fy")),
+        ("ABS phase / mode", [*wheels("controller/{w}/abs_phase"), "controller/mode"]),
+        ("yaw rate [rad/s]", ["vehicle/yaw_rate"]),
+    ]
+    return main, more
+
+
+def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
+    """Time-series panels like the paper's Figs 17/18 (each overlays every prefix), 3D beside."""
+    ps = [_norm_prefix(p) for p in prefixes] or [""]
+    main, more = _panels()
+
+    def view(name: str, rel: list[str]) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(
+            name=name,
+            origin="/",
+            contents=[f"/{p}{r}" for p in ps for r in rel],
+            plot_legend=rrb.PlotLegend(corner="RightBottom", visible=True),
+            axis_x=rrb.TimeAxis(link="LinkToGlobal"),
+        )
+
+    fig = rrb.Grid(*[view(n, r) for n, r in main], grid_columns=2, name="Fig 17/18")
+    extra = rrb.Grid(*[view(n, r) for n, r in more], grid_columns=2, name="more")
+    scene = rrb.Spatial3DView(
+        name="3D",
+        origin="/",
+        contents=[f"/{p}world/**" for p in ps],
+        eye_controls=rrb.EyeControls3D(
+            position=(-9.0, -7.0, 5.0), look_target=(0.0, 0.0, 0.5), eye_up=(0.0, 0.0, 1.0),
+            tracking_entity=f"/{ps[0]}world/vehicle",
+        ),
+    )
+    docs = rrb.Tabs(
+        *[rrb.TextDocumentView(name=f"{(p[:-1] + ' ') if p else ''}{doc}", origin=f"/{p}info/{doc}")
+          for doc in ("summary", "scenario", "road", "channels") for p in ps],
+        name="info",
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Tabs(fig, extra, name="plots"),
+            rrb.Vertical(scene, docs, row_shares=[3, 2]),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+_make_blueprint = blueprint  # save_rrd's `blueprint` flag shadows the function
+
+_NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def _as_named(results: Any) -> list[tuple[str, Any]]:
+    """A Result -> [("", r)]; a mapping name -> Result -> [("name/", r), ...]."""
+    if isinstance(results, Mapping):
+        if not results:
+            raise ValueError("no results to log")
+        out = []
+        for name, r in results.items():
+            clean = _NAME_RE.sub("_", str(name)).strip("_")
+            if not clean:
+                raise ValueError(f"result name {name!r} gives an empty entity path prefix")
+            out.append((clean + "/", r))
+        if len({p for p, _ in out}) != len(out):
+            raise ValueError(f"result names collide after cleaning: {list(results)}")
+        return out
+    if not hasattr(results, "traces"):
+        raise TypeError(f"expected a Result or a dict name -> Result, got {type(results).__name__}")
+    return [("", results)]
+
+
+def _new_recording(named: list[tuple[str, Any]]) -> rr.RecordingStream:
+    # explicit stream, never made the global/thread default, so recordings don't mix
+    return rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), make_default=False,
+                              make_thread_default=False)
+
+
+def _log_all(rec: rr.RecordingStream, named: list[tuple[str, Any]]) -> None:
+    rec.send_recording_name(" vs ".join(p[:-1] for p, _ in named) if named[0][0] else "mjcoop run")
+    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    for i, (p, r) in enumerate(named):
+        log_result(r, rec, p, variant=i)
+
+
+def save_rrd(results: Any, path: str | os.PathLike[str], *, blueprint: bool = True) -> Path:
+    """Write one Result, or a dict name -> Result (prefix ``name/``), to an .rrd file.
+
+    The default blueprint (:func:`blueprint`) goes into the file unless ``blueprint=False``.
+    Nothing is spawned and nothing touches the network.
+    """
+    named = _as_named(results)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec = _new_recording(named)
+    bp = _make_blueprint([p for p, _ in named]) if blueprint else None
+    rec.save(out, default_blueprint=bp)
+    try:
+        _log_all(rec, named)
+    finally:
+        rec.flush()
+        rec.disconnect()  # closes the file sink and writes the footer
+    return out
+
+
+def stream(results: Any, *, spawn: bool = False, connect_url: str | None = None) -> rr.RecordingStream:
+    """Send to a live viewer: ``spawn=True`` starts one (``rerun`` on PATH); otherwise
+    connect over gRPC to ``connect_url`` (None: the SDK's default,
+    ``rerun+http://127.0.0.1:9876/proxy``). Returns the recording stream.
+    """
+    if spawn and connect_url is not None:
+        raise ValueError("pass spawn=True or connect_url, not both")
+    if connect_url is not None and not isinstance(connect_url, str):
+        raise TypeError(f"connect_url must be a str, got {type(connect_url).__name__}")
+    named = _as_named(results)
+    rec = _new_recording(named)
+    bp = blueprint([p for p, _ in named])
+    if spawn:
+        rec.spawn(default_blueprint=bp)
+    else:
+        rec.connect_grpc(connect_url, default_blueprint=bp)
+    _log_all(rec, named)
+    rec.flush()
+    return rec

@@ -1,0 +1,230 @@
+"""Braking scenarios: what to run, from Python or from a TOML file.
+
+A :class:`Scenario` holds the vehicle parameters, initial speed, road, braking demand,
+steering, controller and stop condition. :func:`load_toml` reads the file format
+documented in the README and refuses unknown keys, naming them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .params import VehicleParams, override
+from .road import Patch, Road, surface
+
+MAX_SPEED_KMH = 300.0
+DEFAULT_DEMAND_G = 1.5
+"""Default demanded deceleration: more than any of the six surfaces allows (dry asphalt
+peaks at mu = 1.17), i.e. full braking."""
+CONTROLLERS = ("none", "abs", "coop")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One scripted run.
+
+    Parameters
+    ----------
+    speed_kmh : initial speed, 0 < v <= 300 km/h (km/h at the edge; ``speed_mps`` inside).
+    road : a :class:`Road`, or a surface string for a uniform road.
+    brake_start_s : time the driver hits the pedal.
+    demand_g : demanded deceleration in g (default 1.5: full braking). ``0`` = coast.
+    steering : breakpoints ``((t_s, road_wheel_angle_rad), ...)``, linearly
+        interpolated and held after the last; empty = straight.
+    controller : ``none``, ``abs`` or ``coop``.
+    stop_speed_kmh : the run ends when the car is slower than this after braking starts.
+    max_time_s : the run ends here in any case.
+    vehicle : the car.
+    """
+
+    speed_kmh: float = 100.0
+    road: Road = field(default_factory=lambda: Road.uniform("mu=0.5"))
+    brake_start_s: float = 0.2
+    demand_g: float = DEFAULT_DEMAND_G
+    steering: tuple[tuple[float, float], ...] = ()
+    controller: str = "none"
+    stop_speed_kmh: float = 0.36
+    max_time_s: float = 120.0
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    name: str = "brake"
+
+    def __post_init__(self):
+        if isinstance(self.road, str):
+            object.__setattr__(self, "road", Road.uniform(self.road))
+        self.validate()
+
+    @property
+    def speed_mps(self) -> float:
+        return self.speed_kmh / 3.6
+
+    @property
+    def stop_speed_mps(self) -> float:
+        return self.stop_speed_kmh / 3.6
+
+    @property
+    def demand_decel_mps2(self) -> float:
+        return self.demand_g * 9.81
+
+    def validate(self) -> None:
+        _num("speed_kmh", self.speed_kmh)
+        if not 0.0 < self.speed_kmh <= MAX_SPEED_KMH:
+            raise InputError(f"speed: must be > 0 and <= {MAX_SPEED_KMH:g} km/h, got {self.speed_kmh:g}")
+        _num("brake_start_s", self.brake_start_s)
+        if self.brake_start_s < 0.0:
+            raise InputError(f"brake.start_s: must be >= 0 s, got {self.brake_start_s:g}")
+        _num("demand_g", self.demand_g)
+        if not 0.0 <= self.demand_g <= 3.0:
+            raise InputError(f"demand: must lie in [0, 3] g, got {self.demand_g:g}")
+        _num("max_time_s", self.max_time_s)
+        if not 0.0 < self.max_time_s <= 600.0:
+            raise InputError(f"max_time_s: must lie in (0, 600] s, got {self.max_time_s:g}")
+        _num("stop_speed_kmh", self.stop_speed_kmh)
+        if not 0.0 < self.stop_speed_kmh < self.speed_kmh:
+            raise InputError(
+                f"stop_speed_kmh: must be > 0 and below the initial speed, got {self.stop_speed_kmh:g}"
+            )
+        if self.controller not in CONTROLLERS:
+            raise InputError(f"controller: unknown {self.controller!r}; allowed: {', '.join(CONTROLLERS)}")
+        last = -math.inf
+        for t, a in self.steering:
+            _num("steering.t_s", t)
+            _num("steering.angle", a)
+            if t < last:
+                raise InputError("steering: breakpoints must be in increasing time")
+            if abs(a) > 0.6:
+                raise InputError(f"steering.angle_deg: must lie within +-34 deg, got {math.degrees(a):.1f}")
+            last = t
+        self.vehicle.validate()
+
+    def steering_table(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self.steering:
+            return np.array([0.0]), np.array([0.0])
+        t = np.array([s[0] for s in self.steering])
+        a = np.array([s[1] for s in self.steering])
+        return t, a
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "speed_kmh": self.speed_kmh,
+            "road": self.road.describe(),
+            "road_peak_mu": self.road.peak_mu,
+            "brake_start_s": self.brake_start_s,
+            "demand_g": self.demand_g,
+            "steering_deg": [(t, math.degrees(a)) for t, a in self.steering],
+            "controller": self.controller,
+            "stop_speed_kmh": self.stop_speed_kmh,
+            "max_time_s": self.max_time_s,
+            "vehicle": dataclasses.asdict(self.vehicle),
+        }
+
+
+def _num(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{name}: must be a finite number, got {value!r}")
+
+
+_TOP_KEYS = {"name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh", "brake",
+             "road", "steering", "vehicle"}
+_BRAKE_KEYS = {"start_s", "demand_g"}
+_ROAD_KEYS = {"from_m", "surface", "left", "right"}
+_STEER_KEYS = {"t_s", "angle_deg"}
+
+
+def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: must be a table, got {table!r}")
+    for key in table:
+        if key not in allowed:
+            raise InputError(f"{where}.{key}: unknown key; allowed: {', '.join(sorted(allowed))}")
+    return table
+
+
+def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
+    """Build a scenario from the TOML document structure (see the README)."""
+    base = base or Scenario()
+    _check_keys(doc, _TOP_KEYS, "scenario")
+    kw: dict[str, Any] = {}
+    for key in ("name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh"):
+        if key in doc:
+            kw[key] = doc[key]
+    if "brake" in doc:
+        brake = _check_keys(doc["brake"], _BRAKE_KEYS, "brake")
+        if "start_s" in brake:
+            kw["brake_start_s"] = brake["start_s"]
+        if "demand_g" in brake:
+            kw["demand_g"] = brake["demand_g"]
+    if "road" in doc:
+        kw["road"] = _road(doc["road"])
+    if "steering" in doc:
+        rows = doc["steering"]
+        if not isinstance(rows, list):
+            raise InputError("steering: must be an array of tables [[steering]] with t_s and angle_deg")
+        steer = []
+        for i, row in enumerate(rows):
+            _check_keys(row, _STEER_KEYS, f"steering[{i}]")
+            if set(row) != _STEER_KEYS:
+                raise InputError(f"steering[{i}]: needs both t_s and angle_deg")
+            _num(f"steering[{i}].t_s", row["t_s"])
+            _num(f"steering[{i}].angle_deg", row["angle_deg"])
+            steer.append((float(row["t_s"]), math.radians(row["angle_deg"])))
+        kw["steering"] = tuple(steer)
+    if "vehicle" in doc:
+        kw["vehicle"] = override(base.vehicle, doc["vehicle"])
+    for key in ("name", "controller"):
+        if key in kw and not isinstance(kw[key], str):
+            raise InputError(f"{key}: must be a string, got {kw[key]!r}")
+    return dataclasses.replace(base, **kw)
+
+
+def _road(rows: Any) -> Road:
+    if isinstance(rows, str):
+        return Road.uniform(rows)
+    if not isinstance(rows, list) or not rows:
+        raise InputError('road: must be a surface string or an array of tables [[road]]')
+    patches = []
+    for i, row in enumerate(rows):
+        where = f"road[{i}]"
+        _check_keys(row, _ROAD_KEYS, where)
+        start = row.get("from_m", -math.inf if i == 0 else None)
+        if start is None:
+            raise InputError(f"{where}.from_m: required for every patch but the first")
+        _num(f"{where}.from_m", start if not math.isinf(start) else 0.0)
+        if "surface" in row:
+            if "left" in row or "right" in row:
+                raise InputError(f"{where}: give either surface or left and right, not both")
+            left = right = surface(row["surface"])
+        elif "left" in row and "right" in row:
+            left, right = surface(row["left"]), surface(row["right"])
+        else:
+            raise InputError(f"{where}: needs surface, or left and right (split-mu)")
+        if patches and start <= patches[-1].start_m:
+            raise InputError(f"{where}.from_m: patches must be in increasing from_m")
+        patches.append(Patch(float(start), left, right))
+    return Road(tuple(patches))
+
+
+def load_toml(path: str | Path) -> Scenario:
+    """Read a scenario file. Raises :class:`InputError` on a missing file, bad TOML or an
+    unknown or malformed key."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise InputError(f"scenario: cannot read {p}: {exc.strerror}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"scenario: {p} is not valid TOML: {exc}") from None
+    sc = from_dict(doc)
+    if "name" not in doc:
+        sc = dataclasses.replace(sc, name=p.stem)
+    return sc

@@ -1,0 +1,346 @@
+"""Tyre forces, applied to MuJoCo through its passive-force callback.
+
+Each step MuJoCo calls ``mjcb_passive`` inside ``mj_step``; the callback runs a compiled
+(numba) kernel that reads the wheel kinematics MuJoCo has just computed and writes each
+tyre's force into ``xfrc_applied`` at the contact point, plus the aerodynamic drag on the
+chassis. MuJoCo integrates the result: there is no side integrator of the car's motion.
+
+Per wheel (road plane z = 0, wheel axle = the wheel body's y axis):
+
+* **Normal load** ``F_z = k_z (r0 - h) + c_z (-dh/dt)`` (>= 0) from the wheel centre
+  height ``h`` that MuJoCo simulates, so pitch, load transfer and bounce are the
+  multibody's own.
+* **Slip** as the paper defines it, braking positive: ``lambda = (V - r w) / V`` with V
+  the wheel centre's speed along the wheel heading and ``r w`` the circumferential speed
+  of the contact point (the loaded radius h). Lateral slip ``tan(alpha) = -V_sy / V``.
+* **Low-speed treatment: relaxation length with a speed floor.** The force uses the
+  transient slips ``k'``, ``a'`` of ``sigma dk'/dt = V_sx - max(|V|, v_floor) k'``
+  (backward Euler, unconditionally stable). Above v_floor this is the classic
+  relaxation-length model (sigma = 0.25 m); below it the slip tends to
+  ``V_sx / v_floor``, so the force fades smoothly to zero as the car and wheel come to
+  rest: no 0/0, no chatter, no stored tyre wind-up pushing a stopped car back. Below
+  ``low_speed_mps`` a contact-patch damping (as in MF-Tyre's low-speed mode) is blended
+  in as an extra slip, which damps the tyre's torsional mode at standstill.
+* **Combined slip**: ``s = |(k', a' C_a / C_k)|``, ``mu = mu_road(s)`` (Figure 11 curve of
+  the surface under the contact point), forces along the slip vector:
+  ``(F_x, F_y) = -F_z mu(s) / s (k', a' C_a / C_k)``. Pure braking reproduces the
+  Burckhardt curve exactly; cornering stiffness is ``C_a = cornering_stiffness_per_load
+  * F_z``; the resultant never exceeds the friction circle.
+* **Rolling resistance**: a moment ``-f_r F_z h tanh(w / 1 rad/s)`` about the axle.
+
+Forces are applied at the contact point ``(x_c, y_c, 0)`` of the wheel body, so the
+longitudinal force decelerates the wheel's spin through its lever arm h, and the lateral
+and longitudinal forces pitch and yaw the chassis through the suspension joints.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import mujoco
+import numba
+import numpy as np
+
+from .params import VehicleParams
+
+# Layout of the per-wheel output row of the kernel.
+OUT_FZ, OUT_FX, OUT_FY, OUT_SLIP, OUT_ALPHA, OUT_MU, OUT_KAPPA_T, OUT_VX = range(8)
+N_OUT = 8
+# Layout of the parameter vector.
+(P_R0, P_KZ, P_CZ, P_SIGMA, P_CALPHA, P_VFLOOR, P_VLOW, P_CLOW, P_FROLL, P_DRAG) = range(10)
+N_PARAM = 10
+V_FLOOR_MPS = 0.5
+"""Speed floor of the relaxation model; below it the tyre force fades to zero."""
+SLIP_SPEED_FLOOR_MPS = 0.5
+"""The reported kinematic slip divides by max(|V|, this): finite at standstill."""
+
+
+def param_vector(p: VehicleParams) -> np.ndarray:
+    t, c = p.tire, p.chassis
+    v = np.zeros(N_PARAM)
+    v[P_R0] = t.radius_m
+    v[P_KZ] = t.vertical_stiffness_npm
+    v[P_CZ] = t.vertical_damping_nspm
+    v[P_SIGMA] = t.relaxation_length_m
+    v[P_CALPHA] = t.cornering_stiffness_per_load
+    v[P_VFLOOR] = V_FLOOR_MPS
+    v[P_VLOW] = t.low_speed_mps
+    v[P_CLOW] = t.low_speed_damping_nspm
+    v[P_FROLL] = t.rolling_resistance
+    v[P_DRAG] = 0.5 * c.air_density_kgm3 * c.drag_coefficient * c.frontal_area_m2
+    return v
+
+
+# Layout of the state vector.
+S_LAST_T, S_ROW, S_REC_T, S_BAD, S_BAD_VALUE, S_SPEED = 8, 9, 10, 11, 12, 13
+N_STATE = 14
+# Columns of the recorder rows written by the kernel; see mjcoop.result.PLANT_CHANNELS.
+SCALAR_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
+                  "vehicle_speed_mps", "vehicle_accel_mps2", "demand_decel_mps2",
+                  "booster_pressure_cmd_pa", "booster_pressure_pa")
+WHEEL_COLUMNS = ("wheel_speed_rad_s", "wheel_linear_speed_mps", "slip", "slip_angle_rad", "fz_n",
+                 "fx_n", "fy_n", "road_mu", "caliper_pressure_pa", "brake_torque_nm",
+                 "motor_torque_cmd_nm", "motor_torque_nm", "wheel_x_m", "wheel_y_m")
+N_COLUMNS = len(SCALAR_COLUMNS) + 4 * len(WHEEL_COLUMNS)
+# Actuator vector written by the loop at block rate and copied into each row:
+# demand, booster cmd, booster p, caliper p (4), brake torque (4), motor cmd (4), motor (4).
+N_ACT = 19
+BAD_NAMES = ("", "tyre normal load fz_n", "tyre force fx_n", "tyre force fy_n",
+             "vehicle speed", "chassis height z_m", "wheel speed")
+
+
+@numba.njit(cache=True, fastmath=False)
+def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, chassis,
+                prm, road_starts, road_coef, state, out, rec, qvel, sensordata, act,
+                spin_dofs, acc_adr, r_roll):  # pragma: no cover - compiled
+    """Compute and apply tyre and drag forces; record one row per new time.
+
+    ``state``: k'(4), a'(4), then the S_* slots."""
+    r0 = prm[P_R0]
+    kz = prm[P_KZ]
+    cz = prm[P_CZ]
+    sigma = prm[P_SIGMA]
+    calpha = prm[P_CALPHA]
+    vfloor = prm[P_VFLOOR]
+    vlow = prm[P_VLOW]
+    clow = prm[P_CLOW]
+    froll = prm[P_FROLL]
+    dt = time - state[S_LAST_T]
+    advance = dt > 0.0
+    state[S_LAST_T] = time
+    root = chassis
+    cx = subtree_com[root, 0]
+    cy = subtree_com[root, 1]
+    cz0 = subtree_com[root, 2]
+    npatch = road_starts.shape[0]
+    for i in range(4):
+        b = wheel_bodies[i]
+        px = xpos[b, 0]
+        py = xpos[b, 1]
+        h = xpos[b, 2]
+        ax = xmat[b, 1]
+        ay = xmat[b, 4]
+        # heading on the ground: axle x up, normalised
+        ex = ay
+        ey = -ax
+        n = np.sqrt(ex * ex + ey * ey)
+        ex /= n
+        ey /= n
+        wx = cvel[b, 0]
+        wy = cvel[b, 1]
+        wz = cvel[b, 2]
+        rx = px - cx
+        ry = py - cy
+        rz = h - cz0
+        vcx = cvel[b, 3] + wy * rz - wz * ry
+        vcy = cvel[b, 4] + wz * rx - wx * rz
+        vcz = cvel[b, 5] + wx * ry - wy * rx
+        # contact point velocity on the wheel body: v_c + w x (0, 0, -h)
+        vpx = vcx - h * wy
+        vpy = vcy + h * wx
+        vx = vcx * ex + vcy * ey
+        vsx = vpx * ex + vpy * ey
+        vsy = -vpx * ey + vpy * ex
+        # normal load
+        defl = r0 - h
+        fz = 0.0
+        if defl > 0.0:
+            fz = kz * defl - cz * vcz
+            if fz < 0.0:
+                fz = 0.0
+        avx = abs(vx)
+        vref = avx if avx > vfloor else vfloor
+        if advance:
+            state[i] = (sigma * state[i] + dt * vsx) / (sigma + dt * vref)
+            state[4 + i] = (sigma * state[4 + i] + dt * vsy) / (sigma + dt * vref)
+        # surface under the contact point
+        k = 0
+        for j in range(1, npatch):
+            if px >= road_starts[j]:
+                k = j
+        side = 0 if py >= 0.0 else 1
+        c1 = road_coef[k, side, 0]
+        c2 = road_coef[k, side, 1]
+        c3 = road_coef[k, side, 2]
+        slope = road_coef[k, side, 3]
+        sx = state[i]
+        sy = state[4 + i] * (calpha / slope)
+        if avx < vlow and fz > 1.0:
+            w = 0.5 * (1.0 + np.cos(np.pi * avx / vlow))
+            sx += clow * w * vsx / (fz * slope)
+            sy += clow * w * vsy / (fz * slope)
+        s = np.sqrt(sx * sx + sy * sy)
+        if s > 1e-9:
+            se = s if s < 1.0 else 1.0
+            g = (c1 * (1.0 - np.exp(-c2 * se)) - c3 * se) / s
+        else:
+            g = slope
+        fx = -fz * g * sx
+        fy = -fz * g * sy
+        wa = wx * ax + wy * ay + wz * xmat[b, 7]
+        trr = -froll * fz * h * np.tanh(wa)
+        fwx = fx * ex - fy * ey
+        fwy = fx * ey + fy * ex
+        xfrc[b, 0] = fwx
+        xfrc[b, 1] = fwy
+        xfrc[b, 2] = fz
+        # moment of the contact force about the wheel centre, plus rolling resistance
+        xfrc[b, 3] = h * fwy + trr * ax
+        xfrc[b, 4] = -h * fwx + trr * ay
+        xfrc[b, 5] = trr * xmat[b, 7]
+        out[i, OUT_FZ] = fz
+        out[i, OUT_FX] = fx
+        out[i, OUT_FY] = fy
+        out[i, OUT_SLIP] = vsx / (avx if avx > 0.5 else 0.5)
+        out[i, OUT_ALPHA] = np.arctan2(-vsy, avx if avx > 0.5 else 0.5)
+        out[i, OUT_MU] = road_coef[k, side, 4]
+        out[i, OUT_KAPPA_T] = state[i]
+        out[i, OUT_VX] = vx
+    # aerodynamic drag on the chassis, opposite its horizontal velocity
+    b = chassis
+    rx = xipos[b, 0] - cx
+    ry = xipos[b, 1] - cy
+    rz = xipos[b, 2] - cz0
+    wx = cvel[b, 0]
+    wy = cvel[b, 1]
+    wz = cvel[b, 2]
+    vx = cvel[b, 3] + wy * rz - wz * ry
+    vy = cvel[b, 4] + wz * rx - wx * rz
+    sp = np.sqrt(vx * vx + vy * vy)
+    xfrc[b, 0] = -prm[P_DRAG] * sp * vx
+    xfrc[b, 1] = -prm[P_DRAG] * sp * vy
+    # heading, speed, divergence check
+    hx = xmat[b, 0]
+    hy = xmat[b, 3]
+    hn = np.sqrt(hx * hx + hy * hy)
+    speed = (cvel[b, 3] * hx + cvel[b, 4] * hy) / hn
+    state[S_SPEED] = speed
+    if state[S_BAD] == 0.0:
+        for i in range(4):
+            for j, code in ((OUT_FZ, 1.0), (OUT_FX, 2.0), (OUT_FY, 3.0)):
+                v = out[i, j]
+                if not np.isfinite(v) or abs(v) > 1e6:
+                    state[S_BAD] = code
+                    state[S_BAD_VALUE] = v
+            v = qvel[spin_dofs[i]]
+            if not np.isfinite(v) or abs(v) > 1e4:
+                state[S_BAD] = 6.0
+                state[S_BAD_VALUE] = v
+        if not np.isfinite(speed) or abs(speed) > 1e3:
+            state[S_BAD] = 4.0
+            state[S_BAD_VALUE] = speed
+        z = subtree_com[b, 2]
+        if not np.isfinite(z) or abs(z) > 10.0:
+            state[S_BAD] = 5.0
+            state[S_BAD_VALUE] = z
+    # recorder: one row per simulated instant
+    if time != state[S_REC_T]:
+        row = int(state[S_ROW])
+        if row < rec.shape[0]:
+            r = rec[row]
+            r[0] = time
+            r[1] = cx
+            r[2] = cy
+            r[3] = cz0
+            r[4] = np.arctan2(hy, hx)
+            r[5] = -np.arcsin(min(1.0, max(-1.0, xmat[b, 6])))
+            r[6] = cvel[b, 2]
+            r[7] = speed
+            r[8] = sensordata[acc_adr]
+            r[9] = act[0]
+            r[10] = act[1]
+            r[11] = act[2]
+            base = 12
+            for i in range(4):
+                w = qvel[spin_dofs[i]]
+                r[base + i] = w
+                r[base + 4 + i] = w * r_roll
+                r[base + 8 + i] = out[i, OUT_SLIP]
+                r[base + 12 + i] = out[i, OUT_ALPHA]
+                r[base + 16 + i] = out[i, OUT_FZ]
+                r[base + 20 + i] = out[i, OUT_FX]
+                r[base + 24 + i] = out[i, OUT_FY]
+                r[base + 28 + i] = out[i, OUT_MU]
+                r[base + 32 + i] = act[3 + i]
+                r[base + 36 + i] = act[7 + i]
+                r[base + 40 + i] = act[11 + i]
+                r[base + 44 + i] = act[15 + i]
+                r[base + 48 + i] = xpos[wheel_bodies[i], 0]
+                r[base + 52 + i] = xpos[wheel_bodies[i], 1]
+            state[S_ROW] = row + 1
+            state[S_REC_T] = time
+
+
+_lock = threading.Lock()
+_owner: list[int | None] = [None]
+
+
+class TireForces:
+    """Tyre state and the passive callback of one run.
+
+    Use as a context manager: it installs the callback on enter and restores the previous
+    one on exit. MuJoCo's callbacks are process-global, so one run holds them at a time;
+    a run in another thread waits, a second run entered from the same thread is refused.
+    The callback ignores any ``MjData`` but its own.
+    """
+
+    def __init__(self, car, data: mujoco.MjData, road, n_rows: int = 1):
+        self.car = car
+        self.data = data
+        self.prm = param_vector(car.params)
+        self.road_starts, self.road_coef = road.as_arrays()
+        self.state = np.zeros(N_STATE)
+        self.out = np.zeros((4, N_OUT))
+        self.rec = np.zeros((max(int(n_rows), 1), N_COLUMNS))
+        self.act = np.zeros(N_ACT)
+        self._prev = None
+        self.reset()
+        d = data
+        self._args = (d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.xfrc_applied,
+                      np.asarray(car.wheel_bodies, dtype=np.int64), int(car.chassis_body),
+                      self.prm, self.road_starts, self.road_coef, self.state, self.out,
+                      self.rec, d.qvel, d.sensordata, self.act,
+                      np.asarray(car.spin_dofs, dtype=np.int64), int(car.accel_sensor_adr),
+                      float(car.rolling_radius_m))
+
+    def reset(self) -> None:
+        self.state[:] = 0.0
+        self.state[S_LAST_T] = np.nan
+        self.state[S_REC_T] = np.nan
+
+    @property
+    def rows(self) -> int:
+        return int(self.state[S_ROW])
+
+    def callback(self, m, d) -> None:
+        if d is not self.data:
+            return
+        tire_kernel(d.time, *self._args)
+
+    def compute(self) -> None:
+        """Evaluate the forces at the current state without advancing the slip state."""
+        d = self.data
+        keep = self.state[[S_LAST_T, S_ROW, S_REC_T]]
+        self.state[S_LAST_T] = d.time
+        self.state[S_REC_T] = d.time
+        tire_kernel(d.time, *self._args)
+        self.state[[S_LAST_T, S_ROW, S_REC_T]] = keep
+
+    def __enter__(self):
+        me = threading.get_ident()
+        if _owner[0] == me:
+            raise RuntimeError(
+                "another mjcoop run is active in this thread; MuJoCo's callbacks are "
+                "process-global, so runs cannot be interleaved"
+            )
+        _lock.acquire()
+        _owner[0] = me
+        self._prev = mujoco.get_mjcb_passive()
+        mujoco.set_mjcb_passive(self.callback)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        mujoco.set_mjcb_passive(self._prev)
+        self._prev = None
+        _owner[0] = None
+        _lock.release()

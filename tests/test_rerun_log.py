@@ -1,0 +1,401 @@
+"""mjcoop.rerun_log: .rrd round trip through rerun's own reader and CLI, on synthetic Results.
+
+References are independent of the module: the expected stored values are computed here
+from the arrays with the documented conversions (km/h = m/s * 3.6, bar = Pa / 1e5),
+time stamps from ``time_s`` directly, rotations with scipy.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from mjcoop import rerun_log
+from mjcoop.result import PLANT_CHANNELS, WHEELS, Result
+
+rr = pytest.importorskip("rerun")
+from rerun.chunk import RrdReader  # noqa: E402
+
+N = 6000  # 6 s at 1 kHz
+DT = 1e-3
+
+
+@dataclass
+class _Scenario:
+    name: str = "split_mu_abs"
+    v0_kmh: float = 100.0
+    controller: dict = field(default_factory=lambda: {"kind": "abs", "slip_target": 0.12})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def make_result(seed: int = 0, v0: float = 27.78, decel: float = 8.0, n: int = N) -> Result:
+    """A braking-like run: constant-ish deceleration, ABS-like slip cycling, booster lag."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * DT
+    t_on = 0.5
+    braking = t >= t_on
+    a = np.where(braking, -decel * (1 - np.exp(-(t - t_on) / 0.1)), 0.0)
+    v = np.maximum(v0 + np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * DT)]), 0.0)
+    x = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT)])
+    yaw = 0.02 * np.sin(0.7 * t) * braking
+    y = 0.05 * np.sin(0.5 * t)
+    pitch = 0.01 * braking + 0.001 * rng.standard_normal(n)
+    r_roll = 0.305
+    phase = np.array([0.0, 0.9, 1.7, 2.5])
+    slip = np.where(braking[:, None], 0.1 + 0.06 * np.sin(2 * np.pi * 8 * t[:, None] + phase), 0.0)
+    slip += 0.002 * rng.standard_normal((n, 4))
+    wlin = v[:, None] * (1 - slip)
+    omega = wlin / r_roll
+    body_x = np.array([1.12, 1.12, -1.43, -1.43])
+    body_y = np.array([0.75, -0.75, 0.75, -0.75])
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    wx = x[:, None] + c * body_x - s * body_y
+    wy = y[:, None] + s * body_x + c * body_y
+    p_cmd = np.where(braking, 80e5, 0.0)
+    p_boost = np.concatenate([[0.0], np.zeros(n - 1)])
+    for k in range(1, n):
+        p_boost[k] = p_boost[k - 1] + (p_cmd[k] - p_boost[k - 1]) * DT / 0.05
+    caliper = p_boost[:, None] * (0.8 + 0.2 * np.cos(2 * np.pi * 8 * t[:, None] + phase))
+    fz = np.array([4200.0, 4200.0, 2800.0, 2800.0]) + 900.0 * (a[:, None] / -9.81) * np.array([1, 1, -1, -1])
+    road_mu = np.where(np.array([True, False, True, False])[None, :], 0.3, 0.9) * np.ones((n, 1))
+    traces = {
+        "time_s": t,
+        "x_m": x,
+        "y_m": y,
+        "z_m": 0.55 - 0.02 * braking,
+        "yaw_rad": yaw,
+        "pitch_rad": pitch,
+        "yaw_rate_rad_s": np.gradient(yaw, DT),
+        "vehicle_speed_mps": v,
+        "vehicle_accel_mps2": a + 0.05 * rng.standard_normal(n),
+        "demand_decel_mps2": np.where(braking, 8.0, 0.0),
+        "booster_pressure_cmd_pa": p_cmd,
+        "booster_pressure_pa": p_boost,
+        "wheel_speed_rad_s": omega,
+        "wheel_linear_speed_mps": wlin,
+        "slip": slip,
+        "slip_angle_rad": 0.01 * rng.standard_normal((n, 4)),
+        "fz_n": fz,
+        "fx_n": -road_mu * fz * np.clip(slip / 0.12, 0, 1),
+        "fy_n": 50.0 * rng.standard_normal((n, 4)),
+        "road_mu": road_mu,
+        "caliper_pressure_pa": caliper,
+        "brake_torque_nm": caliper * 23.5e-5,
+        "motor_torque_cmd_nm": -np.where(braking[:, None], 300.0, 0.0) * np.ones((1, 4)),
+        "motor_torque_nm": -np.where(braking[:, None], 290.0, 0.0) * np.ones((1, 4)),
+        "wheel_x_m": wx,
+        "wheel_y_m": wy,
+    }
+    assert set(traces) == set(PLANT_CHANNELS)
+    ctrl = {
+        "mu_est": np.clip(road_mu + 0.05 * rng.standard_normal((n, 4)), 0, 1.2),
+        "t_limit_nm": 400.0 + 100.0 * rng.standard_normal((n, 4)),
+        "abs_phase": (np.floor(t * 16)[:, None].astype(np.int64) + np.arange(4)) % 4,
+        "mode": (t > 1.0).astype(np.int64) + (t > 3.0),
+    }
+    units = {k: u for k, (u, _, _) in PLANT_CHANNELS.items()}
+    units.update({"mu_est": "1", "t_limit_nm": "N m", "abs_phase": "1", "mode": "1"})
+    patches = [
+        {"start_m": 0.0, "end_m": 40.0, "side": "both", "surface": "dry_asphalt", "peak_mu": 0.9},
+        {"start_m": 40.0, "end_m": 120.0, "side": "left", "surface": "ice", "peak_mu": 0.3},
+        {"start_m": 40.0, "end_m": 120.0, "side": "right", "surface": "dry_asphalt", "peak_mu": 0.9},
+    ]
+    return Result(
+        scenario=_Scenario(),
+        traces=traces,
+        controller_traces=ctrl,
+        units=units,
+        summary={"stopping_distance_m": float(x[-1]), "stop_time_s": 4.1, "max_yaw_rad": 0.02},
+        road_patches=patches,
+    )
+
+
+# --- reading back with rerun's own reader --------------------------------------------
+
+
+def _chunks(path: Path, entity: str) -> list:
+    return [ch for ch in RrdReader(path).stream() if ch.entity_path == entity]
+
+
+def _read_series(path: Path, entity: str, component: str = "Scalars:scalars") -> tuple[np.ndarray, np.ndarray]:
+    """(sim_time in ns, values) of one entity's temporal component, sorted by time."""
+    times, values = [], []
+    for ch in _chunks(path, entity):
+        if ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        if component not in rb.schema.names:
+            continue
+        col = rb.column(component)
+        lens = np.diff(np.asarray(col.offsets))
+        assert np.all(lens == 1), f"{entity}: expected one scalar per row"
+        times.append(rb.column(rerun_log.TIMELINE).cast(pa.int64()).to_numpy())
+        values.append(np.asarray(col.flatten().to_numpy(zero_copy_only=False)))
+    assert times, f"no temporal data for {entity} in {path}"
+    t = np.concatenate(times)
+    v = np.concatenate(values)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def _read_static(path: Path, entity: str, component: str):
+    for ch in _chunks(path, entity):
+        if ch.is_static:
+            rb = ch.to_record_batch()
+            if component in rb.schema.names:
+                return rb.column(component)[0].as_py()
+    raise AssertionError(f"no static {component} on {entity}")
+
+
+def _expected_ns(t: np.ndarray) -> np.ndarray:
+    return np.array([round(float(x) * 1e9) for x in t], dtype=np.int64)
+
+
+@pytest.fixture(scope="module")
+def result() -> Result:
+    return make_result()
+
+
+@pytest.fixture(scope="module")
+def rrd(tmp_path_factory, result) -> Path:
+    path = tmp_path_factory.mktemp("rrd") / "run.rrd"
+    rerun_log.save_rrd(result, path)
+    return path
+
+
+def test_signals_round_trip_sample_by_sample(rrd, result):
+    t = result.traces["time_s"]
+    ns_ref = _expected_ns(t)
+    checks = {
+        "/vehicle/speed": result.traces["vehicle_speed_mps"] * 3.6,  # km/h
+        "/wheel/fl/speed": result.traces["wheel_linear_speed_mps"][:, 0] * 3.6,
+        "/wheel/rl/slip": result.traces["slip"][:, 2],
+        "/booster/pressure": result.traces["booster_pressure_pa"] / 1e5,  # bar
+        "/wheel/rr/pressure": result.traces["caliper_pressure_pa"][:, 3] / 1e5,
+        "/wheel/fr/motor_torque": result.traces["motor_torque_nm"][:, 1],  # N m, as recorded
+        "/controller/fl/mu_est": result.controller_traces["mu_est"][:, 0],
+        "/controller/rr/abs_phase": result.controller_traces["abs_phase"][:, 3].astype(float),
+        "/controller/mode": result.controller_traces["mode"].astype(float),
+    }
+    for entity, ref in checks.items():
+        ns, vals = _read_series(rrd, entity)
+        assert len(ns) == N, entity
+        np.testing.assert_array_equal(ns, ns_ref, err_msg=entity)
+        assert np.max(np.abs(ns * 1e-9 - t)) < 1e-12
+        np.testing.assert_array_equal(vals, ref, err_msg=entity)  # exact, float64
+
+
+def test_units_in_series_names(rrd):
+    assert _read_static(rrd, "/vehicle/speed", "SeriesLines:names") == ["vehicle speed [km/h]"]
+    assert _read_static(rrd, "/booster/pressure", "SeriesLines:names") == ["booster pressure [bar]"]
+    assert _read_static(rrd, "/wheel/fl/slip", "SeriesLines:names") == ["fl slip [-]"]
+    assert _read_static(rrd, "/controller/fl/t_limit", "SeriesLines:names") == ["fl T_limit [N·m]"]
+
+
+def test_rrd_verify_cli(rrd):
+    # `rerun rrd verify` of the CLI bundled with rerun-sdk; `python -m rerun` runs that binary.
+    proc = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)],
+        capture_output=True, text=True, timeout=60, env={**os.environ, **rerun_log.TELEMETRY_ENV},
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "verified without error" in proc.stdout + proc.stderr
+
+
+def test_two_prefixes_in_one_file(tmp_path):
+    r_abs, r_coop = make_result(seed=1, decel=7.0), make_result(seed=2, decel=9.0)
+    path = rerun_log.save_rrd({"abs": r_abs, "coop": r_coop}, tmp_path / "cmp.rrd")
+    for name, r in (("abs", r_abs), ("coop", r_coop)):
+        ns, v = _read_series(path, f"/{name}/vehicle/speed")
+        np.testing.assert_array_equal(ns, _expected_ns(r.traces["time_s"]))
+        np.testing.assert_array_equal(v, r.traces["vehicle_speed_mps"] * 3.6)
+        _, s = _read_series(path, f"/{name}/wheel/fr/slip")
+        np.testing.assert_array_equal(s, r.traces["slip"][:, 1])
+        assert _read_static(path, f"/{name}/vehicle/speed", "SeriesLines:names") == [
+            f"{name}: vehicle speed [km/h]"
+        ]
+    assert not _chunks(path, "/vehicle/speed")  # nothing outside the prefixes
+    proc = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True)
+    assert proc.returncode == 0
+
+
+def _views(node):
+    if hasattr(node, "class_identifier"):
+        yield node
+    for child in getattr(node, "contents", None) or []:
+        if not isinstance(child, str):
+            yield from _views(child)
+
+
+def test_blueprint_is_in_file_and_points_at_logged_entities(tmp_path):
+    path = rerun_log.save_rrd({"abs": make_result(1), "coop": make_result(2)}, tmp_path / "bp.rrd")
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1
+    assert len(reader.blueprints()) == 1
+    logged = {ch.entity_path for ch in reader.stream()}
+    bp = rerun_log.blueprint(["abs/", "coop/"])
+    views = list(_views(bp.root_container))
+    series = [v for v in views if v.class_identifier == "TimeSeries"]
+    assert {v.name for v in series} >= {"(a) speeds front [km/h]", "(b) speeds rear [km/h]", "slip [-]",
+                                        "pressure [bar]", "mu est / road mu [-]", "T_limit [N·m]"}
+    for v in series:
+        assert any(c.startswith("/abs/") for c in v.contents) and any(c.startswith("/coop/") for c in v.contents)
+        missing = [c for c in v.contents if c not in logged]
+        assert not missing, (v.name, missing)
+    front = next(v for v in series if v.name.startswith("(a)"))
+    assert set(front.contents) == {f"/{p}/{e}" for p in ("abs", "coop")
+                                   for e in ("vehicle/speed", "wheel/fl/speed", "wheel/fr/speed")}
+    assert any(v.class_identifier == "3D" for v in views)
+    # no blueprint when asked not to
+    reader2 = RrdReader(rerun_log.save_rrd(make_result(), tmp_path / "nobp.rrd", blueprint=False))
+    assert reader2.blueprints() == []
+
+
+def test_3d_transforms_and_road(rrd, result):
+    from scipy.spatial.transform import Rotation
+
+    tr = result.traces
+    for ch in _chunks(rrd, "/world/vehicle"):
+        if not ch.is_static:
+            rb = ch.to_record_batch()
+            break
+    else:
+        raise AssertionError("no vehicle transform")
+    ns = rb.column(rerun_log.TIMELINE).cast(pa.int64()).to_numpy()
+    idx = np.searchsorted(_expected_ns(tr["time_s"]), ns)
+    np.testing.assert_array_equal(_expected_ns(tr["time_s"])[idx], ns)
+    assert 250 <= len(ns) <= 400  # ~50 Hz over 6 s
+    assert idx[-1] == N - 1
+    trans = np.array(rb.column("Transform3D:translation").flatten().to_pylist())
+    ref = np.stack([tr["x_m"][idx], tr["y_m"][idx], tr["z_m"][idx]], axis=1)
+    np.testing.assert_allclose(trans, ref, rtol=1e-6, atol=1e-5)  # stored as float32
+    quat = np.array(rb.column("Transform3D:quaternion").flatten().to_pylist())
+    q_ref = Rotation.from_euler("ZY", np.stack([tr["yaw_rad"][idx], tr["pitch_rad"][idx]], axis=1)).as_quat()
+    np.testing.assert_allclose(np.abs(np.sum(quat * q_ref, axis=1)), 1.0, atol=1e-6)
+    # nose-down pitch positive: the nose (body +x) goes down
+    nose = Rotation.from_quat(quat).apply([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(nose[:, 2], -np.sin(tr["pitch_rad"][idx]), atol=1e-5)
+
+    # wheels follow wheel_x_m / wheel_y_m
+    for i, w in enumerate(WHEELS):
+        rbw = next(c for c in _chunks(rrd, f"/world/wheel_{w}") if not c.is_static).to_record_batch()
+        tw = np.array(rbw.column("Transform3D:translation").flatten().to_pylist())
+        np.testing.assert_allclose(tw[:, 0], tr["wheel_x_m"][idx, i], rtol=1e-6, atol=1e-4)
+        np.testing.assert_allclose(tw[:, 1], tr["wheel_y_m"][idx, i], rtol=1e-6, atol=1e-4)
+
+    # road patches: static, one box each, fixed colour per surface
+    colors = _read_static(rrd, "/world/road", "Boxes3D:colors")
+    labels = _read_static(rrd, "/world/road", "Boxes3D:labels")
+    assert len(colors) == len(result.road_patches) == len(labels)
+    by_surface = {}
+    for patch, color in zip(result.road_patches, colors):
+        by_surface.setdefault(patch["surface"], set()).add(color)
+    assert all(len(c) == 1 for c in by_surface.values())
+    assert by_surface["ice"] != by_surface["dry_asphalt"]
+    assert not any(not c.is_static for c in _chunks(rrd, "/world/road"))
+
+
+def test_text_documents(rrd, result):
+    scen = _read_static(rrd, "/info/scenario", "TextDocument:text")[0]
+    assert "split_mu_abs" in scen and "slip_target" in scen and "0.12" in scen
+    summ = _read_static(rrd, "/info/summary", "TextDocument:text")[0]
+    assert "stopping_distance_m" in summ and f"{result.summary['stopping_distance_m']:.6g}" in summ
+    assert _read_static(rrd, "/info/summary", "TextDocument:media_type") == ["text/markdown"]
+    road = _read_static(rrd, "/info/road", "TextDocument:text")[0]
+    assert "ice" in road and "left" in road
+
+
+def test_scenario_without_to_dict_uses_repr(tmp_path):
+    r = make_result()
+    r.scenario = ("plain", 3)
+    path = rerun_log.save_rrd(r, tmp_path / "repr.rrd")
+    assert "('plain', 3)" in _read_static(path, "/info/scenario", "TextDocument:text")[0]
+
+
+def test_explicit_stream_does_not_touch_global(tmp_path):
+    rr.set_global_data_recording(None) if hasattr(rr, "set_global_data_recording") else None
+    rerun_log.save_rrd(make_result(), tmp_path / "g.rrd")
+    assert rr.get_global_data_recording() is None
+    with pytest.raises(TypeError):
+        rerun_log.log_result(make_result(), None)
+
+
+def test_telemetry_disabled():
+    assert os.environ["TELEMETRY_ENABLED"] == "false"
+    assert rerun_log.TELEMETRY_ENV == {"TELEMETRY_ENABLED": "false"}
+
+
+@pytest.mark.skipif(shutil.which("strace") is None, reason="needs strace")
+def test_save_rrd_opens_no_inet_socket(tmp_path):
+    script = textwrap.dedent(
+        f"""
+        import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+        from test_rerun_log import make_result
+        from mjcoop import rerun_log
+        rerun_log.save_rrd(make_result(n=500), {str(tmp_path / 'net.rrd')!r})
+        """
+    )
+    log = tmp_path / "strace.txt"
+    env = {k: v for k, v in os.environ.items() if k != "TELEMETRY_ENABLED"}
+    proc = subprocess.run(
+        ["strace", "-f", "-qq", "-e", "trace=socket,connect", "-o", str(log), sys.executable, "-c", script],
+        capture_output=True, text=True, timeout=120, env=env,
+    )
+    if proc.returncode != 0 and "ptrace" in proc.stderr:
+        pytest.skip("ptrace not permitted")
+    assert proc.returncode == 0, proc.stderr
+    calls = log.read_text()
+    assert "AF_INET" not in calls, calls
+    assert (tmp_path / "net.rrd").stat().st_size > 0
+
+
+def test_save_rrd_is_fast(tmp_path, result):
+    rerun_log.save_rrd(result, tmp_path / "warm.rrd")
+    t0 = time.perf_counter()
+    rerun_log.save_rrd(result, tmp_path / "timed.rrd")
+    dt = time.perf_counter() - t0
+    assert dt < 1.0, f"save_rrd took {dt:.3f} s for {N} samples"
+
+
+def test_stream_argument_handling(monkeypatch):
+    r = make_result(n=200)
+    with pytest.raises(ValueError):
+        rerun_log.stream(r, spawn=True, connect_url="rerun+http://127.0.0.1:9876/proxy")
+    with pytest.raises(TypeError):
+        rerun_log.stream(r, connect_url=9876)
+    with pytest.raises(TypeError):
+        rerun_log.stream([r])
+    calls = []
+    monkeypatch.setattr(rr.RecordingStream, "connect_grpc",
+                        lambda self, url=None, *, default_blueprint=None: calls.append(("connect", url)))
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: calls.append(("spawn", kw)))
+    rec = rerun_log.stream({"abs": r, "coop": r}, connect_url="rerun+http://127.0.0.1:9/proxy")
+    assert calls == [("connect", "rerun+http://127.0.0.1:9/proxy")]
+    assert isinstance(rec, rr.RecordingStream)
+    rerun_log.stream(r, spawn=True)
+    assert calls[-1][0] == "spawn" and "default_blueprint" in calls[-1][1]
+    rerun_log.stream(r)
+    assert calls[-1] == ("connect", None)
+
+
+def test_bad_inputs(tmp_path):
+    r = make_result(n=100)
+    r.controller_traces["weird"] = np.zeros((100, 3))
+    with pytest.warns(UserWarning, match="weird"):
+        rerun_log.save_rrd(r, tmp_path / "w.rrd")
+    with pytest.raises(ValueError):
+        rerun_log.save_rrd({}, tmp_path / "e.rrd")
+    with pytest.raises(ValueError):
+        rerun_log.save_rrd({"a b": r, "a_b": r}, tmp_path / "c.rrd")
