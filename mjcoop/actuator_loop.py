@@ -10,9 +10,28 @@ rotation and holds a stopped wheel.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .errors import InputError
+
+
+@numba.njit(cache=True)
+def _hydraulics(p_cmd, p_line, caliper_cmd, ratio, torque_per_pa, p_max, motor_cmd, motor_tq,
+                caliper, brake_torque, frictionloss, spin, act):  # pragma: no cover - compiled
+    for i in range(4):
+        c = caliper_cmd[i]
+        p = p_line * ratio[i] if np.isnan(c) else c
+        p = min(max(p, 0.0), p_max)
+        caliper[i] = p
+        brake_torque[i] = p * torque_per_pa[i]
+        frictionloss[spin[i]] = brake_torque[i]
+        act[3 + i] = p
+        act[7 + i] = brake_torque[i]
+        act[11 + i] = motor_cmd[i]
+        act[15 + i] = motor_tq[i]
+    act[1] = p_cmd
+    act[2] = p_line
 
 
 class _PassThrough:
@@ -57,7 +76,7 @@ class ActuatorChain:
         self.motor_torque_nm = np.zeros(4)
         self.booster_pressure_pa = 0.0
         self._line = np.zeros(4)
-        self._spin = car.spin_dofs
+        self._spin = np.asarray(car.spin_dofs, dtype=np.int64)
         self._motor_act = car.motor_actuators
         self._frictionloss = self.model.dof_frictionloss
 
@@ -72,19 +91,11 @@ class ActuatorChain:
 
     def update(self, cmd, wheel_speed_rad_s, d, act) -> None:
         tq = self.motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
-        np.clip(tq, -self.t_max, self.t_max, out=self.motor_torque_nm)
-        d.ctrl[self._motor_act] = self.motor_torque_nm
-        p_line = float(self.booster.step(cmd.booster_pressure_cmd_pa))
+        self.motor_torque_nm[:] = tq
+        d.ctrl[self._motor_act] = tq
+        p_cmd = cmd.booster_pressure_cmd_pa
+        p_line = float(self.booster.step(p_cmd))
         self.booster_pressure_pa = p_line
-        np.multiply(self.ratio, p_line, out=self._line)
-        c = cmd.caliper_pressure_pa
-        np.copyto(self.caliper, np.where(np.isnan(c), self._line, c))
-        np.clip(self.caliper, 0.0, self.p_max, out=self.caliper)
-        np.multiply(self.caliper, self.torque_per_pa, out=self.brake_torque)
-        self._frictionloss[self._spin] = self.brake_torque
-        act[1] = cmd.booster_pressure_cmd_pa
-        act[2] = p_line
-        act[3:7] = self.caliper
-        act[7:11] = self.brake_torque
-        act[11:15] = cmd.motor_torque_cmd_nm
-        act[15:19] = self.motor_torque_nm
+        _hydraulics(p_cmd, p_line, cmd.caliper_pressure_pa, self.ratio, self.torque_per_pa,
+                    self.p_max, cmd.motor_torque_cmd_nm, self.motor_torque_nm, self.caliper,
+                    self.brake_torque, self._frictionloss, self._spin, act)

@@ -14,4 +14,5 @@ class SimulationDiverged(RuntimeError):
         self.time_s = time_s
         self.quantity = quantity
         self.value = value
-        super().__init__(f"simulation diverged at t = {time_s:.4f} s: {quantity} = {value}")
+        tail = "" if value != value else f" = {value:g}"
+        super().__init__(f"simulation diverged at t = {time_s:.4f} s: {quantity}{tail}")

@@ -74,10 +74,12 @@ class RunOptions:
     record_every: int = 1
 
 
-def run(scenario: Scenario, options: RunOptions | None = None) -> Result:
-    """Run ``scenario`` headless and return its :class:`Result`."""
+def run(scenario: Scenario, options: RunOptions | None = None, model_xml=None) -> Result:
+    """Run ``scenario`` headless and return its :class:`Result`.
+
+    ``model_xml``: an alternative scene file with the same element names."""
     opts = options or RunOptions()
-    car = model_mod.build(scenario.vehicle)
+    car = model_mod.build(scenario.vehicle, model_xml)
     return _run(car, scenario, opts)
 
 
@@ -148,13 +150,25 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 act[0] = sensors.demand_decel_mps2
             step(m, d)
             if st[S_BAD] != 0.0:
-                raise SimulationDiverged(d.time, BAD_NAMES[int(st[S_BAD])], float(st[S_BAD_VALUE]))
+                _diverged(d, st)
             if braking and st[S_SPEED] < v_stop:
                 stopped_step = k
                 break
         mujoco.mj_forward(m, d)  # records the final instant
     wall = _time.perf_counter() - wall0
     return _result(sc, car, ctrl, tire, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
+
+
+def _diverged(d, st):
+    code = int(st[S_BAD])
+    if code == 7:
+        what = "MuJoCo state"
+        for w in ("BADQACC", "BADQVEL", "BADQPOS"):
+            stat = d.warning[getattr(mujoco.mjtWarning, f"mjWARN_{w}")]
+            if stat.number:
+                what = f"{w[3:].lower()} of dof {stat.lastinfo} (non-finite or huge)"
+        raise SimulationDiverged(float(st[S_BAD_VALUE]), what, math.nan)
+    raise SimulationDiverged(d.time, BAD_NAMES[code], float(st[S_BAD_VALUE]))
 
 
 def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result:

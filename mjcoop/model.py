@@ -71,6 +71,11 @@ def build(params: VehicleParams | None = None, xml_path: Path | str | None = Non
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # mujoco raises ValueError with the parser's message
         raise InputError(f"model: {path} does not load: {_one_line(exc)}") from None
+    missing = [n for n in _REQUIRED_BODIES if spec.body(n) is None]
+    missing += [n for n in _REQUIRED_JOINTS if spec.joint(n) is None]
+    missing += [n for n in _REQUIRED_ACTUATORS if spec.actuator(n) is None]
+    if missing:
+        raise InputError(f"model: {path} lacks the elements {', '.join(missing)} of models/vehicle.xml")
     _apply(spec, p)
     try:
         with warnings.catch_warnings():
@@ -79,6 +84,11 @@ def build(params: VehicleParams | None = None, xml_path: Path | str | None = Non
     except Exception as exc:
         raise InputError(f"model: {path} does not compile: {_one_line(exc)}") from None
     return _resolve(model, p)
+
+
+_REQUIRED_BODIES = ["chassis"] + [f"{k}_{w}" for k in ("corner", "knuckle", "wheel") for w in WHEELS]
+_REQUIRED_JOINTS = [f"{k}_{w}" for k in ("susp", "spin") for w in WHEELS] + ["steer_fl", "steer_fr"]
+_REQUIRED_ACTUATORS = [f"motor_{w}" for w in WHEELS] + ["steer_fl", "steer_fr"]
 
 
 def _one_line(exc: Exception) -> str:

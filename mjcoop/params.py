@@ -175,6 +175,8 @@ class VehicleParams:
                 f"chassis.cg_to_front_m: must lie strictly between 0 and wheelbase_m "
                 f"({c.wheelbase_m} m), got {c.cg_to_front_m}"
             )
+        if not 1e-4 <= self.sim.timestep_s <= 0.005:
+            raise InputError(f"sim.timestep_s: must lie in [0.0001, 0.005] s, got {self.sim.timestep_s}")
         if c.sprung_mass_kg <= 0.0:
             raise InputError("chassis.unsprung_mass_kg: four corners must weigh less than mass_kg")
 

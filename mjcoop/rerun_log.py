@@ -38,23 +38,27 @@ import numpy as np
 # analytics live in the viewer/CLI only (config file, `rerun analytics disable`).
 TELEMETRY_ENV = {"TELEMETRY_ENABLED": "false"}
 os.environ.update(TELEMETRY_ENV)
+CLI_NO_ANALYTICS_ENV = {"CI": "true"}
+"""Extra environment for a ``rerun`` CLI/viewer subprocess: rerun's analytics pipeline
+stays off when ``CI`` is set (any value). Not applied to this process."""
 
-import rerun as rr  # noqa: E402
-import rerun.blueprint as rrb  # noqa: E402
+import rerun as rr
+import rerun.blueprint as rrb
 
-from .result import PLANT_CHANNELS, WHEELS  # noqa: E402
+from .result import PLANT_CHANNELS, WHEELS
 
 __all__ = [
     "APPLICATION_ID",
-    "TIMELINE",
+    "CLI_NO_ANALYTICS_ENV",
     "RATE_3D_HZ",
     "SURFACE_COLORS",
     "TELEMETRY_ENV",
-    "log_result",
+    "TIMELINE",
     "blueprint",
+    "entity_paths",
+    "log_result",
     "save_rrd",
     "stream",
-    "entity_paths",
 ]
 
 APPLICATION_ID = "mjcoop"
@@ -167,7 +171,7 @@ def _shade(rgb: tuple[int, int, int], toward: float, variant: int) -> list[int]:
         r, g, b = (c + (255.0 - c) * toward for c in (r, g, b))
     k = min(0.6, 0.45 * variant)
     r, g, b = (c + (255.0 - c) * k for c in (r, g, b))
-    return [int(round(r)), int(round(g)), int(round(b)), 255]
+    return [round(r), round(g), round(b), 255]
 
 
 def _series_style(path: str, variant: int) -> tuple[list[int], float]:
@@ -239,7 +243,11 @@ def _signals(result: Any, n: int) -> list[tuple[str, str, str, np.ndarray, bool]
             if name == "time_s":
                 continue
             arr = np.asarray(values)
-            if arr.shape[:1] != (n,) or arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[1] != 4):
+            if (
+                arr.shape[:1] != (n,)
+                or arr.ndim not in (1, 2)
+                or (arr.ndim == 2 and arr.shape[1] != 4)
+            ):
                 warnings.warn(
                     f"rerun_log: skipping trace {name!r} of shape {arr.shape} "
                     f"(expected ({n},) or ({n}, 4))",
@@ -271,7 +279,9 @@ def entity_paths(result: Any, prefix: str = "") -> dict[str, str]:
     """Entity path -> series name (with unit) of every time series :func:`log_result` writes."""
     n = len(np.asarray(result.traces["time_s"]))
     p = _norm_prefix(prefix)
-    return {p + path: _series_name(p, label, unit) for path, label, unit, _, _ in _signals(result, n)}
+    return {
+        p + path: _series_name(p, label, unit) for path, label, unit, _, _ in _signals(result, n)
+    }
 
 
 def _series_name(prefix: str, label: str, unit: str) -> str:
@@ -322,7 +332,12 @@ def _summary_md(result: Any) -> str:
 
 
 def _road_md(patches: list[Mapping[str, Any]]) -> str:
-    lines = ["# Road", "", "| start [m] | end [m] | side | surface | peak mu | colour |", "|---|---|---|---|---|---|"]
+    lines = [
+        "# Road",
+        "",
+        "| start [m] | end [m] | side | surface | peak mu | colour |",
+        "|---|---|---|---|---|---|",
+    ]
     for p in patches:
         r, g, b = _surface_rgb(p.get("surface", ""))
         lines.append(
@@ -334,8 +349,14 @@ def _road_md(patches: list[Mapping[str, Any]]) -> str:
 
 
 def _channels_md(names: Mapping[str, str]) -> str:
-    lines = ["# Channels", "", f"Timeline `{TIMELINE}` (duration). Speeds in km/h, pressures in bar, "
-             "else SI.", "", "| entity | series |", "|---|---|"]
+    lines = [
+        "# Channels",
+        "",
+        f"Timeline `{TIMELINE}` (duration). Speeds in km/h, pressures in bar, else SI.",
+        "",
+        "| entity | series |",
+        "|---|---|",
+    ]
     lines += [f"| `{k}` | {v} |" for k, v in names.items()]
     return "\n".join(lines) + "\n"
 
@@ -355,7 +376,7 @@ def _subsample(time_s: np.ndarray, rate_hz: float) -> np.ndarray:
     if n < 2 or rate_hz <= 0:
         return np.arange(n)
     dt = float(np.median(np.diff(time_s)))
-    stride = max(1, int(round((1.0 / rate_hz) / dt))) if dt > 0 else 1
+    stride = max(1, round((1.0 / rate_hz) / dt)) if dt > 0 else 1
     idx = np.arange(0, n, stride)
     if idx[-1] != n - 1:
         idx = np.append(idx, n - 1)
@@ -374,7 +395,9 @@ def _rolling_radius(tr: Mapping[str, np.ndarray]) -> float:
     return 0.31
 
 
-def _log_3d(rec: rr.RecordingStream, result: Any, p: str, ns: np.ndarray, variant: int, rate_hz: float) -> None:
+def _log_3d(
+    rec: rr.RecordingStream, result: Any, p: str, ns: np.ndarray, variant: int, rate_hz: float
+) -> None:
     tr = result.traces
     world = f"{p}world"
     rec.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -426,16 +449,23 @@ def _log_3d(rec: rr.RecordingStream, result: Any, p: str, ns: np.ndarray, varian
         ),
         static=True,
     )
-    path_idx = idx if len(idx) <= 2000 else idx[:: int(math.ceil(len(idx) / 2000))]
+    path_idx = idx if len(idx) <= 2000 else idx[:: math.ceil(len(idx) / 2000)]
     rec.log(
         f"{world}/path",
-        rr.LineStrips3D([np.stack([x[path_idx], y[path_idx], np.full(len(path_idx), 0.01)], axis=1)],
-                        colors=[_shade((70, 110, 170), 0.0, variant)], radii=0.03),
+        rr.LineStrips3D(
+            [np.stack([x[path_idx], y[path_idx], np.full(len(path_idx), 0.01)], axis=1)],
+            colors=[_shade((70, 110, 170), 0.0, variant)],
+            radii=0.03,
+        ),
         static=True,
     )
     if not has_wheels:
         return
-    omega = np.asarray(tr["wheel_speed_rad_s"], dtype=float) if "wheel_speed_rad_s" in tr else np.zeros((len(t), 4))
+    omega = (
+        np.asarray(tr["wheel_speed_rad_s"], dtype=float)
+        if "wheel_speed_rad_s" in tr
+        else np.zeros((len(t), 4))
+    )
     # wheel spin angle (trapezoidal integral of the spin rate), so locking is visible
     spin = np.zeros_like(omega)
     if len(t) > 1:
@@ -455,26 +485,36 @@ def _log_3d(rec: rr.RecordingStream, result: Any, p: str, ns: np.ndarray, varian
         rec.log(
             f"{ent}/tyre",
             rr.Cylinders3D(
-                lengths=[0.2], radii=[radius], centers=[[0.0, 0.0, 0.0]],
+                lengths=[0.2],
+                radii=[radius],
+                centers=[[0.0, 0.0, 0.0]],
                 rotation_axis_angles=[rr.RotationAxisAngle(axis=[1, 0, 0], degrees=90.0)],
-                colors=[[40, 40, 40, 255]], fill_mode=rr.components.FillMode.Solid,
+                colors=[[40, 40, 40, 255]],
+                fill_mode=rr.components.FillMode.Solid,
             ),
             static=True,
         )
         rec.log(
             f"{ent}/spoke",
-            rr.Boxes3D(half_sizes=[[radius * 0.95, 0.11, 0.04]], colors=[_shade(_WHEEL_RGB[w], 0.0, variant)],
-                       fill_mode=rr.components.FillMode.Solid),
+            rr.Boxes3D(
+                half_sizes=[[radius * 0.95, 0.11, 0.04]],
+                colors=[_shade(_WHEEL_RGB[w], 0.0, variant)],
+                fill_mode=rr.components.FillMode.Solid,
+            ),
             static=True,
         )
 
 
-def _log_road(rec: rr.RecordingStream, world: str, patches: list[Mapping[str, Any]], tr: Mapping[str, Any]) -> None:
+def _log_road(
+    rec: rr.RecordingStream, world: str, patches: list[Mapping[str, Any]], tr: Mapping[str, Any]
+) -> None:
     if not patches:
         return
     half_w = 2.0
     if "wheel_y_m" in tr and len(tr["wheel_y_m"]):
-        half_w = max(2.0, float(np.nanmax(np.abs(np.asarray(tr["wheel_y_m"], dtype=float)[0]))) + 1.0)
+        half_w = max(
+            2.0, float(np.nanmax(np.abs(np.asarray(tr["wheel_y_m"], dtype=float)[0]))) + 1.0
+        )
     centers, halves, colors, labels = [], [], [], []
     for p in patches:
         x0, x1 = float(p["start_m"]), float(p["end_m"])
@@ -486,7 +526,13 @@ def _log_road(rec: rr.RecordingStream, world: str, patches: list[Mapping[str, An
         labels.append(f"{p.get('surface', '?')} mu={_fmt(float(p.get('peak_mu', float('nan'))))}")
     rec.log(
         f"{world}/road",
-        rr.Boxes3D(centers=centers, half_sizes=halves, colors=colors, labels=labels, fill_mode=rr.components.FillMode.Solid),
+        rr.Boxes3D(
+            centers=centers,
+            half_sizes=halves,
+            colors=colors,
+            labels=labels,
+            fill_mode=rr.components.FillMode.Solid,
+        ),
         static=True,
     )
 
@@ -527,19 +573,28 @@ def log_result(
             rec.log(
                 ent,
                 rr.SeriesLines(
-                    names=name, colors=color, widths=width,
-                    interpolation_mode=rr.components.InterpolationMode.StepAfter if is_code else None,
+                    names=name,
+                    colors=color,
+                    widths=width,
+                    interpolation_mode=rr.components.InterpolationMode.StepAfter
+                    if is_code
+                    else None,
                 ),
                 static=True,
             )
-            rec.send_columns(ent, indexes=[tcol], columns=rr.Scalars.columns(scalars=values), strict=True)
+            rec.send_columns(
+                ent, indexes=[tcol], columns=rr.Scalars.columns(scalars=values), strict=True
+            )
             written[ent] = name
     _log_3d(rec, result, p, ns, variant, rate_3d_hz)
     md = rr.MediaType.MARKDOWN
     rec.log(f"{p}info/scenario", rr.TextDocument(_scenario_md(result), media_type=md), static=True)
     rec.log(f"{p}info/summary", rr.TextDocument(_summary_md(result), media_type=md), static=True)
-    rec.log(f"{p}info/road", rr.TextDocument(_road_md(getattr(result, "road_patches", []) or []), media_type=md),
-            static=True)
+    rec.log(
+        f"{p}info/road",
+        rr.TextDocument(_road_md(getattr(result, "road_patches", []) or []), media_type=md),
+        static=True,
+    )
     rec.log(f"{p}info/channels", rr.TextDocument(_channels_md(written), media_type=md), static=True)
     return written
 
@@ -553,11 +608,26 @@ def _panels() -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]]]
         ("(a) speeds front [km/h]", ["vehicle/speed", *wheels("wheel/{w}/speed", ("fl", "fr"))]),
         ("(b) speeds rear [km/h]", ["vehicle/speed", *wheels("wheel/{w}/speed", ("rl", "rr"))]),
         ("slip [-]", wheels("wheel/{w}/slip")),
-        ("pressure [bar]", ["booster/pressure_cmd", "booster/pressure", *wheels("wheel/{w}/pressure")]),
-        ("torque front [N·m]", [f"wheel/{w}/{k}" for w in ("fl", "fr")
-                                for k in ("brake_torque", "motor_torque_cmd", "motor_torque")]),
-        ("torque rear [N·m]", [f"wheel/{w}/{k}" for w in ("rl", "rr")
-                               for k in ("brake_torque", "motor_torque_cmd", "motor_torque")]),
+        (
+            "pressure [bar]",
+            ["booster/pressure_cmd", "booster/pressure", *wheels("wheel/{w}/pressure")],
+        ),
+        (
+            "torque front [N·m]",
+            [
+                f"wheel/{w}/{k}"
+                for w in ("fl", "fr")
+                for k in ("brake_torque", "motor_torque_cmd", "motor_torque")
+            ],
+        ),
+        (
+            "torque rear [N·m]",
+            [
+                f"wheel/{w}/{k}"
+                for w in ("rl", "rr")
+                for k in ("brake_torque", "motor_torque_cmd", "motor_torque")
+            ],
+        ),
         ("mu est / road mu [-]", [*wheels("controller/{w}/mu_est"), *wheels("wheel/{w}/road_mu")]),
         ("T_limit [N·m]", wheels("controller/{w}/t_limit")),
     ]
@@ -592,14 +662,17 @@ def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
         name="3D",
         origin="/",
         contents=[f"/{p}world/**" for p in ps],
-        eye_controls=rrb.EyeControls3D(
-            position=(-9.0, -7.0, 5.0), look_target=(0.0, 0.0, 0.5), eye_up=(0.0, 0.0, 1.0),
-            tracking_entity=f"/{ps[0]}world/vehicle",
-        ),
+        # the camera follows the (first) vehicle; a fixed eye position would stop that
+        eye_controls=rrb.EyeControls3D(kind="Orbital", tracking_entity=f"/{ps[0]}world/vehicle"),
     )
     docs = rrb.Tabs(
-        *[rrb.TextDocumentView(name=f"{(p[:-1] + ' ') if p else ''}{doc}", origin=f"/{p}info/{doc}")
-          for doc in ("summary", "scenario", "road", "channels") for p in ps],
+        *[
+            rrb.TextDocumentView(
+                name=f"{(p[:-1] + ' ') if p else ''}{doc}", origin=f"/{p}info/{doc}"
+            )
+            for doc in ("summary", "scenario", "road", "channels")
+            for p in ps
+        ],
         name="info",
     )
     return rrb.Blueprint(
@@ -641,8 +714,9 @@ def _as_named(results: Any) -> list[tuple[str, Any]]:
 
 def _new_recording(named: list[tuple[str, Any]]) -> rr.RecordingStream:
     # explicit stream, never made the global/thread default, so recordings don't mix
-    return rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(), make_default=False,
-                              make_thread_default=False)
+    return rr.RecordingStream(
+        APPLICATION_ID, recording_id=uuid.uuid4(), make_default=False, make_thread_default=False
+    )
 
 
 def _log_all(rec: rr.RecordingStream, named: list[tuple[str, Any]]) -> None:
@@ -672,7 +746,9 @@ def save_rrd(results: Any, path: str | os.PathLike[str], *, blueprint: bool = Tr
     return out
 
 
-def stream(results: Any, *, spawn: bool = False, connect_url: str | None = None) -> rr.RecordingStream:
+def stream(
+    results: Any, *, spawn: bool = False, connect_url: str | None = None
+) -> rr.RecordingStream:
     """Send to a live viewer: ``spawn=True`` starts one (``rerun`` on PATH); otherwise
     connect over gRPC to ``connect_url`` (None: the SDK's default,
     ``rerun+http://127.0.0.1:9876/proxy``). Returns the recording stream.
@@ -688,6 +764,8 @@ def stream(results: Any, *, spawn: bool = False, connect_url: str | None = None)
         rec.spawn(default_blueprint=bp)
     else:
         rec.connect_grpc(connect_url, default_blueprint=bp)
+    # a viewer keeps the last layout per application id; make this one active
+    rec.send_blueprint(bp, make_active=True, make_default=True)
     _log_all(rec, named)
     rec.flush()
     return rec

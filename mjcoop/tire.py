@@ -86,7 +86,7 @@ N_COLUMNS = len(SCALAR_COLUMNS) + 4 * len(WHEEL_COLUMNS)
 # demand, booster cmd, booster p, caliper p (4), brake torque (4), motor cmd (4), motor (4).
 N_ACT = 19
 BAD_NAMES = ("", "tyre normal load fz_n", "tyre force fx_n", "tyre force fy_n",
-             "vehicle speed", "chassis height z_m", "wheel speed")
+             "vehicle speed", "chassis height z_m", "wheel speed", "MuJoCo state")
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -107,6 +107,10 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
     froll = prm[P_FROLL]
     dt = time - state[S_LAST_T]
     advance = dt > 0.0
+    if dt < 0.0 and state[S_BAD] == 0.0:
+        # time went backwards: MuJoCo found a non-finite state and reset the data
+        state[S_BAD] = 7.0
+        state[S_BAD_VALUE] = state[S_LAST_T]
     state[S_LAST_T] = time
     root = chassis
     cx = subtree_com[root, 0]

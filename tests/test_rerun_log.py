@@ -24,7 +24,7 @@ from mjcoop import rerun_log
 from mjcoop.result import PLANT_CHANNELS, WHEELS, Result
 
 rr = pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader
 
 N = 6000  # 6 s at 1 kHz
 DT = 1e-3
@@ -68,7 +68,9 @@ def make_result(seed: int = 0, v0: float = 27.78, decel: float = 8.0, n: int = N
     for k in range(1, n):
         p_boost[k] = p_boost[k - 1] + (p_cmd[k] - p_boost[k - 1]) * DT / 0.05
     caliper = p_boost[:, None] * (0.8 + 0.2 * np.cos(2 * np.pi * 8 * t[:, None] + phase))
-    fz = np.array([4200.0, 4200.0, 2800.0, 2800.0]) + 900.0 * (a[:, None] / -9.81) * np.array([1, 1, -1, -1])
+    fz = np.array([4200.0, 4200.0, 2800.0, 2800.0]) + 900.0 * (a[:, None] / -9.81) * np.array(
+        [1, 1, -1, -1]
+    )
     road_mu = np.where(np.array([True, False, True, False])[None, :], 0.3, 0.9) * np.ones((n, 1))
     traces = {
         "time_s": t,
@@ -110,7 +112,13 @@ def make_result(seed: int = 0, v0: float = 27.78, decel: float = 8.0, n: int = N
     patches = [
         {"start_m": 0.0, "end_m": 40.0, "side": "both", "surface": "dry_asphalt", "peak_mu": 0.9},
         {"start_m": 40.0, "end_m": 120.0, "side": "left", "surface": "ice", "peak_mu": 0.3},
-        {"start_m": 40.0, "end_m": 120.0, "side": "right", "surface": "dry_asphalt", "peak_mu": 0.9},
+        {
+            "start_m": 40.0,
+            "end_m": 120.0,
+            "side": "right",
+            "surface": "dry_asphalt",
+            "peak_mu": 0.9,
+        },
     ]
     return Result(
         scenario=_Scenario(),
@@ -129,7 +137,9 @@ def _chunks(path: Path, entity: str) -> list:
     return [ch for ch in RrdReader(path).stream() if ch.entity_path == entity]
 
 
-def _read_series(path: Path, entity: str, component: str = "Scalars:scalars") -> tuple[np.ndarray, np.ndarray]:
+def _read_series(
+    path: Path, entity: str, component: str = "Scalars:scalars"
+) -> tuple[np.ndarray, np.ndarray]:
     """(sim_time in ns, values) of one entity's temporal component, sorted by time."""
     times, values = [], []
     for ch in _chunks(path, entity):
@@ -208,7 +218,11 @@ def test_rrd_verify_cli(rrd):
     # `rerun rrd verify` of the CLI bundled with rerun-sdk; `python -m rerun` runs that binary.
     proc = subprocess.run(
         [sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)],
-        capture_output=True, text=True, timeout=60, env={**os.environ, **rerun_log.TELEMETRY_ENV},
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, **rerun_log.TELEMETRY_ENV, **rerun_log.CLI_NO_ANALYTICS_ENV},
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "verified without error" in proc.stdout + proc.stderr
@@ -227,7 +241,12 @@ def test_two_prefixes_in_one_file(tmp_path):
             f"{name}: vehicle speed [km/h]"
         ]
     assert not _chunks(path, "/vehicle/speed")  # nothing outside the prefixes
-    proc = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
+        check=False,
+        capture_output=True,
+        env={**os.environ, **rerun_log.CLI_NO_ANALYTICS_ENV},
+    )
     assert proc.returncode == 0
 
 
@@ -248,15 +267,26 @@ def test_blueprint_is_in_file_and_points_at_logged_entities(tmp_path):
     bp = rerun_log.blueprint(["abs/", "coop/"])
     views = list(_views(bp.root_container))
     series = [v for v in views if v.class_identifier == "TimeSeries"]
-    assert {v.name for v in series} >= {"(a) speeds front [km/h]", "(b) speeds rear [km/h]", "slip [-]",
-                                        "pressure [bar]", "mu est / road mu [-]", "T_limit [N·m]"}
+    assert {v.name for v in series} >= {
+        "(a) speeds front [km/h]",
+        "(b) speeds rear [km/h]",
+        "slip [-]",
+        "pressure [bar]",
+        "mu est / road mu [-]",
+        "T_limit [N·m]",
+    }
     for v in series:
-        assert any(c.startswith("/abs/") for c in v.contents) and any(c.startswith("/coop/") for c in v.contents)
+        assert any(c.startswith("/abs/") for c in v.contents) and any(
+            c.startswith("/coop/") for c in v.contents
+        )
         missing = [c for c in v.contents if c not in logged]
         assert not missing, (v.name, missing)
     front = next(v for v in series if v.name.startswith("(a)"))
-    assert set(front.contents) == {f"/{p}/{e}" for p in ("abs", "coop")
-                                   for e in ("vehicle/speed", "wheel/fl/speed", "wheel/fr/speed")}
+    assert set(front.contents) == {
+        f"/{p}/{e}"
+        for p in ("abs", "coop")
+        for e in ("vehicle/speed", "wheel/fl/speed", "wheel/fr/speed")
+    }
     assert any(v.class_identifier == "3D" for v in views)
     # no blueprint when asked not to
     reader2 = RrdReader(rerun_log.save_rrd(make_result(), tmp_path / "nobp.rrd", blueprint=False))
@@ -282,7 +312,9 @@ def test_3d_transforms_and_road(rrd, result):
     ref = np.stack([tr["x_m"][idx], tr["y_m"][idx], tr["z_m"][idx]], axis=1)
     np.testing.assert_allclose(trans, ref, rtol=1e-6, atol=1e-5)  # stored as float32
     quat = np.array(rb.column("Transform3D:quaternion").flatten().to_pylist())
-    q_ref = Rotation.from_euler("ZY", np.stack([tr["yaw_rad"][idx], tr["pitch_rad"][idx]], axis=1)).as_quat()
+    q_ref = Rotation.from_euler(
+        "ZY", np.stack([tr["yaw_rad"][idx], tr["pitch_rad"][idx]], axis=1)
+    ).as_quat()
     np.testing.assert_allclose(np.abs(np.sum(quat * q_ref, axis=1)), 1.0, atol=1e-6)
     # nose-down pitch positive: the nose (body +x) goes down
     nose = Rotation.from_quat(quat).apply([1.0, 0.0, 0.0])
@@ -290,7 +322,9 @@ def test_3d_transforms_and_road(rrd, result):
 
     # wheels follow wheel_x_m / wheel_y_m
     for i, w in enumerate(WHEELS):
-        rbw = next(c for c in _chunks(rrd, f"/world/wheel_{w}") if not c.is_static).to_record_batch()
+        rbw = next(
+            c for c in _chunks(rrd, f"/world/wheel_{w}") if not c.is_static
+        ).to_record_batch()
         tw = np.array(rbw.column("Transform3D:translation").flatten().to_pylist())
         np.testing.assert_allclose(tw[:, 0], tr["wheel_x_m"][idx, i], rtol=1e-6, atol=1e-4)
         np.testing.assert_allclose(tw[:, 1], tr["wheel_y_m"][idx, i], rtol=1e-6, atol=1e-4)
@@ -339,19 +373,35 @@ def test_telemetry_disabled():
 
 @pytest.mark.skipif(shutil.which("strace") is None, reason="needs strace")
 def test_save_rrd_opens_no_inet_socket(tmp_path):
+    tests_dir, repo_dir = Path(__file__).resolve().parent, Path(__file__).resolve().parents[1]
     script = textwrap.dedent(
         f"""
-        import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+        import sys; sys.path[:0] = [{str(tests_dir)!r}, {str(repo_dir)!r}]
         from test_rerun_log import make_result
         from mjcoop import rerun_log
-        rerun_log.save_rrd(make_result(n=500), {str(tmp_path / 'net.rrd')!r})
+        rerun_log.save_rrd(make_result(n=500), {str(tmp_path / "net.rrd")!r})
         """
     )
     log = tmp_path / "strace.txt"
     env = {k: v for k, v in os.environ.items() if k != "TELEMETRY_ENABLED"}
     proc = subprocess.run(
-        ["strace", "-f", "-qq", "-e", "trace=socket,connect", "-o", str(log), sys.executable, "-c", script],
-        capture_output=True, text=True, timeout=120, env=env,
+        [
+            "strace",
+            "-f",
+            "-qq",
+            "-e",
+            "trace=socket,connect",
+            "-o",
+            str(log),
+            sys.executable,
+            "-c",
+            script,
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
     )
     if proc.returncode != 0 and "ptrace" in proc.stderr:
         pytest.skip("ptrace not permitted")
@@ -378,8 +428,11 @@ def test_stream_argument_handling(monkeypatch):
     with pytest.raises(TypeError):
         rerun_log.stream([r])
     calls = []
-    monkeypatch.setattr(rr.RecordingStream, "connect_grpc",
-                        lambda self, url=None, *, default_blueprint=None: calls.append(("connect", url)))
+    monkeypatch.setattr(
+        rr.RecordingStream,
+        "connect_grpc",
+        lambda self, url=None, *, default_blueprint=None: calls.append(("connect", url)),
+    )
     monkeypatch.setattr(rr.RecordingStream, "spawn", lambda self, **kw: calls.append(("spawn", kw)))
     rec = rerun_log.stream({"abs": r, "coop": r}, connect_url="rerun+http://127.0.0.1:9/proxy")
     assert calls == [("connect", "rerun+http://127.0.0.1:9/proxy")]

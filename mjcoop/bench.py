@@ -1,0 +1,89 @@
+"""``mjcoop bench``: step times measured in one run, reported as ratios.
+
+The machine is shared and noisy, so absolute times wander; the ratio of the full plant
+step to a plain ``mj_step`` of the same model, both measured here back to back
+(interleaved repetitions, median), is the figure to compare.
+"""
+
+from __future__ import annotations
+
+import platform
+import statistics
+import time
+
+import mujoco
+
+from . import model as model_mod
+from .loop import run
+from .scenario import Scenario
+
+
+def _bare_step_us(car, steps: int) -> float:
+    d = mujoco.MjData(car.model)
+    model_mod.initial_state(car, d, 27.78)
+    m = car.model
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        step(m, d)
+    return (time.perf_counter() - t0) / steps * 1e6
+
+
+def run_bench(controller: str = "none", bare_steps: int = 20000, rrd: bool = False,
+              repeats: int = 5) -> dict:
+    """Median over ``repeats`` interleaved pairs of (bare mj_step, full plant run)."""
+    sc = Scenario(speed_kmh=100.0, road="mu=0.5", controller=controller, name="bench")
+    car = model_mod.build(sc.vehicle)
+    run(sc)  # compile the kernels and warm the caches
+    if mujoco.get_mjcb_passive() is not None:
+        raise RuntimeError("a MuJoCo passive callback is still installed")
+    bare, plant, rtf = [], [], []
+    for _ in range(repeats):
+        bare.append(_bare_step_us(car, bare_steps))
+        res = run(sc)
+        s = res.summary
+        plant.append(s["wall_time_s"] / s["steps"] * 1e6)
+        rtf.append(s["real_time_factor"])
+    b, p = statistics.median(bare), statistics.median(plant)
+    out = {
+        "controller": controller,
+        "timestep_s": car.timestep_s,
+        "bare_step_us": b,
+        "plant_step_us": p,
+        "ratio": p / b,
+        "real_time_factor": statistics.median(rtf),
+        "repeats": repeats,
+        "machine": f"{platform.machine()} {platform.processor() or ''} {_cpu_name()}".strip(),
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+    }
+    if rrd:
+        from .rerun_bench import rrd_overhead
+
+        out.update(rrd_overhead(sc, repeats=repeats))
+    return out
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
+def format_bench(r: dict) -> str:
+    lines = [
+        f"machine          {r['machine']}",
+        f"physics step     {r['timestep_s'] * 1e3:g} ms",
+        f"bare mj_step     {r['bare_step_us']:.2f} us",
+        f"plant step       {r['plant_step_us']:.2f} us  (controller {r['controller']})",
+        f"ratio            {r['ratio']:.2f}",
+        f"real-time factor {r['real_time_factor']:.1f}",
+    ]
+    if "rrd_overhead" in r:
+        lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of the run's wall time")
+    return "\n".join(lines)

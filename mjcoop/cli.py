@@ -1,0 +1,196 @@
+"""``mjcoop`` command line: brake, compare, bode, bench.
+
+A contract that scripts and tests rely on. Bad input gets one line on stderr naming the
+field and what is allowed, and exit status 2; a diverging simulation gets one line with
+the time and quantity and exit status 3. Output files are written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import InputError, SimulationDiverged
+
+WHEEL_KEYS = ("fl", "fr", "rl", "rr")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, no usage dump
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speed", type=float, default=None, metavar="KMH",
+                   help="initial speed in km/h (0 < v <= 300; default 100)")
+    p.add_argument("--road", default=None,
+                   help="surface: dry_asphalt, wet_asphalt, dry_cobblestone, wet_cobblestone, "
+                        "snow, ice, or mu=X (0 < X <= 2); default mu=0.5")
+    p.add_argument("--demand", type=float, default=None, metavar="G",
+                   help="demanded deceleration in g (default 1.5: full braking)")
+    p.add_argument("--scenario", type=Path, default=None, metavar="FILE.toml",
+                   help="scenario file (README: scenario format); options given here override it")
+    p.add_argument("--model", type=Path, default=None, metavar="SCENE.xml",
+                   help="an alternative MJCF scene with the same element names as models/scene.xml")
+    p.add_argument("--rrd", type=Path, default=None, metavar="PATH.rrd",
+                   help="write the run to a rerun recording")
+    p.add_argument("--spawn", action="store_true", help="stream to a newly spawned rerun viewer")
+    p.add_argument("--connect", default=None, metavar="URL", help="stream to a running rerun viewer")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="mjcoop", description="MuJoCo braking testbed for in-wheel-motor EVs")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    b = sub.add_parser("brake", help="run one straight-line (or scripted) stop headless")
+    _add_run_options(b)
+    b.add_argument("--controller", default=None, help="none, abs or coop (default none)")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.add_argument("--trace", type=Path, default=None, metavar="PATH.csv",
+                   help="write the time traces as CSV (units in the header)")
+
+    c = sub.add_parser("compare", help="the paper's test: ABS vs cooperative control")
+    _add_run_options(c)
+    c.add_argument("--json", action="store_true")
+    c.add_argument("--out", type=Path, default=None, metavar="DIR", help="write Figure 17/18 PNGs")
+
+    d = sub.add_parser("bode", help="frequency responses of motor, in-wheel system, booster")
+    d.add_argument("--json", action="store_true")
+    d.add_argument("--out", type=Path, default=None, metavar="DIR", help="write Figure 4/5/8 PNGs")
+
+    e = sub.add_parser("bench", help="step-time benchmark, ratios taken in one run")
+    e.add_argument("--json", action="store_true")
+    e.add_argument("--controller", default="none", help="controller of the closed-loop run")
+    e.add_argument("--steps", type=int, default=20000, help="bare mj_step samples")
+    e.add_argument("--rrd", action="store_true", help="also measure the cost of writing a .rrd")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "brake":
+            return _brake(args)
+        if args.command == "compare":
+            return _compare(args)
+        if args.command == "bode":
+            return _bode(args)
+        if args.command == "bench":
+            return _bench(args)
+    except InputError as exc:
+        sys.stderr.write(f"mjcoop {args.command}: error: {exc}\n")
+        return 2
+    except SimulationDiverged as exc:
+        sys.stderr.write(f"mjcoop {args.command}: error: {exc}\n")
+        return 3
+    return 0
+
+
+def scenario_from_args(args, controller: str | None = None):
+    """Scenario from --scenario plus the command-line options that override it."""
+    import dataclasses
+
+    from .road import Road
+    from .scenario import Scenario, load_toml
+
+    sc = load_toml(args.scenario) if args.scenario else Scenario()
+    kw = {}
+    if args.speed is not None:
+        if not math.isfinite(args.speed):
+            raise InputError(f"speed: must be > 0 and <= 300 km/h, got {args.speed}")
+        kw["speed_kmh"] = args.speed
+    if args.road is not None:
+        kw["road"] = Road.uniform(args.road)
+    if args.demand is not None:
+        kw["demand_g"] = args.demand
+    ctrl = controller or getattr(args, "controller", None)
+    if ctrl is not None:
+        kw["controller"] = ctrl
+    return dataclasses.replace(sc, **kw) if kw else sc
+
+
+def _jsonable(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def dumps(obj) -> str:
+    return json.dumps(_jsonable(obj), allow_nan=False)
+
+
+def _check_output(path: Path | None, suffix: str, option: str) -> None:
+    if path is None:
+        return
+    if path.suffix.lower() != suffix:
+        raise InputError(f"{option}: the file name must end in {suffix}, got {path.name}")
+    if not path.parent.exists():
+        raise InputError(f"{option}: directory {path.parent} does not exist")
+
+
+def _brake(args) -> int:
+    from .loop import run
+    from .report import format_summary, write_trace_csv
+
+    _check_output(args.trace, ".csv", "--trace")
+    _check_output(args.rrd, ".rrd", "--rrd")
+    sc = scenario_from_args(args)
+    res = run(sc, model_xml=args.model)
+    if args.trace:
+        write_trace_csv(res, args.trace)
+    _rerun_outputs(args, {sc.controller: res})
+    print(dumps(res.summary) if args.json else format_summary(res.summary))
+    return 0
+
+
+def _rerun_outputs(args, results: dict) -> None:
+    if not (args.rrd or args.spawn or args.connect):
+        return
+    from . import rerun_log
+
+    single = next(iter(results.values())) if len(results) == 1 else results
+    if args.rrd:
+        rerun_log.save_rrd(single, args.rrd)
+    if args.spawn or args.connect:
+        rerun_log.stream(single, spawn=args.spawn, connect_url=args.connect)
+
+
+def _compare(args) -> int:
+    from .compare import run_compare
+
+    return run_compare(args)
+
+
+def _bode(args) -> int:
+    from . import bode
+
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise InputError(f"--out: {args.out} exists and is not a directory")
+    res = bode.analyse()
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        bode.write_figures(args.out)
+    print(dumps(res) if args.json else bode.format_report(res))
+    return 0
+
+
+def _bench(args) -> int:
+    from .bench import format_bench, run_bench
+
+    if args.steps < 1000:
+        raise InputError(f"--steps: must be >= 1000, got {args.steps}")
+    res = run_bench(controller=args.controller, bare_steps=args.steps, rrd=args.rrd)
+    print(dumps(res) if args.json else format_bench(res))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
