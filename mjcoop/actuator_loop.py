@@ -34,48 +34,39 @@ def _hydraulics(p_cmd, p_line, caliper_cmd, ratio, torque_per_pa, p_max, motor_c
     act[2] = p_line
 
 
-class _PassThrough:
-    """Ideal actuator: output = input (used until a block is configured)."""
-
-    def __init__(self, n=None):
-        self._y = 0.0 if n is None else np.zeros(n)
-
-    def reset(self):
-        self._y = self._y * 0.0
-
-    def step(self, u, *_):
-        self._y = u
-        return u
-
-    @property
-    def output(self):
-        return self._y
-
-
 class ActuatorChain:
-    """Motor and booster blocks plus the caliper hydraulics, run at ``period_s``."""
+    """Motor and booster blocks (at ``sim.actuator_period_s``) plus the caliper
+    hydraulics (applied whenever a block or the controller has updated).
 
-    def __init__(self, car, timestep_s: float, booster=None, motor=None, period_s: float | None = None):
+    ``booster`` replaces the booster model with any object of the same interface
+    (``reset()``, ``step(p_cmd_pa) -> p_pa``), e.g. a CAN booster of ``hil/``.
+    """
+
+    def __init__(self, car, timestep_s: float, booster=None, motor=None):
+        from .blocks_actuators import BoosterBlock, MotorBlock
+
         p = car.params
         self.car = car
         self.model = car.model
-        self.period_s = period_s or timestep_s
+        self.period_s = p.sim.actuator_period_s
         n = self.period_s / timestep_s
         self.every = int(round(n))
-        if self.every < 1 or abs(n - self.every) > 1e-9:
-            raise InputError("actuator period: must be a whole number of physics steps")
-        self.motor = motor or _PassThrough(4)
-        self.booster = booster or _PassThrough()
+        if self.every < 1 or abs(n - self.every) > 1e-6:
+            raise InputError(
+                f"sim.actuator_period_s: must be a whole number of physics steps "
+                f"({timestep_s * 1e3:g} ms), got {self.period_s * 1e3:g} ms"
+            )
+        self.motor = motor or MotorBlock(p.motor, p.motor_dynamics, self.period_s, n=4)
+        self.booster = booster or BoosterBlock(p.booster, self.period_s)
         b = p.brake
         self.ratio = np.array([1.0, 1.0, b.rear_pressure_ratio, b.rear_pressure_ratio])
         self.torque_per_pa = np.array([b.front.torque_per_pa] * 2 + [b.rear.torque_per_pa] * 2)
-        self.p_max = b.max_pressure_pa
-        self.t_max = p.motor.max_torque_nm
+        self.p_max = p.booster.max_pressure_pa
         self.caliper = np.zeros(4)
         self.brake_torque = np.zeros(4)
         self.motor_torque_nm = np.zeros(4)
         self.booster_pressure_pa = 0.0
-        self._line = np.zeros(4)
+        self._p_cmd = 0.0
         self._spin = np.asarray(car.spin_dofs, dtype=np.int64)
         self._motor_act = car.motor_actuators
         self._frictionloss = self.model.dof_frictionloss
@@ -89,13 +80,16 @@ class ActuatorChain:
         self.booster_pressure_pa = 0.0
         self._frictionloss[self._spin] = 0.0
 
-    def update(self, cmd, wheel_speed_rad_s, d, act) -> None:
-        tq = self.motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
-        self.motor_torque_nm[:] = tq
-        d.ctrl[self._motor_act] = tq
-        p_cmd = cmd.booster_pressure_cmd_pa
-        p_line = float(self.booster.step(p_cmd))
-        self.booster_pressure_pa = p_line
-        _hydraulics(p_cmd, p_line, cmd.caliper_pressure_pa, self.ratio, self.torque_per_pa,
-                    self.p_max, cmd.motor_torque_cmd_nm, self.motor_torque_nm, self.caliper,
-                    self.brake_torque, self._frictionloss, self._spin, act)
+    def update_blocks(self, cmd, wheel_speed_rad_s, d) -> None:
+        """One block period: motor and booster blocks advance with the held commands."""
+        self.motor_torque_nm[:] = self.motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
+        d.ctrl[self._motor_act] = self.motor_torque_nm
+        self._p_cmd = cmd.booster_pressure_cmd_pa
+        self.booster_pressure_pa = float(self.booster.step(self._p_cmd))
+
+    def apply(self, cmd, act) -> None:
+        """Caliper pressures -> brake torques -> MuJoCo; fill the recorder's vector."""
+        _hydraulics(self._p_cmd, self.booster_pressure_pa, cmd.caliper_pressure_pa, self.ratio,
+                    self.torque_per_pa, self.p_max, cmd.motor_torque_cmd_nm,
+                    self.motor_torque_nm, self.caliper, self.brake_torque, self._frictionloss,
+                    self._spin, act)

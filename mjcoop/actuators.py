@@ -55,7 +55,7 @@ class DelayedLTI:
         """Unwrapped phase in degrees (continuous along an increasing frequency grid)."""
         return np.degrees(np.unwrap(np.angle(self.frequency_response(omega_rad_s))))
 
-    def __mul__(self, other: "DelayedLTI") -> "DelayedLTI":
+    def __mul__(self, other: DelayedLTI) -> DelayedLTI:
         """Series connection ``self * other`` (delays add)."""
         return DelayedLTI(
             control.series(other.system, self.system),

@@ -24,7 +24,7 @@ import control
 import numpy as np
 
 from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
-from .actuators import validate_motor_params, booster_state_space, mech_model
+from .actuators import booster_state_space, mech_model, validate_motor_params
 from .blocks import Block
 from .errors import InputError
 from .params import BrakeParams, ChassisParams, MotorParams, TireParams
@@ -133,18 +133,14 @@ class MotorBlock(Block):
             v = float(sp[i])
             speed[i] = v
             w = gear * v
-            if w != w or w in (math.inf, -math.inf):
+            if not math.isfinite(w):
                 lo[i] = hi[i] = 0.0
             elif w == 0.0:
                 lo[i], hi[i] = -tmax, tmax
             else:
                 aw = -w if w < 0.0 else w
-                ld = pmax / aw
-                if ld > tmax:
-                    ld = tmax
-                lr = pregen / aw
-                if lr > tmax:
-                    lr = tmax
+                ld = min(pmax / aw, tmax)
+                lr = min(pregen / aw, tmax)
                 if w > 0.0:
                     lo[i], hi[i] = -lr, ld
                 else:
@@ -165,7 +161,7 @@ class MotorBlock(Block):
         row = self._buf[self._i] if d else None
         for i in self._range:
             c = float(u[i])
-            if c != c:
+            if math.isnan(c):
                 self.nan_commands += 1
                 c = 0.0
             elif c > tmax:
@@ -306,7 +302,7 @@ class BoosterBlock(Block):
 
     def step(self, u):
         u = float(u)
-        if u != u:
+        if math.isnan(u):
             self.nan_commands += 1
             u = 0.0
         if u < 0.0:
@@ -334,12 +330,10 @@ class BoosterBlock(Block):
             pn = p - self._dp_max
         if pn >= self._pmax:
             pn = self._pmax
-            if vn > 0.0:
-                vn = 0.0
+            vn = min(vn, 0.0)
         elif pn <= 0.0:
             pn = 0.0
-            if vn < 0.0:
-                vn = 0.0
+            vn = max(vn, 0.0)
         self._p, self._v = pn, vn
         return pn
 

@@ -134,22 +134,22 @@ def format_report(d: dict) -> str:
     paper_res = ", ".join(f"{w:g}" for w in PAPER["in_wheel_resonances_rad_s"])
     lines = [
         "Actuator frequency responses (3 dB = factor sqrt(2))",
-        f"  in-wheel motor  G_motor     bandwidth (-3 dB)     {d['motor_bandwidth_rad_s']:8.1f} rad/s"
-        f"   paper {PAPER['motor_bandwidth_rad_s']:g} rad/s",
-        f"                              phase there           {d['motor_phase_at_bandwidth_deg']:8.1f} deg"
-        f"   (delay {1000 * d['motor_delay_s']:.0f} ms, exact)",
-        f"  in-wheel system G_in-wheel  low-frequency gain    {d['in_wheel_low_frequency_gain_db']:8.2f} dB"
-        "      (at 1 rad/s)",
-        f"                              above +3 dB from      {d['in_wheel_plus3db_rad_s']:8.1f} rad/s"
-        f"   paper ~{PAPER['in_wheel_plus3db_rad_s']:g} rad/s",
-        f"                              resonances            {res} rad/s"
-        f"   paper {paper_res} rad/s",
+        (f"  in-wheel motor  G_motor     bandwidth (-3 dB)     {d['motor_bandwidth_rad_s']:8.1f} rad/s"
+         f"   paper {PAPER['motor_bandwidth_rad_s']:g} rad/s"),
+        (f"                              phase there           {d['motor_phase_at_bandwidth_deg']:8.1f} deg"
+         f"   (delay {1000 * d['motor_delay_s']:.0f} ms, exact)"),
+        (f"  in-wheel system G_in-wheel  low-frequency gain    {d['in_wheel_low_frequency_gain_db']:8.2f} dB"
+         "      (at 1 rad/s)"),
+        (f"                              above +3 dB from      {d['in_wheel_plus3db_rad_s']:8.1f} rad/s"
+         f"   paper ~{PAPER['in_wheel_plus3db_rad_s']:g} rad/s"),
+        (f"                              resonances            {res} rad/s"
+         f"   paper {paper_res} rad/s"),
         f"                              peak magnitudes       {peaks} dB",
         f"                              gain at motor bw      {d['in_wheel_gain_at_motor_bandwidth_db']:+8.2f} dB",
-        f"  electric booster            bandwidth (-3 dB)     {d['booster_bandwidth_rad_s']:8.1f} rad/s"
-        f"   paper {PAPER['booster_bandwidth_rad_s']:g} rad/s",
-        f"                              w_n, zeta, dead time  {d['booster_natural_frequency_rad_s']:.2f} rad/s,"
-        f" {d['booster_damping_ratio']:.2f}, {1000 * d['booster_dead_time_s']:.0f} ms",
+        (f"  electric booster            bandwidth (-3 dB)     {d['booster_bandwidth_rad_s']:8.1f} rad/s"
+         f"   paper {PAPER['booster_bandwidth_rad_s']:g} rad/s"),
+        (f"                              w_n, zeta, dead time  {d['booster_natural_frequency_rad_s']:.2f} rad/s,"
+         f" {d['booster_damping_ratio']:.2f}, {1000 * d['booster_dead_time_s']:.0f} ms"),
     ]
     return "\n".join(lines)
 

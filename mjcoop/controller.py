@@ -115,7 +115,7 @@ def pedal_pressure_pa(demand_decel_mps2: float, vehicle: VehicleParams, rolling_
     b = vehicle.brake
     gain = 2.0 * b.front.torque_per_pa + 2.0 * b.rear_pressure_ratio * b.rear.torque_per_pa
     p = vehicle.chassis.mass_kg * demand_decel_mps2 * rolling_radius_m / gain
-    return min(max(p, 0.0), b.max_pressure_pa)
+    return min(max(p, 0.0), vehicle.booster.max_pressure_pa)
 
 
 class NoController(Controller):

@@ -32,21 +32,24 @@ from .errors import InputError, SimulationDiverged
 from .result import PLANT_CHANNELS, WHEELS, Result
 from .scenario import Scenario
 from .tire import (BAD_NAMES, N_COLUMNS, S_BAD, S_BAD_VALUE, S_SPEED, SCALAR_COLUMNS,
-                   WHEEL_COLUMNS, TireForces)
+                   WHEEL_COLUMNS, TireForces, exclusive)
 
 
 def make_controller(name: str) -> Controller:
     """The controller called ``name`` (``none``, ``abs``, ``coop``)."""
     if name == "none":
         return NoController()
-    if name == "abs":
-        from controllers.abs import AbsController
+    try:
+        if name == "abs":
+            from controllers.abs import AbsController
 
-        return AbsController()
-    if name == "coop":
-        from controllers.coop import CoopController
+            return AbsController()
+        if name == "coop":
+            from controllers.coop import CoopController
 
-        return CoopController()
+            return CoopController()
+    except ImportError as exc:
+        raise InputError(f"controller: {name!r} is not available in this installation ({exc})") from None
     raise InputError(f"controller: unknown {name!r}; allowed: none, abs, coop")
 
 
@@ -79,8 +82,9 @@ def run(scenario: Scenario, options: RunOptions | None = None, model_xml=None) -
 
     ``model_xml``: an alternative scene file with the same element names."""
     opts = options or RunOptions()
-    car = model_mod.build(scenario.vehicle, model_xml)
-    return _run(car, scenario, opts)
+    with exclusive():
+        car = model_mod.build(scenario.vehicle, model_xml)
+        return _run(car, scenario, opts)
 
 
 def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
@@ -120,9 +124,11 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     steer_act = car.steer_actuators
     step = mujoco.mj_step
 
-    wall0 = _time.perf_counter()
     with tire:
         model_mod.initial_state(car, d, sc.speed_mps)
+        chain.apply(cmd, act)  # compiles/loads the kernels before the clock starts
+        tire.compute()
+        wall0 = _time.perf_counter()
         j = 0
         k = 0
         stopped_step = -1
@@ -140,13 +146,15 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 sig_buf[j] = ctrl.signals
                 sig_t[j] = d.time
                 j += 1
+                chain.apply(cmd, act)
             if k % chain_every == 0:
                 if steering:
                     a = float(np.interp(d.time, steer_t, steer_a))
                     d.ctrl[steer_act[0]] = a
                     d.ctrl[steer_act[1]] = a
                     sensors.steer_angle_rad = a
-                chain.update(cmd, qvel[spin], d, act)
+                chain.update_blocks(cmd, qvel[spin], d)
+                chain.apply(cmd, act)
                 act[0] = sensors.demand_decel_mps2
             step(m, d)
             if st[S_BAD] != 0.0:

@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
 from .errors import InputError
 
 GRAVITY_MPS2 = 9.81
@@ -114,7 +115,8 @@ class BrakeAxleParams:
 @dataclass(frozen=True)
 class BrakeParams:
     """Friction brakes. One booster pressure feeds both axles; the rear sees
-    ``rear_pressure_ratio`` times the front pressure (the booster brake line, Fig 13)."""
+    ``rear_pressure_ratio`` times the front pressure (the booster brake line, Fig 13).
+    The pressure ceiling is the booster's (``BoosterParams.max_pressure_pa``)."""
 
     front: BrakeAxleParams = field(
         default_factory=lambda: BrakeAxleParams(0.40, math.pi * 0.057**2 / 4.0, 0.115)
@@ -125,8 +127,6 @@ class BrakeParams:
     )
     """38 mm piston, 0.105 m effective radius: 9.5 Nm/bar."""
     rear_pressure_ratio: float = 1.0
-    max_pressure_pa: float = 160e5
-    """Booster and line pressure ceiling, 160 bar."""
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,9 @@ class SimParams:
     timestep_s: float = 0.001
     """Default physics rate 1 kHz: the tyre's transient-slip mode (~160 rad/s) needs
     omega dt < 0.3 for accuracy; halving it changes stopping distances by < 1 %."""
-    max_time_s: float = 60.0
+    actuator_period_s: float = 0.005
+    """Period of the motor and booster blocks (200 Hz, exact ZOH discretisation at this
+    rate). Must divide the motor delay (10 ms) and the booster dead time (5 ms)."""
 
 
 @dataclass(frozen=True)
@@ -163,6 +165,9 @@ class VehicleParams:
     tire: TireParams = field(default_factory=TireParams)
     brake: BrakeParams = field(default_factory=BrakeParams)
     motor: MotorParams = field(default_factory=MotorParams)
+    motor_dynamics: MotorDynamicsParams = field(default_factory=MotorDynamicsParams)
+    drivetrain: DrivetrainParams = field(default_factory=DrivetrainParams)
+    booster: BoosterParams = field(default_factory=BoosterParams)
     sim: SimParams = field(default_factory=SimParams)
 
     def validate(self) -> None:
@@ -175,6 +180,8 @@ class VehicleParams:
                 f"chassis.cg_to_front_m: must lie strictly between 0 and wheelbase_m "
                 f"({c.wheelbase_m} m), got {c.cg_to_front_m}"
             )
+        for name in ("motor_dynamics", "drivetrain", "booster"):
+            getattr(self, name).validate(name)
         if not 1e-4 <= self.sim.timestep_s <= 0.005:
             raise InputError(f"sim.timestep_s: must lie in [0.0001, 0.005] s, got {self.sim.timestep_s}")
         if c.sprung_mass_kg <= 0.0:
@@ -191,6 +198,11 @@ _MAY_BE_ZERO = {
     "rotor_inertia_kgm2",
     "max_regen_power_w",
     "rear_pressure_ratio",
+    "delay_s",
+    "dead_time_s",
+    "rotor_damping_nms",
+    "axle_damping_nms",
+    "tire_torsional_damping_nms",
 }
 
 

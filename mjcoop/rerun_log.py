@@ -145,19 +145,30 @@ SURFACE_COLORS: dict[str, tuple[int, int, int]] = {
     "dry_concrete": (160, 160, 150),
     "wet_concrete": (100, 120, 150),
     "cobblestone": (130, 100, 80),
+    "dry_cobblestone": (130, 100, 80),
+    "wet_cobblestone": (85, 80, 110),
     "gravel": (150, 120, 80),
     "snow": (235, 240, 250),
     "packed_snow": (210, 220, 235),
     "ice": (160, 220, 245),
     "wet_ice": (120, 200, 235),
 }
-"""Fixed colour per road surface name; other names get a colour hashed from the name."""
+"""Fixed colour per road surface name; ``mu=X`` gets a colour from X (ice blue to asphalt
+grey), any other name a colour hashed from the name."""
 
 
 def _surface_rgb(surface: str) -> tuple[int, int, int]:
     key = str(surface).strip().lower().replace(" ", "_").replace("-", "_")
     if key in SURFACE_COLORS:
         return SURFACE_COLORS[key]
+    if key.startswith("mu="):  # mjcoop's "mu=X" surfaces: ice-blue (0) to asphalt grey (1.2)
+        try:
+            k = min(max(float(key[3:]) / 1.2, 0.0), 1.0)
+        except ValueError:
+            k = None
+        if k is not None and math.isfinite(k):
+            lo, hi = SURFACE_COLORS["ice"], SURFACE_COLORS["dry_asphalt"]
+            return tuple(round(a + (b - a) * k) for a, b in zip(lo, hi))  # type: ignore[return-value]
     h = zlib.crc32(key.encode())
     return (64 + (h & 0x7F), 64 + ((h >> 8) & 0x7F), 64 + ((h >> 16) & 0x7F))
 
@@ -515,15 +526,26 @@ def _log_road(
         half_w = max(
             2.0, float(np.nanmax(np.abs(np.asarray(tr["wheel_y_m"], dtype=float)[0]))) + 1.0
         )
+    # patches may be open-ended (start_m=-inf / end_m=inf): draw them over the driven range
+    if "x_m" in tr and len(tr["x_m"]) and np.isfinite(tr["x_m"]).any():
+        xs = np.asarray(tr["x_m"], dtype=float)
+        lo, hi = float(np.nanmin(xs)) - 30.0, float(np.nanmax(xs)) + 30.0
+    else:
+        lo, hi = -50.0, 250.0
     centers, halves, colors, labels = [], [], [], []
     for p in patches:
-        x0, x1 = float(p["start_m"]), float(p["end_m"])
+        x0 = min(max(float(p["start_m"]), lo), hi)
+        x1 = min(max(float(p["end_m"]), lo), hi)
+        if not x1 > x0:
+            continue
         side = str(p.get("side", "both")).lower()
         y0, y1 = {"left": (0.0, half_w), "right": (-half_w, 0.0)}.get(side, (-half_w, half_w))
         centers.append([(x0 + x1) / 2, (y0 + y1) / 2, -0.01])
         halves.append([abs(x1 - x0) / 2, (y1 - y0) / 2, 0.01])
         colors.append(list(_surface_rgb(p.get("surface", ""))) + [255])
         labels.append(f"{p.get('surface', '?')} mu={_fmt(float(p.get('peak_mu', float('nan'))))}")
+    if not centers:
+        return
     rec.log(
         f"{world}/road",
         rr.Boxes3D(
@@ -574,7 +596,10 @@ def log_result(
                 ent,
                 rr.SeriesLines(
                     names=name,
-                    colors=color,
+                    colors=np.array(
+                        [(color[0] << 24) | (color[1] << 16) | (color[2] << 8) | 255],
+                        dtype=np.uint32,
+                    ),  # packed RGBA: skips a slow conversion
                     widths=width,
                     interpolation_mode=rr.components.InterpolationMode.StepAfter
                     if is_code
@@ -662,7 +687,7 @@ def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
         name="3D",
         origin="/",
         contents=[f"/{p}world/**" for p in ps],
-        # the camera follows the (first) vehicle; a fixed eye position would stop that
+        # the camera follows the first run's vehicle
         eye_controls=rrb.EyeControls3D(kind="Orbital", tracking_entity=f"/{ps[0]}world/vehicle"),
     )
     docs = rrb.Tabs(

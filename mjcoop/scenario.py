@@ -24,7 +24,7 @@ MAX_SPEED_KMH = 300.0
 DEFAULT_DEMAND_G = 1.5
 """Default demanded deceleration: more than any of the six surfaces allows (dry asphalt
 peaks at mu = 1.17), i.e. full braking."""
-CONTROLLERS = ("none",)
+CONTROLLERS = ("none", "abs", "coop")
 
 
 @dataclass(frozen=True)

@@ -279,15 +279,34 @@ _lock = threading.Lock()
 _owner: list[int | None] = [None]
 
 
+class exclusive:
+    """Hold MuJoCo's process-global callbacks for one run: from building the model to
+    the end of the loop. A run in another thread waits; a second run entered from the
+    same thread (e.g. from inside a controller) is refused."""
+
+    def __enter__(self):
+        me = threading.get_ident()
+        if _owner[0] == me:
+            raise RuntimeError(
+                "another mjcoop run is active in this thread; MuJoCo's callbacks are "
+                "process-global, so runs cannot be nested or interleaved"
+            )
+        _lock.acquire()
+        _owner[0] = me
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _owner[0] = None
+        _lock.release()
+
+
 class TireForces:
     """Tyre state and the passive callback of one run.
 
-    Use as a context manager: it installs the callback on enter and restores the previous
-    one on exit. MuJoCo's callbacks are process-global, so one run holds them at a time;
-    a run in another thread waits, a second run entered from the same thread is refused.
-    The callback ignores any ``MjData`` but its own.
+    Use as a context manager inside :class:`exclusive`: it installs the callback on
+    enter and restores the previous one on exit. The callback ignores any ``MjData``
+    but its own.
     """
-
     def __init__(self, car, data: mujoco.MjData, road, n_rows: int = 1):
         self.car = car
         self.data = data
@@ -331,14 +350,8 @@ class TireForces:
         self.state[[S_LAST_T, S_ROW, S_REC_T]] = keep
 
     def __enter__(self):
-        me = threading.get_ident()
-        if _owner[0] == me:
-            raise RuntimeError(
-                "another mjcoop run is active in this thread; MuJoCo's callbacks are "
-                "process-global, so runs cannot be interleaved"
-            )
-        _lock.acquire()
-        _owner[0] = me
+        if _owner[0] != threading.get_ident():
+            raise RuntimeError("TireForces must be entered inside mjcoop.tire.exclusive()")
         self._prev = mujoco.get_mjcb_passive()
         mujoco.set_mjcb_passive(self.callback)
         return self
@@ -346,5 +359,3 @@ class TireForces:
     def __exit__(self, *exc) -> None:
         mujoco.set_mjcb_passive(self._prev)
         self._prev = None
-        _owner[0] = None
-        _lock.release()

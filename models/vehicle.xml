@@ -63,15 +63,15 @@
       <freejoint name="chassis"/>
       <!-- Sprung mass 1240 kg; its centre of mass is placed so that the whole car's
            centre of mass lies at x = 0 and h_g = 0.55 m above the road. -->
-      <inertial pos="0.02 0 0.5819" mass="1240" diaginertia="450 1900 2100"/>
+      <inertial pos="0.02 0 0.5827" mass="1240" diaginertia="450 1900 2100"/>
       <geom name="body_lower" type="box" size="1.95 0.82 0.25" pos="-0.1 0 0.55"
             rgba="0.15 0.35 0.7 1"/>
       <geom name="body_upper" type="box" size="1.0 0.72 0.22" pos="-0.3 0 1.0"
             rgba="0.15 0.35 0.7 0.8"/>
       <site name="imu" pos="0 0 0.55"/>
 
-      <body name="corner_fl" pos="1.12 0.75 0.2955">
-        <joint name="susp_fl" class="suspension" springref="-0.1263"/>
+      <body name="corner_fl" pos="1.12 0.75 0.2946">
+        <joint name="susp_fl" class="suspension" springref="-0.1441"/>
         <inertial pos="0 0 0" mass="2" diaginertia="0.05 0.05 0.05"/>
         <body name="knuckle_fl">
           <joint name="steer_fl" class="steer"/>
@@ -86,8 +86,8 @@
         </body>
       </body>
 
-      <body name="corner_fr" pos="1.12 -0.75 0.2955">
-        <joint name="susp_fr" class="suspension" springref="-0.1263"/>
+      <body name="corner_fr" pos="1.12 -0.75 0.2946">
+        <joint name="susp_fr" class="suspension" springref="-0.1441"/>
         <inertial pos="0 0 0" mass="2" diaginertia="0.05 0.05 0.05"/>
         <body name="knuckle_fr">
           <joint name="steer_fr" class="steer"/>
@@ -102,8 +102,8 @@
         </body>
       </body>
 
-      <body name="corner_rl" pos="-1.43 0.75 0.2964">
-        <joint name="susp_rl" class="suspension_rear" springref="-0.0917"/>
+      <body name="corner_rl" pos="-1.43 0.75 0.2979">
+        <joint name="susp_rl" class="suspension_rear" springref="-0.1093"/>
         <inertial pos="0 0 0" mass="2" diaginertia="0.05 0.05 0.05"/>
         <body name="knuckle_rl">
           <inertial pos="0 0 0" mass="20" diaginertia="0.4 0.3 0.4"/>
@@ -117,8 +117,8 @@
         </body>
       </body>
 
-      <body name="corner_rr" pos="-1.43 -0.75 0.2964">
-        <joint name="susp_rr" class="suspension_rear" springref="-0.0917"/>
+      <body name="corner_rr" pos="-1.43 -0.75 0.2979">
+        <joint name="susp_rr" class="suspension_rear" springref="-0.1093"/>
         <inertial pos="0 0 0" mass="2" diaginertia="0.05 0.05 0.05"/>
         <body name="knuckle_rr">
           <inertial pos="0 0 0" mass="20" diaginertia="0.4 0.3 0.4"/>

@@ -59,11 +59,11 @@ def test_motor_step_matches_continuous_model(period_s, delay_s):
     dyn = MotorDynamicsParams(time_constant_s=0.01, delay_s=delay_s)
     blk = MotorBlock(MotorParams(), dyn, period_s)
     assert isinstance(blk, Block)
-    k = int(round(0.1 / period_s))
+    k = round(0.1 / period_s)
     u = np.full(k, 100.0)
     y = run(blk, u)  # zero speed: envelope is +-125 Nm, inactive
     ref = continuous(control.tf([1.0], [0.01, 1.0]), u, period_s,
-                     int(round(delay_s / period_s)))
+                     round(delay_s / period_s))
     for wheel in range(4):
         assert np.max(np.abs(y[:, wheel] - ref)) < 0.01 * 100.0
     assert y[-1, 0] == pytest.approx(100.0, rel=0.01)
@@ -167,10 +167,10 @@ def test_booster_small_step_matches_continuous_model(period_s, dead_time_s):
     bp = BoosterParams(dead_time_s=dead_time_s)
     blk = BoosterBlock(bp, period_s)
     assert isinstance(blk, Block)
-    k = int(round(0.4 / period_s))
+    k = round(0.4 / period_s)
     u = np.full(k, 2e5)  # 2 bar: steepest slope 22 bar/s, far below 1000 bar/s
     y = run(blk, u)
-    ref = continuous(booster_model(bp).system, u, period_s, int(round(dead_time_s / period_s)))
+    ref = continuous(booster_model(bp).system, u, period_s, round(dead_time_s / period_s))
     assert np.max(np.abs(y - ref)) < 0.01 * 2e5
     assert y[-1] == pytest.approx(2e5, rel=0.01)
 

@@ -452,3 +452,20 @@ def test_bad_inputs(tmp_path):
         rerun_log.save_rrd({}, tmp_path / "e.rrd")
     with pytest.raises(ValueError):
         rerun_log.save_rrd({"a b": r, "a_b": r}, tmp_path / "c.rrd")
+
+
+def test_open_ended_road_patch_is_drawn_over_the_driven_range(tmp_path):
+    r = make_result(n=1000)
+    r.road_patches = [
+        {"start_m": -np.inf, "end_m": np.inf, "side": "both", "surface": "mu=0.5", "peak_mu": 0.5}
+    ]
+    path = rerun_log.save_rrd(r, tmp_path / "inf.rrd")
+    centers = np.array(_read_static(path, "/world/road", "Boxes3D:centers"))
+    halves = np.array(_read_static(path, "/world/road", "Boxes3D:half_sizes"))
+    assert centers.shape == (1, 3) and np.isfinite(centers).all() and np.isfinite(halves).all()
+    x = r.traces["x_m"]
+    assert centers[0, 0] - halves[0, 0] <= x.min() and centers[0, 0] + halves[0, 0] >= x.max()
+    ice, asphalt = rerun_log.SURFACE_COLORS["ice"], rerun_log.SURFACE_COLORS["dry_asphalt"]
+    (color,) = _read_static(path, "/world/road", "Boxes3D:colors")
+    rgb = [(color >> 24) & 255, (color >> 16) & 255, (color >> 8) & 255]
+    assert all(min(a, b) <= c <= max(a, b) for a, b, c in zip(ice, asphalt, rgb))
