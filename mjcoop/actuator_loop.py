@@ -34,6 +34,29 @@ def _hydraulics(p_cmd, p_line, caliper_cmd, ratio, torque_per_pa, p_max, motor_c
     act[2] = p_line
 
 
+class IdealActuator:
+    """Output = input, no dynamics (the motor clipped to its torque rating): for the
+    benchmark that measures what the real blocks cost, and for what-if studies."""
+
+    period_s = None
+
+    def __init__(self, n: int | None = None, limit: float = np.inf):
+        self._n = n
+        self._limit = limit
+        self._y = np.zeros(n) if n else 0.0
+
+    def reset(self) -> None:
+        self._y = np.zeros(self._n) if self._n else 0.0
+
+    def step(self, u, *_):
+        self._y = np.clip(u, -self._limit, self._limit) if self._n else float(u)
+        return self._y
+
+    @property
+    def output(self):
+        return self._y
+
+
 class ActuatorChain:
     """Motor and booster blocks (at ``sim.actuator_period_s``) plus the caliper
     hydraulics (applied whenever a block or the controller has updated).

@@ -14,19 +14,26 @@ import time
 import mujoco
 
 from . import model as model_mod
-from .loop import run
+from .loop import RunOptions, run
 from .scenario import Scenario
 
 
 def _bare_step_us(car, steps: int) -> float:
     d = mujoco.MjData(car.model)
-    model_mod.initial_state(car, d, 27.78)
     m = car.model
     step = mujoco.mj_step
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step(m, d)
-    return (time.perf_counter() - t0) / steps * 1e6
+    total = 0.0
+    chunk = 2000  # restart before the unsupported car has fallen far
+    done = 0
+    while done < steps:
+        model_mod.initial_state(car, d, 27.78)
+        n = min(chunk, steps - done)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            step(m, d)
+        total += time.perf_counter() - t0
+        done += n
+    return total / steps * 1e6
 
 
 def run_bench(controller: str = "none", bare_steps: int = 20000, rrd: bool = False,
@@ -37,14 +44,16 @@ def run_bench(controller: str = "none", bare_steps: int = 20000, rrd: bool = Fal
     run(sc)  # compile the kernels and warm the caches
     if mujoco.get_mjcb_passive() is not None:
         raise RuntimeError("a MuJoCo passive callback is still installed")
-    bare, plant, rtf = [], [], []
+    bare, plant, ideal, rtf = [], [], [], []
+    ideal_opts = RunOptions(ideal_actuators=True)
     for _ in range(repeats):
         bare.append(_bare_step_us(car, bare_steps))
-        res = run(sc)
-        s = res.summary
+        s = run(sc).summary
         plant.append(s["wall_time_s"] / s["steps"] * 1e6)
         rtf.append(s["real_time_factor"])
-    b, p = statistics.median(bare), statistics.median(plant)
+        s = run(sc, ideal_opts).summary
+        ideal.append(s["wall_time_s"] / s["steps"] * 1e6)
+    b, p, q = statistics.median(bare), statistics.median(plant), statistics.median(ideal)
     out = {
         "controller": controller,
         "timestep_s": car.timestep_s,
@@ -52,6 +61,8 @@ def run_bench(controller: str = "none", bare_steps: int = 20000, rrd: bool = Fal
         "plant_step_us": p,
         "ratio": p / b,
         "real_time_factor": statistics.median(rtf),
+        "plant_ideal_actuators_step_us": q,
+        "blocks_overhead": p / q - 1.0,
         "repeats": repeats,
         "machine": f"{platform.machine()} {platform.processor() or ''} {_cpu_name()}".strip(),
         "python": platform.python_version(),
@@ -83,6 +94,8 @@ def format_bench(r: dict) -> str:
         f"plant step       {r['plant_step_us']:.2f} us  (controller {r['controller']})",
         f"ratio            {r['ratio']:.2f}",
         f"real-time factor {r['real_time_factor']:.1f}",
+        f"ideal actuators  {r['plant_ideal_actuators_step_us']:.2f} us per step: the motor and "
+        f"booster blocks add {100 * r['blocks_overhead']:.1f} %",
     ]
     if "rrd_overhead" in r:
         lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of the run's wall time")

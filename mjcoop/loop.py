@@ -74,7 +74,8 @@ class RunOptions:
     booster: object | None = None
     """A booster block (same interface as mjcoop's) to use instead of the model, e.g. a
     CAN booster from hil/."""
-    record_every: int = 1
+    ideal_actuators: bool = False
+    """Replace the motor and booster blocks by ideal ones (benchmarks, what-if)."""
 
 
 def run(scenario: Scenario, options: RunOptions | None = None, model_xml=None) -> Result:
@@ -96,7 +97,13 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     ctx = ControllerContext(vehicle=p, rolling_radius_m=car.rolling_radius_m, physics_timestep_s=dt)
     ctrl.reset(ctx)
     ctrl_every = periods_in_steps(ctrl.period_s, dt, f"controller {ctrl.name}")
-    chain = ActuatorChain(car, dt, booster=opts.booster)
+    if opts.ideal_actuators:
+        from .actuator_loop import IdealActuator
+
+        chain = ActuatorChain(car, dt, booster=opts.booster or IdealActuator(),
+                              motor=IdealActuator(4, p.motor.max_torque_nm))
+    else:
+        chain = ActuatorChain(car, dt, booster=opts.booster)
     chain.reset()
     chain_every = chain.every
 

@@ -1,0 +1,167 @@
+"""The CLI contract: JSON keys, CSV traces, scenario files, bad input -> one line, exit 2."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mjcoop.cli import main
+from mjcoop.scenario import load_toml
+
+KEYS = {"stopping_time_s", "stopping_distance_m", "mean_decel_g", "road_peak_mu",
+        "physical_limit_time_s", "physical_limit_distance_m", "efficiency", "max_slip",
+        "wheel_locked", "max_abs_yaw_rate_deg_s", "lateral_offset_m", "sim_time_s", "steps",
+        "wall_time_s", "real_time_factor"}
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_brake_json_is_one_object_with_the_contract_keys(capsys):
+    code, out, err = run_cli(capsys, "brake", "--speed", "60", "--road", "mu=0.5",
+                             "--controller", "none", "--json")
+    assert code == 0
+    doc = json.loads(out)  # exactly one JSON document
+    assert KEYS <= set(doc)
+    assert set(doc["max_slip"]) == set(doc["wheel_locked"]) == {"fl", "fr", "rl", "rr"}
+    assert doc["efficiency"] == pytest.approx(doc["physical_limit_time_s"] / doc["stopping_time_s"])
+    assert doc["steps"] > 0 and doc["real_time_factor"] > 0
+
+
+def test_readable_summary(capsys):
+    code, out, _ = run_cli(capsys, "brake", "--speed", "50", "--road", "snow")
+    assert code == 0
+    assert "stopping time" in out and "physical limit" in out and "wheel locked" in out
+
+
+def test_trace_csv_has_units_and_matches_summary(capsys, tmp_path):
+    path = tmp_path / "run.csv"
+    code, out, _ = run_cli(capsys, "brake", "--speed", "60", "--road", "dry_asphalt",
+                           "--trace", str(path), "--json")
+    assert code == 0
+    head = path.read_text().splitlines()[0].split(",")
+    for col in ("time_s [s]", "vehicle_speed_mps [m/s]", "wheel_speed_rad_s_fl [rad/s]",
+                "slip_rr [1]", "fz_n_fl [N]", "fx_n_fl [N]", "fy_n_fl [N]",
+                "caliper_pressure_pa_fl [Pa]", "brake_torque_nm_fl [N m]",
+                "motor_torque_nm_fl [N m]"):
+        assert col in head
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    t = data[:, head.index("time_s [s]")]
+    assert t[-1] == pytest.approx(json.loads(out)["sim_time_s"], abs=1e-6)
+
+
+def test_readme_scenario_example_and_examples_parse(root):
+    text = (root / "README.md").read_text()
+    block = re.search(r"```toml\n(.*?)```", text, re.S).group(1)
+    tmp = root / "tests" / "_readme_example.toml"
+    try:
+        tmp.write_text(block)
+        sc = load_toml(tmp)
+    finally:
+        tmp.unlink()
+    assert sc.name == "split_mu" and sc.speed_kmh == 80.0
+    assert len(sc.road.patches) == 2 and sc.vehicle.chassis.mass_kg == 1500.0
+    for f in (root / "examples").glob("*.toml"):
+        load_toml(f)
+
+
+def test_scenario_file_runs_split_mu(capsys, root):
+    code, out, _ = run_cli(capsys, "brake", "--scenario", str(root / "examples" / "split_mu.toml"),
+                           "--json")
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["scenario"] == "split_mu" and doc["max_abs_yaw_rate_deg_s"] > 5.0
+
+
+BAD = [
+    (["brake", "--road", "sand"], r"road: unknown surface 'sand'; allowed: dry_asphalt"),
+    (["brake", "--speed", "0"], r"speed: must be > 0 and <= 300 km/h"),
+    (["brake", "--speed", "-5"], r"speed: must be > 0 and <= 300 km/h"),
+    (["brake", "--speed", "301"], r"speed: must be > 0 and <= 300 km/h"),
+    (["brake", "--speed", "fast"], r"--speed: invalid float value"),
+    (["brake", "--road", "mu=0"], r"road: mu must lie in \(0, 2"),
+    (["brake", "--road", "mu=2.5"], r"road: mu must lie in \(0, 2"),
+    (["brake", "--road", "mu=abc"], r"road: mu must be a number"),
+    (["brake", "--demand", "5"], r"demand: must lie in \[0, 3\] g"),
+    (["brake", "--controller", "pid"], r"controller: unknown 'pid'"),
+    (["brake", "--trace", "/nonexistent/dir/x.csv"], r"--trace: directory /nonexistent/dir does not exist"),
+    (["brake", "--trace", "x.txt"], r"--trace: the file name must end in .csv"),
+]
+
+
+@pytest.mark.parametrize("argv,message", BAD)
+def test_bad_input_one_line_exit_2(capsys, argv, message):
+    with pytest.raises(SystemExit) as exc:
+        code = main(argv)
+        raise SystemExit(code)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert re.search(message, err), err
+
+
+SCENARIOS = {
+    "unknown_key.toml": ("speed_kmh = 100\nspeeed = 3\n", r"scenario.speeed: unknown key"),
+    "bad_toml.toml": ("speed_kmh = \n", r"is not valid TOML"),
+    "bad_type.toml": ('speed_kmh = "fast"\n', r"speed_kmh: must be a finite number"),
+    "bad_param.toml": ("[vehicle.chassis]\nmas_kg = 1\n", r"vehicle.chassis.mas_kg: unknown parameter"),
+    "neg_param.toml": ("[vehicle.chassis]\nmass_kg = -1\n", r"chassis.mass_kg: must be > 0"),
+    "bad_surface.toml": ('[[road]]\nsurface = "lava"\n', r"road: unknown surface 'lava'"),
+    "bad_patch.toml": ('[[road]]\nsurface = "ice"\n[[road]]\nleft = "ice"\n', r"road\[1\]"),
+    "bad_brake.toml": ("[brake]\nstart = 1\n", r"brake.start: unknown key"),
+    "bad_steer.toml": ("[[steering]]\nt_s = 1\n", r"steering\[0\]: needs both"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_bad_scenario_files(capsys, tmp_path, name):
+    text, message = SCENARIOS[name]
+    f = tmp_path / name
+    f.write_text(text)
+    code, out, err = run_cli(capsys, "brake", "--scenario", str(f))
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1
+    assert re.search(message, err), err
+
+
+def test_missing_scenario_file(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "brake", "--scenario", str(tmp_path / "nope.toml"))
+    assert code == 2 and "cannot read" in err
+
+
+def test_model_file_that_does_not_compile(capsys, tmp_path, root):
+    text = (root / "models" / "vehicle.xml").read_text().replace('joint="spin_rr"', 'joint="nope"')
+    (tmp_path / "vehicle.xml").write_text(text)
+    code, _, err = run_cli(capsys, "brake", "--model", str(tmp_path / "vehicle.xml"))
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "model:" in err
+
+
+def test_no_half_written_trace_on_error(capsys, tmp_path):
+    path = tmp_path / "run.csv"
+    code, _, _ = run_cli(capsys, "brake", "--road", "lava", "--trace", str(path))
+    assert code == 2 and not path.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_divergence_names_time_and_quantity(capsys, tmp_path):
+    f = tmp_path / "stiff.toml"
+    f.write_text("[vehicle.sim]\ntimestep_s = 0.005\n[vehicle.tire]\nvertical_stiffness_npm = 1e8\n")
+    code, _, err = run_cli(capsys, "brake", "--scenario", str(f))
+    assert code == 3
+    assert re.search(r"simulation diverged at t = \d+\.\d+ s: \w", err), err
+
+
+def test_process_level_exit_status_and_no_traceback(tmp_path):
+    """The installed entry point, as a user's script sees it."""
+    proc = subprocess.run([sys.executable, "-m", "mjcoop.cli", "brake", "--road", "sand"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
