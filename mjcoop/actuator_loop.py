@@ -39,6 +39,8 @@ class IdealActuator:
     benchmark that measures what the real blocks cost, and for what-if studies."""
 
     period_s = None
+    direct = True
+    """Its step() returns the output for the coming period (no sample delay)."""
 
     def __init__(self, n: int | None = None, limit: float = np.inf):
         self._n = n
@@ -104,11 +106,26 @@ class ActuatorChain:
         self._frictionloss[self._spin] = 0.0
 
     def update_blocks(self, cmd, wheel_speed_rad_s, d) -> None:
-        """One block period: motor and booster blocks advance with the held commands."""
-        self.motor_torque_nm[:] = self.motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
-        d.ctrl[self._motor_act] = self.motor_torque_nm
+        """One block period [t_k, t_k + T).
+
+        A block's ``step(u_k)`` returns its output at t_k + T, so the output applied over
+        this period is the one the previous step returned, y(t_k): a sample-and-hold of
+        the block's exact response, which keeps the delays exact. Blocks marked
+        ``direct`` (ideal actuators) apply their new output at once.
+        """
+        motor, booster = self.motor, self.booster
         self._p_cmd = cmd.booster_pressure_cmd_pa
-        self.booster_pressure_pa = float(self.booster.step(self._p_cmd))
+        if getattr(motor, "direct", False):
+            self.motor_torque_nm[:] = motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
+        else:
+            self.motor_torque_nm[:] = motor.output
+            motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
+        d.ctrl[self._motor_act] = self.motor_torque_nm
+        if getattr(booster, "direct", False):
+            self.booster_pressure_pa = float(booster.step(self._p_cmd))
+        else:
+            self.booster_pressure_pa = float(booster.output)
+            booster.step(self._p_cmd)
 
     def apply(self, cmd, act) -> None:
         """Caliper pressures -> brake torques -> MuJoCo; fill the recorder's vector."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 import control
+import numba
 import numpy as np
 
 from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
@@ -48,6 +49,68 @@ def whole_periods(delay_s: float, period_s: float, name: str) -> int:
             f"got {delay_s:g} s = {n:.4g} periods"
         )
     return int(k)
+
+
+@numba.njit(cache=True)
+def _motor_envelope(speed, prm, lo, hi):  # pragma: no cover - compiled
+    tmax, pmax, pregen, gear = prm[2], prm[3], prm[4], prm[5]
+    for i in range(speed.shape[0]):
+        w = gear * speed[i]
+        if not np.isfinite(w):
+            lo[i] = 0.0
+            hi[i] = 0.0
+        elif w == 0.0:
+            lo[i] = -tmax
+            hi[i] = tmax
+        else:
+            aw = abs(w)
+            ld = min(pmax / aw, tmax)
+            lr = min(pregen / aw, tmax)
+            if w > 0.0:
+                lo[i] = -lr
+                hi[i] = ld
+            else:
+                lo[i] = -ld
+                hi[i] = lr
+
+
+@numba.njit(cache=True)
+def _motor_step_speed(u, speed, x, buf, d, ctr, lo, hi, prm):  # pragma: no cover - compiled
+    _motor_envelope(speed, prm, lo, hi)
+    _motor_step(u, x, buf, d, ctr, lo, hi, prm)
+
+
+@numba.njit(cache=True)
+def _motor_step(u, x, buf, d, ctr, lo, hi, prm):  # pragma: no cover - compiled
+    a, b, tmax = prm[0], prm[1], prm[2]
+    row = ctr[0]
+    for i in range(u.shape[0]):
+        c = u[i]
+        if np.isnan(c):
+            ctr[1] += 1
+            c = 0.0
+        elif c > tmax:
+            c = tmax
+        elif c < -tmax:
+            c = -tmax
+        if d > 0:
+            r = buf[row, i]
+            buf[row, i] = c
+        else:
+            r = c
+        lo_i, hi_i = lo[i], hi[i]
+        if r > hi_i:
+            r = hi_i
+        elif r < lo_i:
+            r = lo_i
+        y = a * x[i] + b * r
+        if y > hi_i:
+            y = hi_i
+        elif y < lo_i:
+            y = lo_i
+        x[i] = y
+    if d > 0:
+        ctr[0] = row + 1 if row + 1 < d else 0
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -95,98 +158,62 @@ class MotorBlock(Block):
         tau = dyn_params.time_constant_s
         sysd = control.c2d(control.ss([[-1.0 / tau]], [[1.0 / tau]], [[1.0]], [[0.0]]),
                            self.period_s, "zoh")
-        self._a = float(sysd.A[0, 0])
-        self._b = float(sysd.B[0, 0] * sysd.C[0, 0])
-        self._tmax = float(params.max_torque_nm)
-        self._pmax = float(params.max_power_w)
-        self._pregen = float(params.max_regen_power_w)
-        self._gear = float(params.gear_ratio)
-        self._range = range(n)
-        self._xa = np.zeros(n)
-        self._out = _readonly(self._xa)
+        # a, b, tmax, pmax, pregen, gear: read by the compiled step
+        self._prm = np.array([float(sysd.A[0, 0]), float(sysd.B[0, 0] * sysd.C[0, 0]),
+                              float(params.max_torque_nm), float(params.max_power_w),
+                              float(params.max_regen_power_w), float(params.gear_ratio)])
+        self._x = np.zeros(n)
+        self._buf = np.zeros((max(self.delay_steps, 1), n))
+        self._ctr = np.zeros(2, dtype=np.int64)  # ring index, NaN commands
+        self._speed = np.zeros(n)
+        self._lo = np.zeros(n)
+        self._hi = np.zeros(n)
+        self._u = np.zeros(n)
+        self._out = _readonly(self._x)
         self.reset()
 
     def reset(self) -> None:
-        n = self.n
-        self._x = [0.0] * n
-        self._xa[:] = 0.0
-        self._buf = [[0.0] * n for _ in range(self.delay_steps)]
-        self._i = 0
-        self.nan_commands = 0
-        self._speed = [0.0] * n
-        self._lo = [-self._tmax] * n
-        self._hi = [self._tmax] * n
+        self._x[:] = 0.0
+        self._buf[:] = 0.0
+        self._ctr[:] = 0
         self.set_speed(0.0)
+
+    @property
+    def nan_commands(self) -> int:
+        return int(self._ctr[1])
 
     def set_speed(self, wheel_speed_rad_s) -> None:
         """Set the wheel speeds (rad/s, signed, shape (n,) or scalar) used by the envelope."""
-        sp = wheel_speed_rad_s
-        if isinstance(sp, np.ndarray):
-            sp = sp.tolist()
-        if isinstance(sp, (int, float)):
-            sp = [sp] * self.n
-        if len(sp) != self.n:
-            raise InputError(f"wheel_speed_rad_s: expected {self.n} values, got {len(sp)}")
-        tmax, pmax, pregen, gear = self._tmax, self._pmax, self._pregen, self._gear
-        lo, hi, speed = self._lo, self._hi, self._speed
-        for i in self._range:
-            v = float(sp[i])
-            speed[i] = v
-            w = gear * v
-            if not math.isfinite(w):
-                lo[i] = hi[i] = 0.0
-            elif w == 0.0:
-                lo[i], hi[i] = -tmax, tmax
-            else:
-                aw = -w if w < 0.0 else w
-                ld = min(pmax / aw, tmax)
-                lr = min(pregen / aw, tmax)
-                if w > 0.0:
-                    lo[i], hi[i] = -lr, ld
-                else:
-                    lo[i], hi[i] = -ld, lr
+        sp = np.broadcast_to(np.asarray(wheel_speed_rad_s, dtype=float), (self.n,)) \
+            if np.ndim(wheel_speed_rad_s) == 0 else np.asarray(wheel_speed_rad_s, dtype=float)
+        if sp.shape != (self.n,):
+            raise InputError(f"wheel_speed_rad_s: expected {self.n} values, got {sp.size}")
+        self._speed[:] = sp
+        _motor_envelope(self._speed, self._prm, self._lo, self._hi)
 
     def step(self, u, wheel_speed_rad_s=None):
+        if (type(u) is np.ndarray and u.shape == (self.n,) and u.dtype == np.float64
+                and type(wheel_speed_rad_s) is np.ndarray
+                and wheel_speed_rad_s.shape == (self.n,) and wheel_speed_rad_s.dtype == np.float64):
+            # the loop's path: one compiled call, no copies
+            self._speed[:] = wheel_speed_rad_s
+            _motor_step_speed(u, self._speed, self._x, self._buf, self.delay_steps, self._ctr,
+                              self._lo, self._hi, self._prm)
+            return self._out
         if wheel_speed_rad_s is not None:
             self.set_speed(wheel_speed_rad_s)
-        if isinstance(u, np.ndarray):
-            u = u.tolist()
-        if isinstance(u, (int, float)):
-            u = [u] * self.n
-        if len(u) != self.n:
-            raise InputError(f"motor command: expected {self.n} values, got {len(u)}")
-        tmax, a, b = self._tmax, self._a, self._b
-        x, lo, hi = self._x, self._lo, self._hi
-        d = self.delay_steps
-        row = self._buf[self._i] if d else None
-        for i in self._range:
-            c = float(u[i])
-            if math.isnan(c):
-                self.nan_commands += 1
-                c = 0.0
-            elif c > tmax:
-                c = tmax
-            elif c < -tmax:
-                c = -tmax
-            if d:
-                r = row[i]
-                row[i] = c
+        if type(u) is np.ndarray and u.shape == (self.n,):
+            self._u[:] = u
+        else:
+            uu = np.asarray(u, dtype=float)
+            if uu.ndim == 0:
+                self._u[:] = uu
+            elif uu.shape == (self.n,):
+                self._u[:] = uu
             else:
-                r = c
-            l, h = lo[i], hi[i]
-            if r > h:
-                r = h
-            elif r < l:
-                r = l
-            y = a * x[i] + b * r
-            if y > h:
-                y = h
-            elif y < l:
-                y = l
-            x[i] = y
-        if d:
-            self._i = self._i + 1 if self._i + 1 < d else 0
-        self._xa[:] = x
+                raise InputError(f"motor command: expected {self.n} values, got {uu.size}")
+        _motor_step(self._u, self._x, self._buf, self.delay_steps, self._ctr, self._lo,
+                    self._hi, self._prm)
         return self._out
 
     @property
@@ -197,15 +224,16 @@ class MotorBlock(Block):
     def state(self) -> np.ndarray:
         """``[x (n), delayed commands oldest first (delay_steps x n)]``."""
         d = self.delay_steps
-        rows = [self._buf[(self._i + k) % d] for k in range(d)]
-        return np.array(self._x + [v for r in rows for v in r])
+        i = int(self._ctr[0])
+        rows = [self._buf[(i + k) % d] for k in range(d)]
+        return np.concatenate([self._x, *rows]) if d else self._x.copy()
 
     def envelope(self, wheel_speed_rad_s) -> tuple[np.ndarray, np.ndarray]:
         """``(lowest, highest)`` rotor torque allowed at these wheel speeds, shape (n,)
         (for controllers and plots; leaves the block's speeds unchanged)."""
-        saved = list(self._speed)
+        saved = self._speed.copy()
         self.set_speed(wheel_speed_rad_s)
-        lo, hi = np.array(self._lo), np.array(self._hi)
+        lo, hi = self._lo.copy(), self._hi.copy()
         self.set_speed(saved)
         return lo, hi
 

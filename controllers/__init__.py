@@ -1,0 +1,1 @@
+"""Braking controllers for mjcoop: ``abs`` (controllers.abs) and ``coop`` (controllers.coop)."""

@@ -1,0 +1,512 @@
+"""``abs``: a conventional four-channel hydraulic ABS, the paper's baseline (section 4.1).
+
+Two parts, kept apart on purpose:
+
+* :class:`HydraulicModulator` is *plant*: the ABS hydraulic unit between the master
+  cylinder (the booster pressure) and the four calipers. Per wheel a normally open inlet
+  valve and a normally closed outlet valve; flow through each is an orifice,
+  ``dP/dt = k sqrt(|dP|)``; the outlet dumps into the low-pressure accumulator, which the
+  return pump keeps near empty; each solenoid switches a few ms after its command; a check
+  valve across the inlet lets the caliper follow the master down, so a caliper never holds
+  more than the master. It is integrated every controller call (1 ms).
+* :class:`AbsController` is the ECU: Bosch-style logic on wheel deceleration thresholds
+  (-a, +a, +A) and on slip against a reference speed it estimates itself from the four
+  wheel speeds and the accelerometer. It runs every ``ecu_period_s`` (5 ms) and commands
+  the valves for the next ECU period, including the short inlet pulses of a stepped
+  build. It reads only :class:`~mjcoop.controller.Sensors`: never the vehicle speed, the
+  road or a tyre force.
+
+The booster gets the driver's pedal pressure straight through (the ABS only modulates
+downstream of the master cylinder); the in-wheel motors stay passive (0 torque).
+
+Phase codes published in ``abs_phase`` (per wheel): 0 off (ABS not controlling, inlet
+open, caliper follows the master), 1 build (fast or pulsed), 2 hold, 3 dump.
+
+``docs/abs.md`` describes the model, the logic, the thresholds and their tuning.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from mjcoop.controller import Commands, Controller, ControllerContext, Sensors
+from mjcoop.params import GRAVITY_MPS2
+
+BAR = 1.0e5
+
+# Published phase codes.
+PHASE_OFF, PHASE_BUILD, PHASE_HOLD, PHASE_DUMP = 0, 1, 2, 3
+
+# Internal ECU states of one control channel (fl, fr, rear).
+S_NORMAL = 0      # no control: inlet open, caliper follows the master
+S_HOLD_1 = 1      # first cycle: -a exceeded, pressure held, waiting for the slip threshold
+S_DUMP = 2        # outlet open
+S_HOLD_2 = 3      # after a dump: wheel re-accelerating
+S_FAST = 4        # +A exceeded: inlet open (fast build)
+S_HOLD_3 = 5      # between +A and +a: hold
+S_PULSE = 6       # stepped build: short inlet pulses and holds
+_PHASE_OF = (PHASE_OFF, PHASE_HOLD, PHASE_DUMP, PHASE_HOLD, PHASE_BUILD, PHASE_HOLD, PHASE_BUILD)
+
+
+@dataclass(frozen=True)
+class ModulatorParams:
+    """The ABS hydraulic unit (per wheel: inlet valve, outlet valve, caliper)."""
+
+    build_rate_pa_s: float = 800.0 * BAR
+    """Caliper pressure rise rate with the inlet open at a 100 bar master-to-caliper
+    difference (orifice: the rate scales with sqrt of the difference). 800 bar/s: a
+    passenger-car inlet valve fills a caliper from 0 to 100 bar in ~0.25 s."""
+    dump_rate_pa_s: float = 1500.0 * BAR
+    """Caliper pressure fall rate with the outlet open at 100 bar above the accumulator."""
+    reference_difference_pa: float = 100.0 * BAR
+    """The difference at which the two rates above hold."""
+    accumulator_pressure_pa: float = 0.5 * BAR
+    """Low-pressure accumulator: the return pump keeps it near empty, ~0.5 bar."""
+    valve_delay_s: float = 0.003
+    """Solenoid switching delay (command to flow), both directions, both valves."""
+
+
+@dataclass(frozen=True)
+class AbsParams:
+    """ECU calibration. Accelerations are the wheel's circumferential acceleration
+    ``a = r dw/dt`` in m/s^2 (< 0 decelerating); ``a_rel = a + D`` is the same relative
+    to the car, D the vehicle deceleration from the accelerometer (filtered alike), so
+    ``a_rel < 0`` means the wheel's slip is growing."""
+
+    ecu_period_s: float = 0.005
+    """Period of the ECU logic (the modulator integrates every controller call, 1 ms)."""
+    accel_filter_hz: float = 10.0
+    """Cut-off of the 2nd-order Butterworth low-pass on the differentiated wheel speeds
+    (and on the accelerometer): passes the ABS cycle (2-10 Hz), removes the wheel's
+    torsional mode on the tyre's relaxation length (~25-30 Hz) that each pressure step
+    rings."""
+    minus_a_mps2: float = -1.6 * GRAVITY_MPS2
+    """-a: wheel deceleration beyond this signals instability (beyond the ~1.2 g a car
+    can reach on the best road, so stable braking never crosses it)."""
+    minus_a_rel_mps2: float = -0.4 * GRAVITY_MPS2
+    """-a relative: the wheel decelerates this much faster than the car, i.e. its slip
+    is running away (low-mu roads, where -a alone comes late)."""
+    plus_a_mps2: float = 0.6 * GRAVITY_MPS2
+    """+a: the wheel is re-accelerating; when it falls back below, the wheel is back near
+    the car's speed and pressure is rebuilt in steps. Below the ~1.3 g a released wheel
+    reaches even on ice."""
+    plus_A_mps2: float = 6.0 * GRAVITY_MPS2
+    """+A: re-acceleration so large the road takes far more than the held pressure (a
+    high-mu road, or a mu step up): build fast while it lasts."""
+    slip_min: float = 0.03
+    """No dump below this slip (with ``dv_min_mps``): guards against signal noise."""
+    slip_unstable: float = 0.06
+    """Slip above which a runaway (``a_rel < minus_a_rel``) triggers a dump."""
+    slip_max: float = 0.55
+    """Slip above which the wheel is dumped whatever its acceleration."""
+    dv_min_mps: float = 0.5
+    """The slip thresholds also require the wheel this much slower than the reference
+    (at low speed the slip ratio of a small speed error is large)."""
+    pulse_on_s: float = 0.002
+    """Inlet opening of one build pulse (stepped build)."""
+    pulse_period_s: float = 0.015
+    """One build pulse every this (a multiple of ecu_period_s)."""
+    first_pulse_fraction: float = 1.0
+    """First pulse after a dump: open for this fraction of the preceding dump time (the
+    ECU restores most of what it dumped at once, then steps)."""
+    hold_wait_s: float = 0.030
+    """After a dump, a wheel that has not reached +a within this and is still slipping
+    (above ``slip_unstable``) without recovering gets more dump."""
+    max_pulses: int = 60
+    """After this many pulses in one build the wheel is taken as stable: back to normal."""
+    ref_decel_margin_mps2: float = 0.5
+    """The reference speed may fall at the measured deceleration plus this."""
+    ref_decel_min_mps2: float = 0.5
+    ref_decel_max_mps2: float = 1.3 * GRAVITY_MPS2
+    ref_accel_max_mps2: float = 0.5 * GRAVITY_MPS2
+    """Largest rise of the reference speed (a spun-up wheel does not drag it along)."""
+    off_speed_mps: float = 1.5
+    """Below this reference speed the ABS stops controlling (the car is nearly stopped)."""
+    rear_select_low: bool = True
+    """Both rear channels follow the rear wheel with the lower speed (stability)."""
+
+
+class HydraulicModulator:
+    """Plant side: the ABS hydraulic unit, four channels.
+
+    ``inlet_cmd[i]`` True opens wheel i's inlet valve (normally open: the ECU sends
+    False to close it); ``outlet_cmd[i]`` True opens the outlet. Each valve follows its
+    command after ``valve_delay_s``. :meth:`step` advances ``dt`` with the master
+    pressure held and returns nothing; ``pressure`` (Pa, per wheel) is the caliper
+    pressure at the end of the step and ``mean_pressure`` its mean over the step.
+
+    Orifice flow with the caliper as a linear compliance: ``dP/dt = +-k sqrt(D)`` with D
+    the pressure difference across the open valve; integrated exactly over the step
+    (``sqrt(D)`` falls linearly in time), so the caliper never overshoots the master
+    while building nor the accumulator while dumping.
+    """
+
+    def __init__(self, params: ModulatorParams | None = None, source_ratio=(1.0, 1.0, 1.0, 1.0)):
+        self.params = params or ModulatorParams()
+        p = self.params
+        sq = math.sqrt(p.reference_difference_pa)
+        self.k_in = p.build_rate_pa_s / sq
+        self.k_out = p.dump_rate_pa_s / sq
+        self.source_ratio = [float(r) for r in source_ratio]
+        self.pressure = [0.0] * 4
+        self.mean_pressure = [0.0] * 4
+        self.inlet_open = [True] * 4
+        self.outlet_open = [False] * 4
+        self.inlet_cmd = [True] * 4
+        self.outlet_cmd = [False] * 4
+        self._n_delay = 0
+        self._in_hist: list[list[bool]] = [[True] for _ in range(4)]
+        self._out_hist: list[list[bool]] = [[False] for _ in range(4)]
+        self._k = 0
+
+    def reset(self, dt: float) -> None:
+        """Empty calipers, valves in their rest state (inlet open, outlet closed);
+        ``dt`` is the step :meth:`step` will be called with (sets the delay line)."""
+        n = int(round(self.params.valve_delay_s / dt))
+        self._n_delay = n
+        self._k = 0
+        for i in range(4):
+            self.pressure[i] = 0.0
+            self.mean_pressure[i] = 0.0
+            self.inlet_open[i] = True
+            self.outlet_open[i] = False
+            self.inlet_cmd[i] = True
+            self.outlet_cmd[i] = False
+            self._in_hist[i] = [True] * (n + 1)
+            self._out_hist[i] = [False] * (n + 1)
+
+    def step(self, dt: float, master_pa: float) -> None:
+        """Advance all four channels by ``dt`` with the commands in ``inlet_cmd`` and
+        ``outlet_cmd`` (set by the ECU) and the master (booster) pressure ``master_pa``.
+        Each valve acts on the command of ``valve_delay_s`` ago (a delay line)."""
+        p_acc = self.params.accumulator_pressure_pa
+        half_in = 0.5 * self.k_in * dt
+        half_out = 0.5 * self.k_out * dt
+        if master_pa < 0.0:
+            master_pa = 0.0
+        n1 = self._n_delay + 1
+        k = self._k
+        kd = (k + 1) % n1  # the slot written n_delay steps ago (k itself when no delay)
+        self._k = kd
+        for i in range(4):
+            hist = self._in_hist[i]
+            hist[k] = self.inlet_cmd[i]
+            self.inlet_open[i] = hist[kd]
+            hist = self._out_hist[i]
+            hist[k] = self.outlet_cmd[i]
+            self.outlet_open[i] = hist[kd]
+
+            p0 = self.pressure[i]
+            p = p0
+            src = master_pa * self.source_ratio[i]
+            if p < src:
+                if self.inlet_open[i]:
+                    r = math.sqrt(src - p) - half_in
+                    p = src - (r * r if r > 0.0 else 0.0)
+            elif p > src:
+                # back to the master through the open inlet or its check valve
+                r = math.sqrt(p - src) - half_in
+                p = src + (r * r if r > 0.0 else 0.0)
+            if self.outlet_open[i] and p > p_acc:
+                r = math.sqrt(p - p_acc) - half_out
+                p = p_acc + (r * r if r > 0.0 else 0.0)
+            self.pressure[i] = p
+            self.mean_pressure[i] = 0.5 * (p0 + p)
+
+
+class _Butter2:
+    """Coefficients of a 2nd-order Butterworth low-pass (bilinear, pre-warped)."""
+
+    def __init__(self, fc_hz: float, dt: float):
+        k = math.tan(math.pi * fc_hz * dt)
+        q = math.sqrt(2.0)
+        norm = 1.0 / (1.0 + q * k + k * k)
+        self.b0 = k * k * norm
+        self.b1 = 2.0 * self.b0
+        self.b2 = self.b0
+        self.a1 = 2.0 * (k * k - 1.0) * norm
+        self.a2 = (1.0 - q * k + k * k) * norm
+
+
+class AbsController(Controller):
+    """Four-channel ABS: ECU logic every ``ecu_period_s`` (5 ms), hydraulic modulator
+    every call (``period_s`` = 1 ms). See the module docstring and ``docs/abs.md``."""
+
+    name = "abs"
+    period_s = 0.001
+    signal_layout = (
+        ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
+        ("ref_speed_mps", "m/s", 1),
+        ("slip_est", "-", 4),
+        ("wheel_accel_mps2", "m/s^2", 4),
+        ("inlet_open", "bool", 4),
+        ("outlet_open", "bool", 4),
+    )
+
+    def __init__(self, params: AbsParams | None = None, modulator: ModulatorParams | None = None):
+        super().__init__()
+        self.params = params or AbsParams()
+        self.modulator_params = modulator or ModulatorParams()
+        self.modulator = HydraulicModulator(self.modulator_params)
+        sl = self.signal_slices()
+        self._sig_phase = sl["abs_phase"][0].start
+        self._sig_ref = sl["ref_speed_mps"][0].start
+        self._sig_slip = sl["slip_est"][0].start
+        self._sig_acc = sl["wheel_accel_mps2"][0].start
+        self._sig_in = sl["inlet_open"][0].start
+        self._sig_out = sl["outlet_open"][0].start
+        # per wheel (index 4: the accelerometer through the same filter)
+        self._v_sum = [0.0] * 4
+        self._v_prev = [0.0] * 4
+        self._x1 = [0.0] * 5
+        self._x2 = [0.0] * 5
+        self._y1 = [0.0] * 5
+        self._y2 = [0.0] * 5
+        self._acc = [0.0] * 5
+        self._slip = [0.0] * 4
+        self._dv = [0.0] * 4
+        # per control channel (0 fl, 1 fr, 2 rear [select-low] or 2 rl, 3 rr)
+        self._state = [S_NORMAL] * 4
+        self._ticks = [0] * 4
+        self._pulses = [0] * 4
+        self._dump_s = [0.0] * 4
+        self._seen_plus_a = [False] * 4
+        self._cycles = [0] * 4
+        self._pulse_left = [0.0] * 4
+
+    def reset(self, ctx: ControllerContext) -> None:
+        super().reset(ctx)
+        p = self.params
+        ratio = ctx.vehicle.brake.rear_pressure_ratio
+        self.modulator = HydraulicModulator(self.modulator_params, (1.0, 1.0, ratio, ratio))
+        self.modulator.reset(self.period_s)
+        self.radius = float(ctx.rolling_radius_m)
+        n = p.ecu_period_s / self.period_s
+        self._ecu_every = int(round(n))
+        if self._ecu_every < 1 or abs(n - self._ecu_every) > 1e-6:
+            raise ValueError("AbsParams.ecu_period_s must be a whole number of 1 ms periods")
+        self._ecu_dt = self._ecu_every * self.period_s
+        self._pulse_every = max(1, int(round(p.pulse_period_s / p.ecu_period_s)))
+        self._hold_wait = max(1, int(round(p.hold_wait_s / p.ecu_period_s)))
+        self._filt = _Butter2(p.accel_filter_hz, self._ecu_dt)
+        self._count = 0
+        self._started = False
+        self._ref = 0.0
+        for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
+                    self._acc, self._slip, self._dv, self._dump_s, self._pulse_left):
+            for i in range(len(lst)):
+                lst[i] = 0.0
+        for i in range(4):
+            self._state[i] = S_NORMAL
+            self._ticks[i] = 0
+            self._pulses[i] = 0
+            self._seen_plus_a[i] = False
+            self._cycles[i] = 0
+        self._channels = 3 if p.rear_select_low else 4
+
+    # ------------------------------------------------------------------ every call
+    def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
+        w = sensors.wheel_speed_rad_s
+        r = self.radius
+        vs = self._v_sum
+        vs[0] += float(w[0]) * r
+        vs[1] += float(w[1]) * r
+        vs[2] += float(w[2]) * r
+        vs[3] += float(w[3]) * r
+        self._count += 1
+        if self._count >= self._ecu_every:
+            self._ecu(sensors)
+        self._drive_valves()
+        mod = self.modulator
+        mod.step(self.period_s, sensors.booster_pressure_pa)
+        cp = cmd.caliper_pressure_pa
+        mp = mod.mean_pressure
+        cp[0] = mp[0]
+        cp[1] = mp[1]
+        cp[2] = mp[2]
+        cp[3] = mp[3]
+        cmd.booster_pressure_cmd_pa = sensors.pedal_pressure_pa
+        mt = cmd.motor_torque_cmd_nm
+        mt[0] = mt[1] = mt[2] = mt[3] = 0.0
+
+    def _drive_valves(self) -> None:
+        """The valve commands of each channel's state for this call; a build pulse holds
+        the inlet open for its remaining on-time."""
+        mod = self.modulator
+        inl = mod.inlet_cmd
+        out = mod.outlet_cmd
+        dt = self.period_s
+        nch = self._channels
+        for c in range(nch):
+            st = self._state[c]
+            if st == S_NORMAL or st == S_FAST:
+                inl[c] = True
+                out[c] = False
+            elif st == S_DUMP:
+                inl[c] = False
+                out[c] = True
+                self._dump_s[c] += dt
+            elif st == S_PULSE:
+                left = self._pulse_left[c]
+                if left > 1e-9:
+                    inl[c] = True
+                    self._pulse_left[c] = left - dt
+                else:
+                    inl[c] = False
+                out[c] = False
+            else:  # holds
+                inl[c] = False
+                out[c] = False
+        if nch == 3:
+            inl[3] = inl[2]
+            out[3] = out[2]
+
+    # ------------------------------------------------------------------ ECU tick
+    def _ecu(self, sensors: Sensors) -> None:
+        p = self.params
+        n = self._count
+        self._count = 0
+        dt = self._ecu_dt
+        inv_n = 1.0 / n
+        vs, vp, acc = self._v_sum, self._v_prev, self._acc
+        x1, x2, y1, y2 = self._x1, self._x2, self._y1, self._y2
+        f = self._filt
+        started = self._started
+        vmax = -1e9
+        for i in range(5):
+            if i < 4:
+                v = vs[i] * inv_n  # wheel speed averaged over the ECU period
+                vs[i] = 0.0
+                x = (v - vp[i]) / dt if started else 0.0
+                vp[i] = v
+                if v > vmax:
+                    vmax = v
+            else:
+                x = -sensors.accel_x_mps2  # vehicle deceleration D (> 0 braking)
+            y = f.b0 * x + f.b1 * x1[i] + f.b2 * x2[i] - f.a1 * y1[i] - f.a2 * y2[i]
+            x2[i] = x1[i]
+            x1[i] = x
+            y2[i] = y1[i]
+            y1[i] = y
+            acc[i] = y
+        decel = acc[4]
+        # reference speed: the fastest wheel, falling no faster than the car decelerates
+        if not started:
+            self._started = True
+            self._ref = vmax
+        else:
+            slope = decel + p.ref_decel_margin_mps2
+            if slope < p.ref_decel_min_mps2:
+                slope = p.ref_decel_min_mps2
+            elif slope > p.ref_decel_max_mps2:
+                slope = p.ref_decel_max_mps2
+            lo = self._ref - slope * dt
+            hi = self._ref + p.ref_accel_max_mps2 * dt
+            self._ref = lo if vmax < lo else (hi if vmax > hi else vmax)
+        ref = self._ref
+        den = ref if ref > 0.5 else 0.5
+        for i in range(4):
+            dv = ref - vp[i]
+            self._dv[i] = dv
+            self._slip[i] = dv / den
+
+        active = sensors.pedal_pressure_pa > 0.0 and ref > p.off_speed_mps
+        nch = self._channels
+        for c in range(nch):
+            if nch == 3 and c == 2:
+                j = 2 if vp[2] <= vp[3] else 3  # select-low: the slower rear wheel rules
+            else:
+                j = c
+            if active:
+                self._logic(c, acc[j], acc[j] + decel, self._slip[j], self._dv[j])
+            else:
+                self._state[c] = S_NORMAL
+                self._ticks[c] = 0
+                self._cycles[c] = 0
+
+        sig = self.signals
+        mod = self.modulator
+        for i in range(4):
+            c = i if (nch == 4 or i < 2) else 2
+            sig[self._sig_phase + i] = _PHASE_OF[self._state[c]]
+            sig[self._sig_slip + i] = self._slip[i]
+            sig[self._sig_acc + i] = acc[i]
+            sig[self._sig_in + i] = 1.0 if mod.inlet_open[i] else 0.0
+            sig[self._sig_out + i] = 1.0 if mod.outlet_open[i] else 0.0
+        sig[self._sig_ref] = ref
+
+    def _enter(self, c: int, state: int) -> None:
+        self._state[c] = state
+        self._ticks[c] = 0
+        if state == S_DUMP:
+            self._dump_s[c] = 0.0
+        elif state == S_PULSE:
+            self._pulses[c] = 0
+            self._start_pulse(c, first=True)
+        elif state == S_HOLD_2:
+            self._seen_plus_a[c] = False
+
+    def _start_pulse(self, c: int, first: bool) -> None:
+        p = self.params
+        on = p.pulse_on_s
+        if first:
+            restore = p.first_pulse_fraction * self._dump_s[c]
+            if restore > on:
+                on = restore
+            self._dump_s[c] = 0.0
+        self._pulse_left[c] = on
+        self._pulses[c] += 1
+
+    def _logic(self, c: int, a: float, a_rel: float, slip: float, dv: float) -> None:
+        """One ECU tick of channel ``c``: wheel acceleration ``a``, the same relative to
+        the car ``a_rel``, slip and speed deficit ``dv`` against the reference."""
+        p = self.params
+        st = self._state[c]
+        self._ticks[c] += 1
+        slip_ok = dv > p.dv_min_mps
+        unstable = slip_ok and (
+            (a < p.minus_a_mps2 and slip > p.slip_min)
+            or (a_rel < p.minus_a_rel_mps2 and slip > p.slip_unstable)
+            or slip > p.slip_max
+        )
+        if st == S_NORMAL:
+            if unstable:
+                self._enter(c, S_DUMP)
+            elif a < p.minus_a_mps2 and self._cycles[c] == 0:
+                self._enter(c, S_HOLD_1)
+        elif st == S_HOLD_1:
+            if unstable:
+                self._enter(c, S_DUMP)
+            elif a > p.minus_a_mps2:
+                self._enter(c, S_PULSE)
+        elif st == S_DUMP:
+            if a_rel > 0.0 and a > p.minus_a_mps2:
+                self._cycles[c] += 1
+                self._enter(c, S_HOLD_2)
+        elif st == S_HOLD_2:
+            if a > p.plus_A_mps2:
+                self._enter(c, S_FAST)
+            elif a > p.plus_a_mps2:
+                self._seen_plus_a[c] = True
+            elif self._seen_plus_a[c]:
+                self._enter(c, S_PULSE)
+            elif a_rel < 0.0 and slip_ok and slip > p.slip_unstable:
+                if self._ticks[c] >= self._hold_wait:
+                    self._enter(c, S_DUMP)  # not coming back: the road takes less
+            elif self._ticks[c] >= self._hold_wait and not (slip_ok and slip > p.slip_unstable):
+                self._enter(c, S_PULSE)  # stable again without a marked re-acceleration
+        elif st == S_FAST:
+            if a < p.plus_A_mps2:
+                self._enter(c, S_HOLD_3)
+        elif st == S_HOLD_3:
+            if a < p.plus_a_mps2:
+                self._enter(c, S_PULSE)
+        elif st == S_PULSE:
+            if unstable:
+                self._enter(c, S_DUMP)
+            elif self._ticks[c] % self._pulse_every == 0:
+                if self._pulses[c] >= p.max_pulses:
+                    self._enter(c, S_NORMAL)
+                else:
+                    self._start_pulse(c, first=False)
