@@ -94,10 +94,20 @@ class AbsParams:
     plus_A_mps2: float = 6.0 * GRAVITY_MPS2
     """+A: re-acceleration so large the road takes far more than the held pressure (a
     high-mu road, or a mu step up): build fast while it lasts."""
+    dump_end_a_rel_mps2: float = -0.2 * GRAVITY_MPS2
+    """A dump ends when the wheel decelerates less than this relative to the car (its slip
+    is about to fall; the filter lag and valve delay do the rest)."""
+    settled_a_rel_mps2: float = 0.1 * GRAVITY_MPS2
+    """After the hold wait, a wheel within this of the car's deceleration has settled."""
     slip_min: float = 0.03
     """No dump below this slip (with ``dv_min_mps``): guards against signal noise."""
+    slip_growth: float = 0.04
+    """In the hold that follows -a, a slip growth of this much (of the reference speed)
+    confirms the wheel is past the peak of its mu-slip curve: dump."""
+    dv_growth_min_mps: float = 0.4
+    """...but at least this speed deficit growth (low speeds)."""
     slip_unstable: float = 0.06
-    """Slip above which a runaway (``a_rel < minus_a_rel``) triggers a dump."""
+    """After a dump, a wheel still above this slip that does not recover gets more dump."""
     slip_max: float = 0.55
     """Slip above which the wheel is dumped whatever its acceleration."""
     dv_min_mps: float = 0.5
@@ -107,7 +117,7 @@ class AbsParams:
     """Inlet opening of one build pulse (stepped build)."""
     pulse_period_s: float = 0.015
     """One build pulse every this (a multiple of ecu_period_s)."""
-    first_pulse_fraction: float = 1.0
+    first_pulse_fraction: float = 0.5
     """First pulse after a dump: open for this fraction of the preceding dump time (the
     ECU restores most of what it dumped at once, then steps)."""
     hold_wait_s: float = 0.030
@@ -266,6 +276,7 @@ class AbsController(Controller):
         self._acc = [0.0] * 5
         self._slip = [0.0] * 4
         self._dv = [0.0] * 4
+        self._dv0 = [0.0] * 4
         # per control channel (0 fl, 1 fr, 2 rear [select-low] or 2 rl, 3 rr)
         self._state = [S_NORMAL] * 4
         self._ticks = [0] * 4
@@ -294,7 +305,7 @@ class AbsController(Controller):
         self._started = False
         self._ref = 0.0
         for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
-                    self._acc, self._slip, self._dv, self._dump_s, self._pulse_left):
+                    self._acc, self._slip, self._dv, self._dv0, self._dump_s, self._pulse_left):
             for i in range(len(lst)):
                 lst[i] = 0.0
         for i in range(4):
@@ -465,23 +476,28 @@ class AbsController(Controller):
         st = self._state[c]
         self._ticks[c] += 1
         slip_ok = dv > p.dv_min_mps
-        unstable = slip_ok and (
-            (a < p.minus_a_mps2 and slip > p.slip_min)
-            or (a_rel < p.minus_a_rel_mps2 and slip > p.slip_unstable)
-            or slip > p.slip_max
-        )
-        if st == S_NORMAL:
-            if unstable:
+        if st == S_NORMAL or st == S_PULSE:
+            if slip_ok and slip > p.slip_max:
                 self._enter(c, S_DUMP)
-            elif a < p.minus_a_mps2 and self._cycles[c] == 0:
+            elif a_rel < p.minus_a_rel_mps2 or a < p.minus_a_mps2:
                 self._enter(c, S_HOLD_1)
+                self._dv0[c] = dv
+            elif st == S_PULSE and self._ticks[c] % self._pulse_every == 0:
+                if self._pulses[c] >= p.max_pulses:
+                    self._enter(c, S_NORMAL)
+                else:
+                    self._start_pulse(c, first=False)
         elif st == S_HOLD_1:
-            if unstable:
+            grow = p.slip_growth * self._ref
+            if grow < p.dv_growth_min_mps:
+                grow = p.dv_growth_min_mps
+            if slip_ok and (slip > p.slip_max or (dv > self._dv0[c] + grow and slip > p.slip_min)):
                 self._enter(c, S_DUMP)
-            elif a > p.minus_a_mps2:
-                self._enter(c, S_PULSE)
+            elif a_rel > 0.0:
+                self._state[c] = S_PULSE  # stable: the step was a transient; go on building
+                self._ticks[c] = 0
         elif st == S_DUMP:
-            if a_rel > 0.0 and a > p.minus_a_mps2:
+            if a_rel > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2:
                 self._cycles[c] += 1
                 self._enter(c, S_HOLD_2)
         elif st == S_HOLD_2:
@@ -491,22 +507,16 @@ class AbsController(Controller):
                 self._seen_plus_a[c] = True
             elif self._seen_plus_a[c]:
                 self._enter(c, S_PULSE)
-            elif a_rel < 0.0 and slip_ok and slip > p.slip_unstable:
-                if self._ticks[c] >= self._hold_wait:
+            elif self._ticks[c] >= self._hold_wait:
+                if a_rel < -p.settled_a_rel_mps2 and slip_ok and slip > p.slip_unstable:
                     self._enter(c, S_DUMP)  # not coming back: the road takes less
-            elif self._ticks[c] >= self._hold_wait and not (slip_ok and slip > p.slip_unstable):
-                self._enter(c, S_PULSE)  # stable again without a marked re-acceleration
+                elif not (slip_ok and slip > p.slip_unstable) or a_rel < p.settled_a_rel_mps2:
+                    # stable again without a marked re-acceleration, or settled at the
+                    # car's speed (a released wheel: the reference is off)
+                    self._enter(c, S_PULSE)
         elif st == S_FAST:
             if a < p.plus_A_mps2:
                 self._enter(c, S_HOLD_3)
         elif st == S_HOLD_3:
             if a < p.plus_a_mps2:
                 self._enter(c, S_PULSE)
-        elif st == S_PULSE:
-            if unstable:
-                self._enter(c, S_DUMP)
-            elif self._ticks[c] % self._pulse_every == 0:
-                if self._pulses[c] >= p.max_pulses:
-                    self._enter(c, S_NORMAL)
-                else:
-                    self._start_pulse(c, first=False)

@@ -64,9 +64,9 @@
       <!-- Sprung mass 1240 kg; its centre of mass is placed so that the whole car's
            centre of mass lies at x = 0 and h_g = 0.55 m above the road. -->
       <inertial pos="0.02 0 0.5827" mass="1240" diaginertia="450 1900 2100"/>
-      <geom name="body_lower" type="box" size="1.95 0.82 0.25" pos="-0.1 0 0.55"
+      <geom name="body_lower" type="box" size="1.95 0.80 0.2" pos="-0.1 0 0.62"
             rgba="0.15 0.35 0.7 1"/>
-      <geom name="body_upper" type="box" size="1.0 0.72 0.22" pos="-0.3 0 1.0"
+      <geom name="body_upper" type="box" size="1.0 0.72 0.22" pos="-0.3 0 1.04"
             rgba="0.15 0.35 0.7 0.8"/>
       <site name="imu" pos="0 0 0.55"/>
 

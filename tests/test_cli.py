@@ -165,3 +165,13 @@ def test_process_level_exit_status_and_no_traceback(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_brake_rrd_is_accepted_by_rerun_verify(capsys, tmp_path):
+    path = tmp_path / "run.rrd"
+    code, _, _ = run_cli(capsys, "brake", "--speed", "40", "--road", "snow", "--rrd", str(path))
+    assert code == 0 and path.stat().st_size > 0
+    proc = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
+                          capture_output=True, text=True, timeout=120,
+                          env={**__import__("os").environ, "CI": "true"})
+    assert proc.returncode == 0, proc.stderr

@@ -1,0 +1,182 @@
+"""Estimators of the cooperative controller (paper 3.1), as compiled kernels.
+
+Everything here works on what the car measures (wheel speeds, motor torque, booster
+pressure, accelerometer) and on calibration data (nominal vehicle data, the Figure 11
+curve family as a table). Nothing reads the simulator. docs/coop.md derives each part.
+
+* :func:`pi_observer_design` / :func:`observer_step`: the PI observer of the tyre's
+  longitudinal force, eq 8-9, exactly discretised (zero-order hold) at the controller
+  period.
+* :func:`speed_step`: vehicle speed from the wheel speeds and the accelerometer (pitch
+  compensated integration, pulled up to the fastest wheel; free-rolling wheels average).
+* :func:`shape_table` / :func:`surface_step`: identification of the road's mu-slip curve
+  among the Figure 11 family scaled to any peak (eq 10-12): weighted least squares of
+  ``rho = X S_c(lambda)`` for each of the six normalised Burckhardt shapes ``S_c``.
+
+Sign conventions (also in docs/coop.md): wheel speeds > 0 forward; motor torque at the
+rotor < 0 brakes; the friction brake torque ``T_b >= 0`` opposes rotation;
+``F_x_hat`` is the *braking* force, > 0 when the tyre decelerates the car (the paper's
+eq 7 convention: ``J_w dw/dt = N T_m - T_b - r F_x``). The plant records ``fx_n``
+forward positive, i.e. ``fx_n = -F_x``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from scipy.linalg import expm
+
+from mjcoop.road import BURCKHARDT
+
+# ---------------------------------------------------------------- Figure 11 family
+
+SHAPE_NAMES: tuple[str, ...] = tuple(BURCKHARDT)
+"""The six Burckhardt surfaces of Figure 11; each is also used scaled to any peak."""
+N_SHAPES = len(SHAPE_NAMES)
+# columns of shape_table()
+SH_C1, SH_C2, SH_C3, SH_PEAK_MU, SH_PEAK_SLIP, SH_SLIP99, SH_SLOPE0 = range(7)
+N_SH = 7
+
+
+def _slip_at_fraction(c1: float, c2: float, c3: float, peak_slip: float, frac: float) -> float:
+    """Slip on the rising side where ``mu = frac * peak`` (bisection, unit-peak shape)."""
+    lo, hi = 0.0, peak_slip
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if c1 * (1.0 - math.exp(-c2 * mid)) - c3 * mid < frac:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def shape_table() -> np.ndarray:
+    """(6, 7) table of the Figure 11 shapes normalised to a unit peak:
+    ``c1/peak, c2, c3/peak, peak mu, peak slip, slip at 99 % of peak (rising side),
+    initial slope d mu/d s (unnormalised)``. Calibration data, computed once."""
+    tab = np.zeros((N_SHAPES, N_SH))
+    for k, name in enumerate(SHAPE_NAMES):
+        c1, c2, c3 = BURCKHARDT[name]
+        ps = 1.0 if c3 <= 0.0 else min(max(math.log(c1 * c2 / c3) / c2, 0.0), 1.0)
+        pk = c1 * (1.0 - math.exp(-c2 * ps)) - c3 * ps
+        n1, n3 = c1 / pk, c3 / pk
+        tab[k] = (n1, c2, n3, pk, ps, _slip_at_fraction(n1, c2, n3, ps, 0.99), c1 * c2 - c3)
+    return tab
+
+
+@numba.njit(cache=True)
+def shape_mu(tab, k, slip):  # pragma: no cover - compiled
+    """Unit-peak shape ``S_k(slip)``."""
+    return tab[k, SH_C1] * (1.0 - math.exp(-tab[k, SH_C2] * slip)) - tab[k, SH_C3] * slip
+
+
+# ---------------------------------------------------------------- PI force observer
+
+
+def pi_observer_design(inertia_kgm2: float, radius_m: float, bandwidth_rad_s: float,
+                       damping: float, period_s: float):
+    """Gains and exact ZOH discretisation of the PI observer (eq 8-9).
+
+    Observer: ``J dw_hat/dt = u - r F_hat``, ``F_hat = -l0 e - int(l1 e)``,
+    ``e = w - w_hat``, ``u = N T_m - T_b``. Its error obeys
+    ``J e'' + r l0 e' + r l1 e = -r F'``, so ``F_hat / F = (r l0 s + r l1) /
+    (J s^2 + r l0 s + r l1)``: unit DC gain and *no* velocity lag (type 2). Poles at
+    ``omega_o`` with damping ``zeta``: ``l1 = J omega_o^2 / r``, ``l0 = 2 zeta omega_o J / r``.
+
+    State ``x = [w_hat, I]`` (``I = int l1 e``), inputs ``[u, w]``:
+    ``A = [[-r l0/J, r/J], [-l1, 0]]``, ``B = [[1/J, r l0/J], [0, l1]]``.
+    Returns ``(l0, l1, Ad (2x2), Bd (2x2))``."""
+    J, r, w, z = inertia_kgm2, radius_m, bandwidth_rad_s, damping
+    l1 = J * w * w / r
+    l0 = 2.0 * z * w * J / r
+    a = np.array([[-r * l0 / J, r / J], [-l1, 0.0]])
+    b = np.array([[1.0 / J, r * l0 / J], [0.0, l1]])
+    m = np.zeros((4, 4))
+    m[:2, :2] = a
+    m[:2, 2:] = b
+    e = expm(m * period_s)
+    return l0, l1, np.ascontiguousarray(e[:2, :2]), np.ascontiguousarray(e[:2, 2:])
+
+
+@numba.njit(cache=True)
+def observer_step(i, w, u, obs, ad, bd, l0):  # pragma: no cover - compiled
+    """One period of the PI observer of wheel ``i``; returns ``F_hat`` (braking > 0, at
+    the observer's nominal radius) for the measured ``w`` at the start of the period.
+    ``obs[i] = [w_hat, I]`` is advanced to the end of the period."""
+    wh = obs[i, 0]
+    integ = obs[i, 1]
+    f_hat = -l0 * (w - wh) - integ
+    obs[i, 0] = ad[0, 0] * wh + ad[0, 1] * integ + bd[0, 0] * u + bd[0, 1] * w
+    obs[i, 1] = ad[1, 0] * wh + ad[1, 1] * integ + bd[1, 0] * u + bd[1, 1] * w
+    return f_hat
+
+
+# ---------------------------------------------------------------- vehicle speed
+
+
+@numba.njit(cache=True)
+def speed_step(v, a_mps2, vw, free_rolling, dt, k_up, k_roll):  # pragma: no cover - compiled
+    """Vehicle speed estimate: ``v`` integrated with the (pitch compensated)
+    accelerometer ``a_mps2`` (< 0 braking), then
+
+    * free rolling (no brake or motor torque): pulled toward the mean wheel speed
+      (fraction ``k_roll`` per period);
+    * braking: a braked wheel cannot turn faster than the car rolls, so ``v`` is pulled
+      up toward the fastest wheel when that one is faster (fraction ``k_up``), never
+      down toward slipping wheels.
+    ``vw``: wheel circumferential speeds (loaded radius times spin rate)."""
+    vp = v + a_mps2 * dt
+    vmax = vw[0]
+    vsum = 0.0
+    for i in range(4):
+        if vw[i] > vmax:
+            vmax = vw[i]
+        vsum += vw[i]
+    if free_rolling:
+        vp += k_roll * (0.25 * vsum - vp)
+    elif vmax > vp:
+        vp += k_up * (vmax - vp)
+    if vp < 0.0:
+        vp = 0.0
+    return vp
+
+
+# ---------------------------------------------------------------- mu estimation
+
+
+@numba.njit(cache=True)
+def surface_step(i, tab, slip, rho, weight, forget, ida, idb, idc, sel,
+                 hysteresis):  # pragma: no cover - compiled
+    """Add the point ``(slip, rho)`` of wheel ``i`` to the weighted least-squares fits
+    ``rho = X_k S_k(slip)`` of the six shapes (exponential forgetting ``forget`` per
+    call), pick the shape with the smallest residual (a new one must beat the current
+    by the factor ``hysteresis``) and return its peak ``X`` (0 if no data yet).
+
+    ``ida[i, k] = sum w S_k^2``, ``idb[i, k] = sum w rho S_k``, ``idc[i] = sum w rho^2``;
+    ``X_k = idb/ida``, residual ``E_k = idc - idb^2/ida``. ``sel[i]``: index of the shape."""
+    n = tab.shape[0]
+    if weight > 0.0:
+        idc[i] = forget * idc[i] + weight * rho * rho
+        for k in range(n):
+            s = tab[k, SH_C1] * (1.0 - math.exp(-tab[k, SH_C2] * slip)) - tab[k, SH_C3] * slip
+            ida[i, k] = forget * ida[i, k] + weight * s * s
+            idb[i, k] = forget * idb[i, k] + weight * rho * s
+    else:
+        # no new information: the sums keep their value (no forgetting without data)
+        pass
+    cur = int(sel[i])
+    if ida[i, cur] <= 0.0:
+        return 0.0
+    e_cur = idc[i] - idb[i, cur] * idb[i, cur] / ida[i, cur]
+    best = cur
+    e_best = e_cur
+    for k in range(n):
+        if ida[i, k] > 0.0:
+            e = idc[i] - idb[i, k] * idb[i, k] / ida[i, k]
+            if e < e_best * hysteresis and e < e_cur * hysteresis:
+                best = k
+                e_best = e
+    sel[i] = best
+    return idb[i, best] / ida[i, best]

@@ -1,0 +1,94 @@
+"""CAN traffic logs of a HIL run: BLF and ASC through python-can's writers.
+
+:class:`CanLog` writes every frame the simulation side sends (``is_rx=False``) and
+receives (``is_rx=True``), accepted or not, to any number of files; the format follows
+the suffix (``.blf``: ``can.BLFWriter``, ``.asc``: ``can.ASCWriter``; anything else
+python-can's ``can.Logger`` knows: ``.csv``, ``.log``, ``.trc``...). Timestamps are
+``t0 + simulated time`` in lockstep (so a log lines up with the run's traces) and wall
+clock in realtime. Read back with :func:`read_log` (``can.LogReader``) and decode with
+:func:`decode_log` (the DBC).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import can
+
+from .protocol import PA_PER_BAR, load_db
+
+
+class CanLog:
+    """Open log writers for ``paths``; ``write(msg, timestamp, is_rx)``; ``close()``."""
+
+    def __init__(self, paths, channel: int = 0):
+        self.paths = [Path(p) for p in (paths or ())]
+        self.channel = channel
+        self.writers = []
+        self.frames = 0
+        self.errors = 0
+        for p in self.paths:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            suffix = p.suffix.lower()
+            if suffix == ".blf":
+                self.writers.append(can.BLFWriter(p))
+            elif suffix == ".asc":
+                self.writers.append(can.ASCWriter(p))
+            else:
+                self.writers.append(can.Logger(p))
+        self.t0 = time.time()
+
+    def __bool__(self) -> bool:
+        return bool(self.writers)
+
+    def write(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
+        if not self.writers:
+            return
+        m = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                        is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
+                        channel=self.channel, is_rx=is_rx)
+        self.frames += 1
+        for w in self.writers:
+            try:
+                w.on_message_received(m)
+            except Exception:  # noqa: BLE001 - logging must never stop the run
+                self.errors += 1
+
+    def close(self) -> None:
+        for w in self.writers:
+            try:
+                w.stop()
+            except Exception:  # noqa: BLE001
+                self.errors += 1
+        self.writers = []
+
+
+def read_log(path) -> list[can.Message]:
+    """All frames of a BLF / ASC / ... log, with python-can's LogReader."""
+    with can.LogReader(str(path)) as reader:
+        return list(reader)
+
+
+def decode_log(path, dbc_path: str | None = None) -> dict[str, list[tuple[float, bool, dict]]]:
+    """Frames of ``path`` decoded with the DBC: ``{message name: [(t_rel_s, is_rx,
+    signals), ...]}`` with pressures also given in Pa (``*_pa`` keys). Frames that do not
+    decode (foreign IDs, malformed) are listed under ``"undecodable"``."""
+    db = load_db(dbc_path)
+    msgs = read_log(path)
+    out: dict[str, list] = {"undecodable": []}
+    t0 = msgs[0].timestamp if msgs else 0.0
+    for m in msgs:
+        t = m.timestamp - t0
+        try:
+            d = db.get_message_by_frame_id(m.arbitration_id)
+            sig = d.decode(bytes(m.data), decode_choices=False, scaling=True)
+        except Exception:  # noqa: BLE001
+            out["undecodable"].append((t, m.is_rx, {"id": m.arbitration_id, "data": bytes(m.data)}))
+            continue
+        for k in list(sig):
+            if k.endswith("Pressure") or k.endswith("PressureReq"):
+                sig[k + "_pa"] = float(sig[k]) * PA_PER_BAR
+        out.setdefault(d.name, []).append((t, m.is_rx, sig))
+    return out

@@ -1,0 +1,247 @@
+"""The booster CAN interface of ``booster.dbc``: encoding, checksum and frame checks.
+
+Every frame is encoded and decoded by cantools from the DBC, by message name, with
+``strict=True`` and scaling on; no byte is packed by hand. The checksum is computed over
+the bytes cantools produced:
+
+    CRC-8/SAE-J1850 (polynomial 0x1D, initial value 0xFF, final XOR 0xFF, not reflected;
+    check value 0x4B for b"123456789") over the 11-bit identifier as two bytes, low
+    byte first, followed by every data byte except the checksum byte (byte 7).
+
+The transmitter encodes the message with the checksum signal 0, computes the CRC over
+those bytes and encodes again with the checksum signal set (cantools again). Including
+the identifier makes a frame that arrives under the wrong identifier fail the check
+(AUTOSAR E2E-style "data ID"). The receiver recomputes it over the received bytes.
+
+Alive counters are 4 bits, incremented by 1 (mod 16) on every frame a node sends.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+
+import cantools
+
+DBC_PATH = Path(__file__).with_name("booster.dbc")
+
+CMD_MSG = "VCU_BoosterCmd"
+STATUS_MSG = "BST_Status"
+
+# command signals
+CMD_PRESSURE = "BstCmd_PressureReq"
+CMD_MODE = "BstCmd_Mode"
+CMD_ALIVE = "BstCmd_AliveCounter"
+CMD_CRC = "BstCmd_Checksum"
+# status signals
+ST_PRESSURE = "BstSt_Pressure"
+ST_STATE = "BstSt_State"
+ST_ALIVE = "BstSt_AliveCounter"
+ST_ECHO = "BstSt_CmdAliveEcho"
+ST_CRC = "BstSt_Checksum"
+ST_FAULT_BITS = ("BstSt_FltCmdTimeout", "BstSt_FltCmdChecksum", "BstSt_FltCmdAlive",
+                 "BstSt_FltSensor", "BstSt_FltActuator")
+
+# BstCmd_Mode
+MODE_STANDBY, MODE_PRESSURE_CONTROL, MODE_RESET = 0, 1, 2
+# BstSt_State
+STATE_INIT, STATE_STANDBY, STATE_ACTIVE, STATE_DEGRADED, STATE_FAULT = 0, 1, 2, 3, 4
+
+PA_PER_BAR = 1e5
+ALIVE_MOD = 16
+
+
+def _crc8_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc8_table()
+
+
+def crc8_sae_j1850(data: bytes | bytearray, init: int = 0xFF) -> int:
+    """CRC-8/SAE-J1850 of ``data`` (init 0xFF, xorout 0xFF)."""
+    crc = init
+    t = _CRC_TABLE
+    for b in data:
+        crc = t[crc ^ b]
+    return crc ^ 0xFF
+
+
+def frame_checksum(frame_id: int, data: bytes | bytearray, crc_byte: int = 7) -> int:
+    """The checksum of a frame: CRC over the identifier (2 bytes, low first) and every
+    data byte except ``crc_byte``."""
+    head = bytes((frame_id & 0xFF, (frame_id >> 8) & 0xFF))
+    body = bytes(data[:crc_byte]) + bytes(data[crc_byte + 1:])
+    return crc8_sae_j1850(head + body)
+
+
+@functools.lru_cache(maxsize=4)
+def load_db(path: str | None = None):
+    """The booster database (cantools), cached."""
+    return cantools.database.load_file(str(path or DBC_PATH), strict=True)
+
+
+@dataclass
+class Status:
+    """A decoded, checked status frame (pressure in Pa)."""
+
+    pressure_pa: float
+    state: int
+    alive: int
+    echo: int
+    fault_bits: int
+    """BstSt_Flt* as bits 0..4 in the order of :data:`ST_FAULT_BITS`."""
+
+
+@dataclass
+class Command:
+    """A decoded, checked command frame (pressure in Pa)."""
+
+    pressure_pa: float
+    mode: int
+    alive: int
+
+
+class Codec:
+    """Encode and check the two messages of the database.
+
+    ``check_*`` return ``(kind, value)``: ``kind`` is ``"ok"`` with the decoded
+    :class:`Command` / :class:`Status`, or the reason for rejecting the frame:
+    ``"foreign_id"``, ``"bad_length"``, ``"bad_checksum"``, ``"decode_error"``,
+    ``"error_frame"``. They never raise.
+    """
+
+    def __init__(self, dbc_path: str | None = None):
+        db = load_db(dbc_path)
+        self.db = db
+        self.cmd = db.get_message_by_name(CMD_MSG)
+        self.status = db.get_message_by_name(STATUS_MSG)
+        self.cmd_id = self.cmd.frame_id
+        self.status_id = self.status.frame_id
+        self.cmd_len = self.cmd.length
+        self.status_len = self.status.length
+        self._cmd_crc_byte = self._crc_byte(self.cmd, CMD_CRC)
+        self._st_crc_byte = self._crc_byte(self.status, ST_CRC)
+        sig = self.cmd.get_signal_by_name(CMD_PRESSURE)
+        self.cmd_max_pa = float(sig.maximum) * PA_PER_BAR
+        self.cmd_lsb_pa = float(sig.scale) * PA_PER_BAR
+        sig = self.status.get_signal_by_name(ST_PRESSURE)
+        self.status_max_pa = float(sig.maximum) * PA_PER_BAR
+        self.status_lsb_pa = float(sig.scale) * PA_PER_BAR
+
+    @staticmethod
+    def _crc_byte(msg, name: str) -> int:
+        s = msg.get_signal_by_name(name)
+        if s.length != 8 or s.start % 8 or s.byte_order != "little_endian":
+            raise ValueError(f"{msg.name}.{name}: the checksum must be a whole byte")
+        return s.start // 8
+
+    @property
+    def cycle_s(self) -> float:
+        """The command message's cycle time from the DBC (GenMsgCycleTime), seconds."""
+        return (self.cmd.cycle_time or 10) / 1000.0
+
+    # -- encoding ---------------------------------------------------------------
+    def _encode(self, msg, crc_name: str, crc_byte: int, values: dict) -> bytes:
+        values[crc_name] = 0
+        raw = msg.encode(values, scaling=True, strict=True)
+        values[crc_name] = frame_checksum(msg.frame_id, raw, crc_byte)
+        return msg.encode(values, scaling=True, strict=True)
+
+    def encode_command(self, pressure_pa: float, mode: int, alive: int) -> bytes:
+        """Command frame data. ``pressure_pa`` is clamped to the DBC range first (strict
+        encoding refuses out-of-range values)."""
+        bar = min(max(float(pressure_pa), 0.0), self.cmd_max_pa) / PA_PER_BAR
+        return self._encode(self.cmd, CMD_CRC, self._cmd_crc_byte,
+                            {CMD_PRESSURE: bar, CMD_MODE: int(mode),
+                             CMD_ALIVE: int(alive) % ALIVE_MOD})
+
+    def encode_status(self, pressure_pa: float, state: int, alive: int, echo: int,
+                      fault_bits: int = 0) -> bytes:
+        bar = min(max(float(pressure_pa), 0.0), self.status_max_pa) / PA_PER_BAR
+        values = {ST_PRESSURE: bar, ST_STATE: int(state), ST_ALIVE: int(alive) % ALIVE_MOD,
+                  ST_ECHO: int(echo) % ALIVE_MOD}
+        for i, name in enumerate(ST_FAULT_BITS):
+            values[name] = (int(fault_bits) >> i) & 1
+        return self._encode(self.status, ST_CRC, self._st_crc_byte, values)
+
+    # -- checking ---------------------------------------------------------------
+    def _check(self, msg, frame_id: int, length: int, crc_byte: int, dbc_msg):
+        if getattr(msg, "is_error_frame", False) or getattr(msg, "is_remote_frame", False):
+            return "error_frame", None
+        if msg.arbitration_id != frame_id or msg.is_extended_id:
+            return "foreign_id", None
+        data = bytes(msg.data)
+        if msg.dlc != length or len(data) != length:
+            return "bad_length", None
+        if frame_checksum(frame_id, data, crc_byte) != data[crc_byte]:
+            return "bad_checksum", None
+        try:
+            return "ok", dbc_msg.decode(data, decode_choices=False, scaling=True)
+        except Exception:  # noqa: BLE001 - a receiver must survive any payload
+            return "decode_error", None
+
+    def check_command(self, msg):
+        kind, d = self._check(msg, self.cmd_id, self.cmd_len, self._cmd_crc_byte, self.cmd)
+        if kind != "ok":
+            return kind, None
+        return "ok", Command(float(d[CMD_PRESSURE]) * PA_PER_BAR, int(d[CMD_MODE]),
+                             int(d[CMD_ALIVE]))
+
+    def check_status(self, msg):
+        kind, d = self._check(msg, self.status_id, self.status_len, self._st_crc_byte,
+                              self.status)
+        if kind != "ok":
+            return kind, None
+        bits = 0
+        for i, name in enumerate(ST_FAULT_BITS):
+            if d[name]:
+                bits |= 1 << i
+        return "ok", Status(float(d[ST_PRESSURE]) * PA_PER_BAR, int(d[ST_STATE]),
+                            int(d[ST_ALIVE]), int(d[ST_ECHO]), bits)
+
+
+def open_bus(interface: str = "virtual", channel: str | int | None = "mjcoop-hil",
+             bitrate: int | None = None, **kwargs):
+    """A python-can bus for any interface (``virtual``, ``socketcan``, ``pcan``,
+    ``kvaser``, ``vector``, ``socketcand``, ...). ``kwargs`` go to the interface
+    (e.g. ``host``/``port`` for socketcand, ``app_name`` for vector)."""
+    import can
+
+    kw = dict(kwargs)
+    if bitrate is not None:
+        kw["bitrate"] = int(bitrate)
+    if channel is not None:
+        kw["channel"] = channel
+    return can.Bus(interface=interface, **kw)
+
+
+def parse_bus_args(items) -> dict:
+    """``["host=127.0.0.1", "port=29536", "tcp_tune=true"]`` -> kwargs (ints, floats and
+    booleans converted)."""
+    out = {}
+    for item in items or ():
+        if "=" not in item:
+            raise ValueError(f"--bus-arg: expected KEY=VALUE, got {item!r}")
+        key, val = item.split("=", 1)
+        low = val.lower()
+        if low in ("true", "false"):
+            out[key] = low == "true"
+            continue
+        try:
+            out[key] = int(val, 0)
+            continue
+        except ValueError:
+            pass
+        try:
+            out[key] = float(val)
+        except ValueError:
+            out[key] = val
+    return out
