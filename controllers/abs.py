@@ -129,8 +129,9 @@ class AbsParams:
     """The reference speed may fall at the measured deceleration plus this."""
     ref_decel_min_mps2: float = 0.5
     ref_decel_max_mps2: float = 1.3 * GRAVITY_MPS2
-    ref_accel_max_mps2: float = 0.5 * GRAVITY_MPS2
-    """Largest rise of the reference speed (a spun-up wheel does not drag it along)."""
+    ref_rise_margin_mps2: float = 0.3
+    """...and rise at no more than this above the measured trend: a wheel spun up by its
+    unwinding tyre (faster than the car for a moment) does not drag the reference up."""
     off_speed_mps: float = 1.5
     """Below this reference speed the ABS stops controlling (the car is nearly stopped)."""
     rear_select_low: bool = True
@@ -413,7 +414,7 @@ class AbsController(Controller):
             elif slope > p.ref_decel_max_mps2:
                 slope = p.ref_decel_max_mps2
             lo = self._ref - slope * dt
-            hi = self._ref + p.ref_accel_max_mps2 * dt
+            hi = self._ref - (decel - p.ref_rise_margin_mps2) * dt
             self._ref = lo if vmax < lo else (hi if vmax > hi else vmax)
         ref = self._ref
         den = ref if ref > 0.5 else 0.5

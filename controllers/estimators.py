@@ -100,17 +100,18 @@ def pi_observer_design(inertia_kgm2: float, radius_m: float, bandwidth_rad_s: fl
     return l0, l1, np.ascontiguousarray(e[:2, :2]), np.ascontiguousarray(e[:2, 2:])
 
 
-@numba.njit(cache=True)
-def observer_step(i, w, u, obs, ad, bd, l0):  # pragma: no cover - compiled
-    """One period of the PI observer of wheel ``i``; returns ``F_hat`` (braking > 0, at
-    the observer's nominal radius) for the measured ``w`` at the start of the period.
-    ``obs[i] = [w_hat, I]`` is advanced to the end of the period."""
-    wh = obs[i, 0]
-    integ = obs[i, 1]
+@numba.njit(cache=True, inline="always")
+def observer_step(w, u, wh, integ, ad00, ad01, ad10, ad11, bd00, bd01, bd10, bd11,
+                  l0):  # pragma: no cover - compiled
+    """One period of the PI observer of one wheel. ``w``: measured spin rate, ``u =
+    N T_m - T_b`` (both held over the period), ``(wh, integ) = (w_hat, I)`` at the start.
+    Returns ``(F_hat, w_hat', I')``: the force estimate (braking > 0, at the observer's
+    nominal radius) for the measured ``w`` at the start of the period, and the state at
+    its end."""
     f_hat = -l0 * (w - wh) - integ
-    obs[i, 0] = ad[0, 0] * wh + ad[0, 1] * integ + bd[0, 0] * u + bd[0, 1] * w
-    obs[i, 1] = ad[1, 0] * wh + ad[1, 1] * integ + bd[1, 0] * u + bd[1, 1] * w
-    return f_hat
+    wh_n = ad00 * wh + ad01 * integ + bd00 * u + bd01 * w
+    integ_n = ad10 * wh + ad11 * integ + bd10 * u + bd11 * w
+    return f_hat, wh_n, integ_n
 
 
 # ---------------------------------------------------------------- vehicle speed
@@ -149,13 +150,15 @@ def speed_step(v, a_mps2, vw, free_rolling, dt, k_up, k_roll):  # pragma: no cov
 @numba.njit(cache=True)
 def surface_step(i, tab, slip, rho, weight, forget, ida, idb, idc, sel,
                  hysteresis):  # pragma: no cover - compiled
-    """Add the point ``(slip, rho)`` of wheel ``i`` to the weighted least-squares fits
-    ``rho = X_k S_k(slip)`` of the six shapes (exponential forgetting ``forget`` per
-    call), pick the shape with the smallest residual (a new one must beat the current
-    by the factor ``hysteresis``) and return its peak ``X`` (0 if no data yet).
+    """Add the point ``(slip, rho)`` of wheel ``i`` (weight ``weight``; 0 = no new
+    information, the sums are kept) to the exponentially forgotten least-squares fits
+    ``rho = X_k S_k(slip)`` of the six unit-peak shapes; pick the shape of smallest
+    residual (a new one must beat the current one by the factor ``hysteresis`` < 1) and
+    return its fitted peak ``X`` (0 while there is no data).
 
     ``ida[i, k] = sum w S_k^2``, ``idb[i, k] = sum w rho S_k``, ``idc[i] = sum w rho^2``;
-    ``X_k = idb/ida``, residual ``E_k = idc - idb^2/ida``. ``sel[i]``: index of the shape."""
+    ``X_k = idb / ida`` and the residual is ``E_k = idc - idb^2 / ida``. ``sel[i]``: the
+    index of the selected shape (a float holding an integer)."""
     n = tab.shape[0]
     if weight > 0.0:
         idc[i] = forget * idc[i] + weight * rho * rho
@@ -163,20 +166,19 @@ def surface_step(i, tab, slip, rho, weight, forget, ida, idb, idc, sel,
             s = tab[k, SH_C1] * (1.0 - math.exp(-tab[k, SH_C2] * slip)) - tab[k, SH_C3] * slip
             ida[i, k] = forget * ida[i, k] + weight * s * s
             idb[i, k] = forget * idb[i, k] + weight * rho * s
-    else:
-        # no new information: the sums keep their value (no forgetting without data)
-        pass
     cur = int(sel[i])
-    if ida[i, cur] <= 0.0:
+    if ida[i, cur] <= 1e-12:
         return 0.0
     e_cur = idc[i] - idb[i, cur] * idb[i, cur] / ida[i, cur]
     best = cur
     e_best = e_cur
     for k in range(n):
-        if ida[i, k] > 0.0:
+        if ida[i, k] > 1e-12:
             e = idc[i] - idb[i, k] * idb[i, k] / ida[i, k]
-            if e < e_best * hysteresis and e < e_cur * hysteresis:
+            if e < e_best:
                 best = k
                 e_best = e
-    sel[i] = best
-    return idb[i, best] / ida[i, best]
+    if best != cur and e_best < hysteresis * e_cur:
+        sel[i] = best
+        cur = best
+    return idb[i, cur] / ida[i, cur]

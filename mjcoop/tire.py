@@ -275,6 +275,25 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
             state[S_REC_T] = time
 
 
+@numba.njit(cache=True)
+def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata, pack, rec,
+              ipack):  # pragma: no cover - compiled
+    """The callback's entry point: the run's own arrays travel packed in one float and one
+    int buffer (fewer arguments to unbox per call), unpacked here as views."""
+    npatch = ipack[10]
+    o = ipack[11:19]
+    prm = pack[o[0]:o[1]]
+    road_starts = pack[o[1]:o[2]]
+    road_coef = pack[o[2]:o[3]].reshape((npatch, 2, 5))
+    state = pack[o[3]:o[4]]
+    out = pack[o[4]:o[5]].reshape((4, N_OUT))
+    act = pack[o[5]:o[6]]
+    r_roll = pack[o[6]]
+    tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, ipack[0:4], ipack[4], prm,
+                road_starts, road_coef, state, out, rec, qvel, sensordata, act, ipack[5:9],
+                ipack[9], r_roll)
+
+
 _lock = threading.Lock()
 _owner: list[int | None] = [None]
 
@@ -310,21 +329,26 @@ class TireForces:
     def __init__(self, car, data: mujoco.MjData, road, n_rows: int = 1):
         self.car = car
         self.data = data
-        self.prm = param_vector(car.params)
-        self.road_starts, self.road_coef = road.as_arrays()
-        self.state = np.zeros(N_STATE)
-        self.out = np.zeros((4, N_OUT))
+        prm = param_vector(car.params)
+        starts, coef = road.as_arrays()
+        parts = [prm, starts, coef.ravel(), np.zeros(N_STATE), np.zeros(4 * N_OUT),
+                 np.zeros(N_ACT), np.array([car.rolling_radius_m])]
+        offsets = np.cumsum([0] + [len(x) for x in parts])
+        self.pack = np.concatenate(parts)
+        views = [self.pack[offsets[i]:offsets[i + 1]] for i in range(len(parts))]
+        self.prm, self.road_starts = views[0], views[1]
+        self.road_coef = views[2].reshape(coef.shape)
+        self.state = views[3]
+        self.out = views[4].reshape(4, N_OUT)
+        self.act = views[5]
+        self.ipack = np.array([*car.wheel_bodies, car.chassis_body, *car.spin_dofs,
+                               car.accel_sensor_adr, len(starts), *offsets], dtype=np.int64)
         self.rec = np.zeros((max(int(n_rows), 1), N_COLUMNS))
-        self.act = np.zeros(N_ACT)
         self._prev = None
         self.reset()
         d = data
-        self._args = (d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.xfrc_applied,
-                      np.asarray(car.wheel_bodies, dtype=np.int64), int(car.chassis_body),
-                      self.prm, self.road_starts, self.road_coef, self.state, self.out,
-                      self.rec, d.qvel, d.sensordata, self.act,
-                      np.asarray(car.spin_dofs, dtype=np.int64), int(car.accel_sensor_adr),
-                      float(car.rolling_radius_m))
+        self._args = (d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.xfrc_applied, d.qvel,
+                      d.sensordata, self.pack, self.rec, self.ipack)
 
     def reset(self) -> None:
         self.state[:] = 0.0
@@ -338,7 +362,7 @@ class TireForces:
     def callback(self, m, d) -> None:
         if d is not self.data:
             return
-        tire_kernel(d.time, *self._args)
+        tire_step(d.time, *self._args)
 
     def compute(self) -> None:
         """Evaluate the forces at the current state without advancing the slip state."""
@@ -346,7 +370,7 @@ class TireForces:
         keep = self.state[[S_LAST_T, S_ROW, S_REC_T]]
         self.state[S_LAST_T] = d.time
         self.state[S_REC_T] = d.time
-        tire_kernel(d.time, *self._args)
+        tire_step(d.time, *self._args)
         self.state[[S_LAST_T, S_ROW, S_REC_T]] = keep
 
     def __enter__(self):
