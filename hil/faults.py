@@ -112,7 +112,7 @@ class FaultConfig:
                 for k, v in dataclasses.asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, doc: dict | None, where: str = "hil.faults") -> "FaultConfig":
+    def from_dict(cls, doc: dict | None, where: str = "hil.faults") -> FaultConfig:
         """From a scenario table / CLI mapping; unknown keys refused, naming them.
         ``None`` for ``end_s`` / ``*_for_s`` means forever."""
         doc = dict(doc or {})
@@ -131,8 +131,8 @@ class FaultConfig:
 def _window(at_s, for_s, cycle_s):
     if at_s is None:
         return None
-    a = int(round(at_s / cycle_s))
-    b = math.inf if math.isinf(for_s) else a + max(1, int(round(for_s / cycle_s)))
+    a = round(at_s / cycle_s)
+    b = math.inf if math.isinf(for_s) else a + max(1, round(for_s / cycle_s))
     return a, b
 
 
@@ -143,13 +143,13 @@ class FaultSchedule:
         cfg.validate()
         self.cfg = cfg
         self.cycle_s = cycle_s
-        self.win = (int(round(cfg.start_s / cycle_s)),
-                    math.inf if math.isinf(cfg.end_s) else int(round(cfg.end_s / cycle_s)))
+        self.win = (round(cfg.start_s / cycle_s),
+                    math.inf if math.isinf(cfg.end_s) else round(cfg.end_s / cycle_s))
         self.freeze = _window(cfg.freeze_alive_at_s, cfg.freeze_for_s, cycle_s)
         self.silent = _window(cfg.silent_at_s, cfg.silent_for_s, cycle_s)
-        self.restart_cycle = None if cfg.restart_at_s is None else int(round(cfg.restart_at_s / cycle_s))
-        self.boot_cycles = int(math.ceil(cfg.restart_boot_s / cycle_s - 1e-9))
-        self.delay_cycles = int(math.ceil(cfg.delay_s / cycle_s - 1e-9)) if cfg.delay_s > 0 else 0
+        self.restart_cycle = None if cfg.restart_at_s is None else round(cfg.restart_at_s / cycle_s)
+        self.boot_cycles = math.ceil(cfg.restart_boot_s / cycle_s - 1e-9)
+        self.delay_cycles = math.ceil(cfg.delay_s / cycle_s - 1e-9) if cfg.delay_s > 0 else 0
         self.reset()
 
     def reset(self) -> None:

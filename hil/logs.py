@@ -88,7 +88,7 @@ def decode_log(path, dbc_path: str | None = None) -> dict[str, list[tuple[float,
             out["undecodable"].append((t, m.is_rx, {"id": m.arbitration_id, "data": bytes(m.data)}))
             continue
         for k in list(sig):
-            if k.endswith("Pressure") or k.endswith("PressureReq"):
+            if k.endswith(("Pressure", "PressureReq")):
                 sig[k + "_pa"] = float(sig[k]) * PA_PER_BAR
         out.setdefault(d.name, []).append((t, m.is_rx, sig))
     return out

@@ -9,12 +9,13 @@ of keeping time:
   that cycle). Deterministic; the simulation's clock drives it. For CI.
 * ``cyclic``: a real ECU: every ``cycle_s`` of wall clock it steps the model with the
   latest valid command (held) and sends a status frame, whether or not a command came.
-  A command timeout (no valid command for 3 cycles) sets ``BstSt_FltCmdTimeout``, state
-  DEGRADED, and the node releases its request at 100 bar/s (the emulator has no pedal
-  to fall back on).
+  A command timeout (no valid command for 3 cycles, supervised from the first
+  PRESSURE_CONTROL command after a reset) sets ``BstSt_FltCmdTimeout``, state DEGRADED,
+  and the node releases its request at 100 bar/s (the emulator has no pedal to fall back
+  on).
 
 Either runs on any python-can interface. ``main_booster_node(argv)`` is the process
-entry point (``mjcoop hil booster-node``, ``python -m hil.node``).
+entry point (``mjcoop hil booster-node``, ``python -m hil booster-node``).
 
 The model: :class:`~mjcoop.blocks_actuators.BoosterBlock` at ``model_period_s``
 (default 5 ms, the loop's block period, so the dead time is a whole number of periods),
@@ -102,7 +103,7 @@ class BoosterNode:
         self.codec = P.Codec(dbc_path)
         self.cycle_s = float(cycle_s if cycle_s is not None else self.codec.cycle_s)
         n = self.cycle_s / model_period_s
-        self.substeps = int(round(n))
+        self.substeps = round(n)
         if self.substeps < 1 or abs(n - self.substeps) > 1e-6:
             raise InputError(f"hil.cycle_ms: {self.cycle_s * 1e3:g} ms is not a whole number of "
                              f"model periods ({model_period_s * 1e3:g} ms)")
@@ -223,9 +224,9 @@ class BoosterNode:
             self.boot_left -= 1
             self.n = n + 1
             return
-        if self.mode == "cyclic":
-            self.cmd_age += 1
-        timed_out = self.mode == "cyclic" and self.cmd_age > CMD_TIMEOUT_CYCLES
+        if self.mode == "cyclic" and self.cmd_mode == P.MODE_PRESSURE_CONTROL:
+            self.cmd_age += 1  # supervised from the first pressure-control command on
+        timed_out = self.cmd_age > CMD_TIMEOUT_CYCLES
         if timed_out:
             dp = RELEASE_RATE_PA_S * self.cycle_s
             self.request_pa = max(0.0, self.request_pa - dp)
@@ -328,10 +329,14 @@ class BoosterNode:
         if self.mode == "lockstep":
             last = time.perf_counter()
             while not stop.is_set() and time.perf_counter() < t_end:
+                t = time.perf_counter()
                 if self.service(timeout=0.05):
                     last = time.perf_counter()
-                elif idle_exit_s is not None and time.perf_counter() - last > idle_exit_s:
+                    continue
+                if idle_exit_s is not None and time.perf_counter() - last > idle_exit_s:
                     return
+                if time.perf_counter() - t < 0.01:  # recv returned at once: link gone?
+                    time.sleep(0.01)
             return
         t0 = time.perf_counter()
         k = 0
@@ -340,11 +345,14 @@ class BoosterNode:
             k += 1
             due = t0 + k * self.cycle_s
             while True:  # receive commands until the cycle is due
-                rem = due - time.perf_counter()
+                t = time.perf_counter()
+                rem = due - t
                 if rem <= 0:
                     break
                 if self.service(timeout=rem):
                     last = time.perf_counter()
+                elif time.perf_counter() - t < 0.5 * rem:  # recv returned at once
+                    time.sleep(min(rem, 0.002))
             now = time.perf_counter()
             if now > t_end or (idle_exit_s is not None and now - last > idle_exit_s):
                 return

@@ -215,12 +215,30 @@ def open_bus(interface: str = "virtual", channel: str | int | None = "mjcoop-hil
     (e.g. ``host``/``port`` for socketcand, ``app_name`` for vector)."""
     import can
 
+    if interface == "socketcand":
+        _quiet_socketcand()
     kw = dict(kwargs)
     if bitrate is not None:
         kw["bitrate"] = int(bitrate)
     if channel is not None:
         kw["channel"] = channel
     return can.Bus(interface=interface, **kw)
+
+
+class _DropPartialReadNotice:
+    """python-can's socketcand client logs a WARNING each time a TCP read ends inside a
+    frame (it then waits for the rest: normal TCP behaviour, not an error)."""
+
+    def filter(self, record) -> bool:
+        return "incomplete message" not in record.getMessage()
+
+
+def _quiet_socketcand() -> None:
+    import logging
+
+    lg = logging.getLogger("can.interfaces.socketcand.socketcand")
+    if not any(isinstance(f, _DropPartialReadNotice) for f in lg.filters):
+        lg.addFilter(_DropPartialReadNotice())
 
 
 def parse_bus_args(items) -> dict:

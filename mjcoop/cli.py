@@ -40,6 +40,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="write the run to a rerun recording")
     p.add_argument("--spawn", action="store_true", help="stream to a newly spawned rerun viewer")
     p.add_argument("--connect", default=None, metavar="URL", help="stream to a running rerun viewer")
+    from hil.runner import add_cli_arguments
+
+    add_cli_arguments(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,11 +65,24 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true")
     d.add_argument("--out", type=Path, default=None, metavar="DIR", help="write Figure 4/5/8 PNGs")
 
+    t = sub.add_parser("table", help="results table: none, abs, coop on every surface")
+    t.add_argument("--speed", type=float, default=100.0, metavar="KMH")
+    t.add_argument("--json", action="store_true", help="print the rows as one JSON object")
+
     e = sub.add_parser("bench", help="step-time benchmark, ratios taken in one run")
     e.add_argument("--json", action="store_true")
     e.add_argument("--controller", default="none", help="controller of the closed-loop run")
     e.add_argument("--steps", type=int, default=20000, help="bare mj_step samples")
     e.add_argument("--rrd", action="store_true", help="also measure the cost of writing a .rrd")
+    e.add_argument("--hil", choices=("realtime",), default=None,
+                   help="benchmark a realtime HIL run instead: overruns and step-start jitter")
+    e.add_argument("--hil-node", choices=("local", "process"), default="local")
+    e.add_argument("--duration", type=float, default=5.0, metavar="S",
+                   help="simulated seconds of the realtime HIL benchmark")
+
+    h = sub.add_parser("hil", help="CAN tools: the emulated booster node, the loopback hub")
+    h.add_argument("tool", choices=("booster-node", "hub"))
+    h.add_argument("rest", nargs=argparse.REMAINDER, help="the tool's own options (--help)")
     return ap
 
 
@@ -81,6 +97,13 @@ def main(argv: list[str] | None = None) -> int:
             return _bode(args)
         if args.command == "bench":
             return _bench(args)
+        if args.command == "table":
+            return _table(args)
+        if args.command == "hil":
+            from hil.hub import main_hub
+            from hil.node import main_booster_node
+
+            return (main_booster_node if args.tool == "booster-node" else main_hub)(args.rest)
     except InputError as exc:
         sys.stderr.write(f"mjcoop {args.command}: error: {exc}\n")
         return 2
@@ -113,6 +136,18 @@ def scenario_from_args(args, controller: str | None = None):
     return dataclasses.replace(sc, **kw) if kw else sc
 
 
+def hil_config(args, sc, tag: str | None = None):
+    """The HIL configuration of ``--hil*`` options over the scenario's ``[hil]`` table,
+    or None for a run without CAN."""
+    from hil.runner import HilConfig, config_from_args
+
+    base = HilConfig.from_dict(sc.hil) if sc.hil is not None else None
+    cfg = config_from_args(args, base)
+    if cfg is not None and tag is not None:
+        cfg = cfg.for_run(tag)
+    return cfg
+
+
 def _jsonable(obj):
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
@@ -143,7 +178,15 @@ def _brake(args) -> int:
     _check_output(args.trace, ".csv", "--trace")
     _check_output(args.rrd, ".rrd", "--rrd")
     sc = scenario_from_args(args)
-    res = run(sc, model_xml=args.model)
+    cfg = hil_config(args, sc)
+    if cfg is not None:
+        from hil.runner import run_hil
+
+        if args.model is not None:
+            raise InputError("--model: not supported together with --hil")
+        res, _report = run_hil(sc, cfg)
+    else:
+        res = run(sc, model_xml=args.model)
     if args.trace:
         write_trace_csv(res, args.trace)
     _rerun_outputs(args, {sc.controller: res})
@@ -182,9 +225,26 @@ def _bode(args) -> int:
     return 0
 
 
+def _table(args) -> int:
+    from .table import results_table
+
+    if not (0.0 < args.speed <= 300.0):
+        raise InputError(f"--speed: must be > 0 and <= 300 km/h, got {args.speed:g}")
+    print(results_table(speed_kmh=args.speed, as_json=args.json))
+    return 0
+
+
 def _bench(args) -> int:
     from .bench import format_bench, run_bench
 
+    if args.hil == "realtime":
+        from hil.runner import bench_realtime, format_bench_realtime
+
+        if not 0.5 <= args.duration <= 120.0:
+            raise InputError(f"--duration: must lie in [0.5, 120] s, got {args.duration:g}")
+        res = bench_realtime(args.duration, node=args.hil_node)
+        print(dumps(res) if args.json else format_bench_realtime(res))
+        return 0
     if args.steps < 1000:
         raise InputError(f"--steps: must be >= 1000, got {args.steps}")
     res = run_bench(controller=args.controller, bare_steps=args.steps, rrd=args.rrd)

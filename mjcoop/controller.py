@@ -37,6 +37,8 @@ class Sensors:
     demand_decel_mps2 : the driver's demanded deceleration (pedal travel / force
         sensor, calibrated in m/s^2), 0 when the pedal is released.
     pedal_pressure_pa : the pressure the driver's pedal asks of the booster.
+    booster_fault : the booster reports a fault or has gone silent (over CAN, hil/); a
+        controller may then fall back to motor-only braking.
     """
 
     wheel_speed_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
@@ -47,6 +49,7 @@ class Sensors:
     steer_angle_rad: float = 0.0
     demand_decel_mps2: float = 0.0
     pedal_pressure_pa: float = 0.0
+    booster_fault: bool = False
 
 
 @dataclass

@@ -130,6 +130,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     gyro_z = car.gyro_sensor_adr + 2
     steer_act = car.steer_actuators
     step = mujoco.mj_step
+    booster_reports_faults = hasattr(chain.booster, "fault_active")
 
     with tire:
         model_mod.initial_state(car, d, sc.speed_mps)
@@ -149,6 +150,8 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 sensors.yaw_rate_rad_s = sdata[gyro_z]
                 sensors.demand_decel_mps2 = demand if braking else 0.0
                 sensors.pedal_pressure_pa = pedal if braking else 0.0
+                if booster_reports_faults:
+                    sensors.booster_fault = bool(chain.booster.fault_active)
                 ctrl.step(d.time, sensors, cmd)
                 sig_buf[j] = ctrl.signals
                 sig_t[j] = d.time

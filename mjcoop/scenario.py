@@ -55,6 +55,8 @@ class Scenario:
     max_time_s: float = 120.0
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     name: str = "brake"
+    hil: dict | None = None
+    """The ``[hil]`` table of a scenario file (booster over CAN, see hil/); None: none."""
 
     def __post_init__(self):
         if isinstance(self.road, str):
@@ -123,6 +125,7 @@ class Scenario:
             "controller": self.controller,
             "stop_speed_kmh": self.stop_speed_kmh,
             "max_time_s": self.max_time_s,
+            "hil": self.hil,
             "vehicle": dataclasses.asdict(self.vehicle),
         }
 
@@ -133,7 +136,7 @@ def _num(name: str, value: Any) -> None:
 
 
 _TOP_KEYS = {"name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh", "brake",
-             "road", "steering", "vehicle"}
+             "road", "steering", "vehicle", "hil"}
 _BRAKE_KEYS = {"start_s", "demand_g"}
 _ROAD_KEYS = {"from_m", "surface", "left", "right"}
 _STEER_KEYS = {"t_s", "angle_deg"}
@@ -179,6 +182,11 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
         kw["steering"] = tuple(steer)
     if "vehicle" in doc:
         kw["vehicle"] = override(base.vehicle, doc["vehicle"])
+    if "hil" in doc:
+        from hil.runner import HilConfig
+
+        HilConfig.from_dict(doc["hil"])  # refuses unknown keys now, naming them
+        kw["hil"] = dict(doc["hil"])
     for key in ("name", "controller"):
         if key in kw and not isinstance(kw[key], str):
             raise InputError(f"{key}: must be a string, got {kw[key]!r}")

@@ -1,0 +1,21 @@
+"""``python -m hil booster-node ...`` / ``python -m hil hub ...`` (until the mjcoop CLI
+carries ``mjcoop hil``)."""
+
+import sys
+
+from .hub import main_hub
+from .node import main_booster_node
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "booster-node":
+        return main_booster_node(argv[1:])
+    if argv and argv[0] == "hub":
+        return main_hub(argv[1:])
+    sys.stderr.write("usage: python -m hil {booster-node,hub} [options]\n")
+    return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,411 @@
+"""Plain functions to run the loop over CAN: configuration, node set-up, HIL runs and the
+realtime benchmark (for ``mjcoop brake/compare --hil``, ``mjcoop bench --hil realtime``
+and scenario files).
+
+``HilConfig.node`` says where the booster ECU is:
+
+* ``local``: in this process on a private ``virtual`` channel. Lockstep: driven directly
+  by the CanBooster after each command (deterministic, nothing waits on a clock).
+  Realtime: a cyclic node in a thread.
+* ``process``: ``python -m hil booster-node`` in a child process. With ``interface = "virtual"``
+  (which cannot leave a process) the two sides meet on a loopback socketcand hub
+  (:mod:`hil.hub`) through python-can's ``socketcand`` interface; with any other
+  interface the child opens the same interface/channel. The child is always killed.
+* ``external``: something else answers on ``interface``/``channel`` (a real booster, or
+  ``mjcoop hil booster-node`` started by hand). Lockstep needs a lockstep node.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import platform
+import queue
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mjcoop.errors import InputError
+
+from . import protocol as P
+from .can_booster import CanBooster
+from .faults import FaultConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+_channel_ids = itertools.count()
+_LOG_SUFFIXES = (".blf", ".asc", ".csv", ".log", ".trc", ".txt", ".mf4")
+
+
+@dataclass(frozen=True)
+class HilConfig:
+    """Everything a HIL run needs besides the scenario (scenario table ``[hil]``, CLI
+    ``--hil`` flags)."""
+
+    mode: str = "lockstep"
+    """``lockstep`` (CI, deterministic) or ``realtime`` (paced to the wall clock)."""
+    node: str = "local"
+    """``local``, ``process`` or ``external`` (module docstring)."""
+    interface: str = "virtual"
+    channel: str | None = None
+    """None: a private virtual channel (local), ``can0`` on the hub (process)."""
+    bitrate: int | None = None
+    bus_kwargs: dict = field(default_factory=dict)
+    cycle_ms: float | None = None
+    """CAN cycle; None: the DBC's (10 ms). A whole multiple of the block period."""
+    noise_bar: float = 0.02
+    """Node pressure-sensor noise, standard deviation (local / process nodes)."""
+    resolution_bar: float = 0.01
+    seed: int = 0
+    fallback: str = "model"
+    timeout_cycles: int = 3
+    recover_cycles: int = 3
+    rx_timeout_s: float = 1.0
+    log: tuple[str, ...] = ()
+    """CAN log paths (``.blf``, ``.asc``)."""
+    faults: FaultConfig = field(default_factory=FaultConfig)
+
+    def validate(self) -> None:
+        if self.mode not in ("lockstep", "realtime"):
+            raise InputError(f"hil.mode: must be lockstep or realtime, got {self.mode!r}")
+        if self.node not in ("local", "process", "external"):
+            raise InputError(f"hil.node: must be local, process or external, got {self.node!r}")
+        if self.node == "local" and self.interface != "virtual":
+            raise InputError("hil.node: local needs interface virtual; use process or external")
+        for name in ("noise_bar", "resolution_bar", "rx_timeout_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                    or not math.isfinite(v) or v < 0:
+                raise InputError(f"hil.{name}: must be a finite number >= 0, got {v!r}")
+        if self.cycle_ms is not None and (isinstance(self.cycle_ms, bool) or not isinstance(
+                self.cycle_ms, (int, float)) or not 0 < self.cycle_ms <= 1000):
+            raise InputError(f"hil.cycle_ms: must lie in (0, 1000] ms, got {self.cycle_ms!r}")
+        for p in self.log:
+            if Path(p).suffix.lower() not in _LOG_SUFFIXES:
+                raise InputError(f"hil.log: unknown log format {p!r}; use .blf or .asc")
+        self.faults.validate()
+
+    @classmethod
+    def from_dict(cls, doc: dict | None, base: HilConfig | None = None) -> HilConfig:
+        """From the ``[hil]`` table (``[hil.faults]`` inside); unknown keys refused."""
+        doc = dict(doc or {})
+        names = {f.name for f in dataclasses.fields(cls)}
+        for key in doc:
+            if key not in names:
+                raise InputError(f"hil.{key}: unknown key; allowed: {', '.join(sorted(names))}")
+        if "faults" in doc:
+            doc["faults"] = FaultConfig.from_dict(doc["faults"])
+        if "log" in doc:
+            log = doc["log"]
+            doc["log"] = (log,) if isinstance(log, str) else tuple(log)
+        cfg = dataclasses.replace(base or cls(), **doc)
+        cfg.validate()
+        return cfg
+
+    def for_run(self, tag: str) -> HilConfig:
+        """The same with ``-TAG`` before each log suffix (two runs of ``compare``)."""
+        logs = tuple(str(Path(p).with_name(f"{Path(p).stem}-{tag}{Path(p).suffix}"))
+                     for p in self.log)
+        return dataclasses.replace(self, log=logs)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["faults"] = self.faults.to_dict()
+        d["log"] = list(self.log)
+        return d
+
+
+class NodeProcess:
+    """``python -m hil booster-node ARGV`` as a child process; ``close()`` always ends it
+    (SIGTERM, then SIGKILL after 2 s). Waits for its ``ready`` line."""
+
+    def __init__(self, argv: list[str], ready_timeout_s: float = 30.0):
+        env = dict(os.environ)
+        old = env.get("PYTHONPATH")
+        env["PYTHONPATH"] = str(ROOT) + (os.pathsep + old if old else "")
+        self._err = tempfile.TemporaryFile(mode="w+")  # noqa: SIM115 - closed in close()
+        self.argv = [sys.executable, "-m", "hil", "booster-node", *argv]
+        self.proc = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=self._err,
+                                     stdin=subprocess.DEVNULL, text=True, cwd=str(ROOT), env=env)
+        self._lines: queue.Queue = queue.Queue()
+        threading.Thread(target=self._reader, daemon=True).start()
+        deadline = time.monotonic() + ready_timeout_s
+        while True:
+            try:
+                line = self._lines.get(timeout=max(0.0, min(0.2, deadline - time.monotonic())))
+            except queue.Empty:
+                line = ""
+            if line.startswith("booster-node ready"):
+                return
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                err = self.stderr()
+                self.close()
+                raise InputError(f"hil: booster node process did not start: {err.strip()[-500:]}")
+
+    def _reader(self) -> None:
+        for line in self.proc.stdout:
+            self._lines.put(line)
+
+    def stderr(self) -> str:
+        try:
+            self._err.seek(0)
+            return self._err.read()
+        except (OSError, ValueError):
+            return ""
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def close(self) -> None:
+        p = self.proc
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(2.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5.0)
+        try:
+            self._err.close()
+        except OSError:
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def node_argv(cfg: HilConfig, *, interface: str, channel: str, bus_kwargs: dict,
+              node_mode: str, booster_params=None, period_s: float = 0.005) -> list[str]:
+    """Command line of ``mjcoop hil booster-node`` matching ``cfg``."""
+    argv = ["--interface", interface, "--channel", str(channel), "--mode", node_mode,
+            "--noise-bar", repr(cfg.noise_bar), "--resolution-bar", repr(cfg.resolution_bar),
+            "--seed", str(cfg.seed), "--model-period-ms", repr(period_s * 1e3),
+            "--idle-exit", "60"]
+    if cfg.bitrate is not None:
+        argv += ["--bitrate", str(cfg.bitrate)]
+    for k, v in bus_kwargs.items():
+        argv += ["--bus-arg", f"{k}={str(v).lower() if isinstance(v, bool) else v}"]
+    if cfg.cycle_ms is not None:
+        argv += ["--cycle-ms", repr(cfg.cycle_ms)]
+    if cfg.faults.any:
+        argv += ["--faults-json", json.dumps(cfg.faults.to_dict())]
+    if booster_params is not None:
+        argv += ["--booster-json", json.dumps(dataclasses.asdict(booster_params))]
+    return argv
+
+
+def make_can_booster(scenario, cfg: HilConfig | None = None) -> CanBooster:
+    """A :class:`CanBooster` for ``scenario`` (block period and booster parameters from
+    ``scenario.vehicle``) with its node set up as ``cfg`` says. Use as a context manager
+    or call ``close()``: it owns the buses, node thread, hub and child process."""
+    from .hub import SocketcandHub
+    from .node import BoosterNode
+
+    cfg = cfg or HilConfig()
+    cfg.validate()
+    veh = scenario.vehicle
+    period_s = veh.sim.actuator_period_s
+    params = veh.booster
+    cycle_s = None if cfg.cycle_ms is None else cfg.cycle_ms / 1e3
+    common = {"period_s": period_s, "mode": cfg.mode, "cycle_s": cycle_s, "params": params,
+              "timeout_cycles": cfg.timeout_cycles, "recover_cycles": cfg.recover_cycles,
+              "rx_timeout_s": cfg.rx_timeout_s, "fallback": cfg.fallback, "log": cfg.log}
+    closers = []
+    try:
+        if cfg.node == "local":
+            ch = cfg.channel or f"mjcoop-hil-{os.getpid()}-{next(_channel_ids)}"
+            node_bus = P.open_bus("virtual", ch)
+            closers.append(node_bus.shutdown)
+            node_mode = "lockstep" if cfg.mode == "lockstep" else "cyclic"
+            node = BoosterNode(node_bus, params, mode=node_mode,
+                               cycle_s=cycle_s, model_period_s=period_s,
+                               noise_std_pa=cfg.noise_bar * P.PA_PER_BAR,
+                               resolution_pa=cfg.resolution_bar * P.PA_PER_BAR, seed=cfg.seed,
+                               faults=cfg.faults)
+            sim_bus = P.open_bus("virtual", ch)
+            closers.append(sim_bus.shutdown)
+            if cfg.mode == "lockstep":
+                cb = CanBooster(sim_bus, node=node, **common)
+            else:
+                node.start_thread()
+                closers.insert(0, node.stop)
+                cb = CanBooster(sim_bus, **common)
+                cb.local_node = node
+        elif cfg.node == "process":
+            node_mode = "lockstep" if cfg.mode == "lockstep" else "cyclic"
+            if cfg.interface == "virtual":
+                hub = SocketcandHub().start()
+                closers.append(hub.close)
+                iface, ch, kw = "socketcand", cfg.channel or "can0", hub.bus_kwargs()
+            else:
+                iface, ch, kw = cfg.interface, cfg.channel, dict(cfg.bus_kwargs)
+            proc = NodeProcess(node_argv(cfg, interface=iface, channel=ch, bus_kwargs=kw,
+                                         node_mode=node_mode, booster_params=params,
+                                         period_s=period_s))
+            closers.insert(0, proc.close)
+            sim_bus = P.open_bus(iface, ch, cfg.bitrate, **kw)
+            closers.insert(0, sim_bus.shutdown)
+            cb = CanBooster(sim_bus, reset_timeout_s=10.0, **common)
+            cb.node_process = proc
+        else:
+            sim_bus = P.open_bus(cfg.interface, cfg.channel, cfg.bitrate, **cfg.bus_kwargs)
+            closers.append(sim_bus.shutdown)
+            cb = CanBooster(sim_bus, **common)
+    except BaseException:
+        for c in closers:
+            try:
+                c()
+            except Exception:  # noqa: BLE001, S110 - best effort while failing anyway
+                pass
+        raise
+    cb.add_closer(*closers)
+    return cb
+
+
+def run_hil(scenario, cfg: HilConfig | None = None, options=None):
+    """Run ``scenario`` with the booster over CAN. Returns ``(result, report)``:
+    ``result.summary`` gains the ``hil_*`` keys of :meth:`CanBooster.summary_keys`;
+    ``report`` is :meth:`CanBooster.report` (plus ``node_process_stderr`` on failure)."""
+    from mjcoop.loop import RunOptions, run
+
+    with make_can_booster(scenario, cfg) as cb:
+        opts = dataclasses.replace(options or RunOptions(), booster=cb)
+        res = run(scenario, opts)
+        cb.close_log()
+        res.summary.update(cb.summary_keys())
+        return res, cb.report()
+
+
+def bench_realtime(duration_s: float = 2.0, *, node: str = "local", cycle_ms: float | None = None,
+                   seed: int = 0) -> dict:
+    """``mjcoop bench --hil realtime``: a realtime HIL run of ``duration_s`` simulated
+    seconds (100 km/h, mu = 0.5, no ABS, a demand low enough not to stop before the end),
+    the node cyclic in a thread (``node="local"``) or a child process (``"process"``).
+    Returns overruns, step-start jitter percentiles and the link counters."""
+    from mjcoop.scenario import Scenario
+
+    if not (isinstance(duration_s, (int, float)) and 0.1 <= duration_s <= 600):
+        raise InputError(f"bench duration: must lie in [0.1, 600] s, got {duration_s!r}")
+    v0 = 100.0 / 3.6
+    demand = min(0.4, 0.5 * v0 / (duration_s * 9.81))
+    sc = Scenario(speed_kmh=100.0, road="mu=0.5", controller="none", demand_g=demand,
+                  brake_start_s=min(0.2, 0.1 * duration_s), max_time_s=float(duration_s),
+                  name="bench-hil")
+    cfg = HilConfig(mode="realtime", node=node, cycle_ms=cycle_ms, seed=seed)
+    res, _rep = run_hil(sc, cfg)
+    s = res.summary
+    out = {k: v for k, v in s.items() if k.startswith("hil_")}
+    out.update({
+        "duration_s": float(duration_s),
+        "sim_time_s": s["sim_time_s"],
+        "wall_time_s": s["wall_time_s"],
+        "real_time_factor": s["real_time_factor"],
+        "block_period_ms": sc.vehicle.sim.actuator_period_s * 1e3,
+        "node": node,
+        "machine": f"{platform.machine()} {os.cpu_count()} cpu",
+        "python": platform.python_version(),
+    })
+    return out
+
+
+def format_bench_realtime(r: dict) -> str:
+    return "\n".join([
+        (f"realtime HIL      {r['duration_s']:g} s simulated, node {r['node']}, "
+         f"cycle {r['hil_cycle_ms']:g} ms, block {r['block_period_ms']:g} ms"),
+        (f"overruns          {r['hil_overruns']} of {r['hil_steps']} steps "
+         f"(max {r['hil_overrun_max_us']:.0f} us late)"),
+        (f"step-start jitter p50 {r['hil_jitter_p50_us']:.0f} us, "
+         f"p99 {r['hil_jitter_p99_us']:.0f} us, max {r['hil_jitter_max_us']:.0f} us"),
+        (f"status frames     {r['hil_status_ok']} ok, {r['hil_missing']} cycles missing, "
+         f"{r['hil_timeouts']} timeouts"),
+        f"real-time factor  {r['real_time_factor']:.3f}",
+    ])
+
+
+# -- command line -----------------------------------------------------------------------
+
+_FAULT_FLAGS = (  # flag, FaultConfig field, scale (flag unit -> field unit), help
+    ("--hil-drop-rate", "drop_rate", 1.0, "probability a status frame is dropped"),
+    ("--hil-corrupt-rate", "corrupt_rate", 1.0, "probability of a bad status checksum"),
+    ("--hil-delay-ms", "delay_s", 1e-3, "delay status frames by this much"),
+    ("--hil-delay-rate", "delay_rate", 1.0, "probability a status frame is delayed"),
+    ("--hil-babble-rate", "babble_rate", 1.0, "probability per cycle of a malformed frame"),
+    ("--hil-fault-start", "start_s", 1.0, "window start of the rate faults (s)"),
+    ("--hil-fault-end", "end_s", 1.0, "window end of the rate faults (s)"),
+    ("--hil-freeze-at", "freeze_alive_at_s", 1.0, "freeze the alive counter at (s)"),
+    ("--hil-freeze-for", "freeze_for_s", 1.0, "... for (s)"),
+    ("--hil-silent-at", "silent_at_s", 1.0, "node goes silent at (s)"),
+    ("--hil-silent-for", "silent_for_s", 1.0, "... for (s)"),
+    ("--hil-restart-at", "restart_at_s", 1.0, "node restarts at (s)"),
+    ("--hil-restart-boot", "restart_boot_s", 1.0, "boot time after a restart (s)"),
+)
+
+
+def add_cli_arguments(p, *, hil_flag: bool = True) -> None:
+    """Add the ``--hil*`` options of ``mjcoop brake`` / ``compare`` to an argparse
+    parser (``hil_flag=False``: leave ``--hil`` itself to the caller)."""
+    if hil_flag:
+        p.add_argument("--hil", choices=("lockstep", "realtime"), default=None,
+                       help="run the booster over CAN (booster.dbc): lockstep (deterministic) "
+                            "or realtime (wall clock)")
+    p.add_argument("--hil-node", choices=("local", "process", "external"), default=None,
+                   help="booster ECU: local (in-process, default), process (child process), "
+                        "external (already on the bus, e.g. a real booster)")
+    p.add_argument("--hil-interface", default=None, help="python-can interface (default virtual)")
+    p.add_argument("--hil-channel", default=None)
+    p.add_argument("--hil-bitrate", type=int, default=None)
+    p.add_argument("--hil-bus-arg", action="append", default=None, metavar="KEY=VALUE")
+    p.add_argument("--hil-cycle-ms", type=float, default=None, help="CAN cycle (default 10)")
+    p.add_argument("--hil-noise-bar", type=float, default=None, help="node sensor noise (bar)")
+    p.add_argument("--hil-seed", type=int, default=None)
+    p.add_argument("--hil-fallback", choices=("model", "release"), default=None)
+    p.add_argument("--hil-log", action="append", default=None, metavar="PATH.blf|PATH.asc",
+                   help="write the CAN traffic (repeatable)")
+    for flag, _field, _scale, text in _FAULT_FLAGS:
+        p.add_argument(flag, type=float, default=None, help=text)
+
+
+def config_from_args(args, base: HilConfig | None = None) -> HilConfig | None:
+    """The :class:`HilConfig` of parsed ``--hil*`` options over ``base`` (e.g. the
+    scenario's ``[hil]`` table); None when neither asks for HIL."""
+    mode = getattr(args, "hil", None)
+    if mode is None and base is None:
+        return None
+    cfg = base or HilConfig()
+    kw = {}
+    if mode is not None:
+        kw["mode"] = mode
+    for flag, name in (("hil_node", "node"), ("hil_interface", "interface"),
+                       ("hil_channel", "channel"), ("hil_bitrate", "bitrate"),
+                       ("hil_cycle_ms", "cycle_ms"), ("hil_noise_bar", "noise_bar"),
+                       ("hil_seed", "seed"), ("hil_fallback", "fallback")):
+        v = getattr(args, flag, None)
+        if v is not None:
+            kw[name] = v
+    if getattr(args, "hil_bus_arg", None):
+        try:
+            kw["bus_kwargs"] = {**cfg.bus_kwargs, **P.parse_bus_args(args.hil_bus_arg)}
+        except ValueError as exc:
+            raise InputError(str(exc)) from None
+    if getattr(args, "hil_log", None):
+        kw["log"] = tuple(args.hil_log)
+    fk = {}
+    for flag, field_name, scale, _ in _FAULT_FLAGS:
+        v = getattr(args, flag[2:].replace("-", "_"), None)
+        if v is not None:
+            fk[field_name] = v * scale
+    if fk:
+        kw["faults"] = dataclasses.replace(cfg.faults, **fk)
+    cfg = dataclasses.replace(cfg, **kw)
+    cfg.validate()
+    return cfg
