@@ -35,7 +35,7 @@ from pathlib import Path
 from mjcoop.errors import InputError
 
 from . import protocol as P
-from .can_booster import CanBooster
+from .can_booster import CanBooster, RealtimePacer
 from .faults import FaultConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -280,6 +280,11 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
 
     with make_can_booster(scenario, cfg) as cb:
         opts = dataclasses.replace(options or RunOptions(), booster=cb)
+        if cb.mode == "realtime":
+            # pace every physics step (the physics rate), not only the block period
+            cb.pace = False
+            cb.pacer = RealtimePacer(scenario.vehicle.sim.timestep_s, cb.pacer.spin_s)
+            opts = dataclasses.replace(opts, pacer=cb.pacer)
         res = run(scenario, opts)
         cb.close_log()
         res.summary.update(cb.summary_keys())
@@ -322,8 +327,8 @@ def format_bench_realtime(r: dict) -> str:
     return "\n".join([
         (f"realtime HIL      {r['duration_s']:g} s simulated, node {r['node']}, "
          f"cycle {r['hil_cycle_ms']:g} ms, block {r['block_period_ms']:g} ms"),
-        (f"overruns          {r['hil_overruns']} of {r['hil_steps']} steps "
-         f"(max {r['hil_overrun_max_us']:.0f} us late)"),
+        (f"overruns          {r['hil_overruns']} of {r.get('hil_paced_steps', r['hil_steps'])} "
+         f"paced physics steps (max {r['hil_overrun_max_us']:.0f} us late)"),
         (f"step-start jitter p50 {r['hil_jitter_p50_us']:.0f} us, "
          f"p99 {r['hil_jitter_p99_us']:.0f} us, max {r['hil_jitter_max_us']:.0f} us"),
         (f"status frames     {r['hil_status_ok']} ok, {r['hil_missing']} cycles missing, "

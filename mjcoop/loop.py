@@ -74,6 +74,8 @@ class RunOptions:
     booster: object | None = None
     """A booster block (same interface as mjcoop's) to use instead of the model, e.g. a
     CAN booster from hil/."""
+    pacer: object | None = None
+    """Realtime pacing: ``pacer.wait(k)`` is called before physics step k (hil/)."""
     ideal_actuators: bool = False
     """Replace the motor and booster blocks by ideal ones (benchmarks, what-if)."""
 
@@ -140,7 +142,10 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         j = 0
         k = 0
         stopped_step = -1
+        pacer = opts.pacer
         for k in range(n_steps):
+            if pacer is not None:
+                pacer.wait(k)
             braking = k >= brake_step
             if k % ctrl_every == 0:
                 sensors.wheel_speed_rad_s[:] = qvel[spin]

@@ -1,0 +1,419 @@
+"""``mjcoop compare``: the paper's test (section 4), ABS against cooperative control.
+
+Both controllers brake the same car from the same speed on the same road with the same
+demand; by default the paper's HILS case: 100 km/h on the wet road with mu = 0.5, a
+demanded deceleration (1.5 g) above what the road allows. The table puts each figure
+next to the paper's where it gives one (4.1, 4.2); ``--json`` prints
+``{"abs": {...}, "coop": {...}}``; ``--out DIR`` writes the panels of Figures 17 (ABS)
+and 18 (cooperative control).
+
+Figures scored here, from the results' traces only (outputs never reach into a loop):
+
+* slip (max and mean, front and rear axles): while the car is faster than 15 km/h after
+  braking starts (as ``max_slip`` in the summary);
+* mean mu_est (front, rear): the controller's ``mu_est`` signal from 0.5 s after braking
+  starts until the car is slower than 15 km/h (``None`` for a controller without one);
+* energy recovered: ``integral of max(0, -T_m N w) dt`` summed over the four motors, with
+  ``T_m`` the rotor torque and ``N w`` the rotor speed, in kJ (the ABS leaves the motors
+  passive: 0).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .result import WHEELS, Result
+
+CONTROLLERS = ("abs", "coop")
+SLIP_SPEED_MPS = 15.0 / 3.6
+MU_WINDOW_DELAY_S = 0.5
+
+PAPER = {
+    "abs": {"braking_time_s": 6.8, "slip": "20-30 %, to 90 % late",
+            "mu_front": None, "mu_rear": None},
+    "coop": {"braking_time_s": 4.9, "slip": "< 15 %",
+             "mu_front": "0.5 rising to 0.65", "mu_rear": "~0.5"},
+}
+"""The paper's figures (4.1, 4.2). Its 4.9 s is faster than an ideal brake on a road
+whose peak is 0.5 (5.66 s): compare by ratios and against our own physical limit."""
+
+
+# ------------------------------------------------------------------ metrics
+
+
+def _braking_window(res: Result) -> np.ndarray:
+    t = res.traces["time_s"]
+    return t >= res.scenario.brake_start_s - 1e-9
+
+
+def energy_recovered_kj(res: Result) -> float:
+    """``integral of max(0, -T_m N w) dt`` over the four motors, kJ (trapezoidal)."""
+    tr = res.traces
+    t = tr["time_s"]
+    gear = res.scenario.vehicle.motor.gear_ratio
+    power = -tr["motor_torque_nm"] * gear * tr["wheel_speed_rad_s"]
+    p = np.clip(power, 0.0, None).sum(axis=1)
+    if len(t) < 2:
+        return 0.0
+    return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t)) / 1e3)
+
+
+def compare_metrics(res: Result) -> dict:
+    """The ``mjcoop brake --json`` summary plus the comparison's own figures."""
+    tr = res.traces
+    t = tr["time_s"]
+    v = tr["vehicle_speed_mps"]
+    braking = _braking_window(res)
+    fast = braking & (v > SLIP_SPEED_MPS)
+    slip = tr["slip"]
+    out = dict(res.summary)
+    for axle, cols in (("front", [0, 1]), ("rear", [2, 3])):
+        s = slip[fast][:, cols]
+        out[f"max_slip_{axle}"] = float(s.max()) if s.size else 0.0
+        out[f"mean_slip_{axle}"] = float(s.mean()) if s.size else 0.0
+    mu = res.controller_traces.get("mu_est")
+    win = fast & (t >= res.scenario.brake_start_s + MU_WINDOW_DELAY_S)
+    for axle, cols in (("front", [0, 1]), ("rear", [2, 3])):
+        if mu is None or not win.any():
+            out[f"mean_mu_est_{axle}"] = None
+        else:
+            out[f"mean_mu_est_{axle}"] = float(mu[win][:, cols].mean())
+    out["energy_recovered_kj"] = energy_recovered_kj(res)
+    return out
+
+
+# ------------------------------------------------------------------ table
+
+
+def _f(x, fmt="{:.2f}") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return fmt.format(x)
+
+
+def format_table(metrics: dict, scenario) -> str:
+    """The readable comparison; km/h and % at this edge only."""
+    cols = [c for c in CONTROLLERS if metrics.get(c) is not None]
+    head = (f"mjcoop compare: {scenario.speed_kmh:g} km/h, road {scenario.road.describe()}, "
+            f"demand {scenario.demand_g:g} g   (paper 4: HILS, wet road mu = 0.5, 100 km/h, "
+            f"demand above the road's limit)")
+    rows: list[tuple[str, list[str]]] = []
+
+    def pct(x):
+        return _f(None if x is None else 100.0 * x, "{:.1f} %")
+
+    def add(label, fn, paper=None):
+        vals = []
+        for c in cols:
+            vals.append(fn(metrics[c]))
+            vals.append(paper(c) if paper else "")
+        rows.append((label, vals))
+
+    add("braking time", lambda m: _f(m["stopping_time_s"], "{:.2f} s"),
+        lambda c: f"{PAPER[c]['braking_time_s']:g} s")
+    add("braking distance", lambda m: _f(m["stopping_distance_m"], "{:.1f} m"))
+    add("physical limit", lambda m: _f(m["physical_limit_time_s"], "{:.2f} s"))
+    add("efficiency", lambda m: _f(m["efficiency"], "{:.3f}"))
+    add("max slip front", lambda m: pct(m["max_slip_front"]), lambda c: PAPER[c]["slip"])
+    add("max slip rear", lambda m: pct(m["max_slip_rear"]))
+    add("mean slip front", lambda m: pct(m["mean_slip_front"]))
+    add("mean slip rear", lambda m: pct(m["mean_slip_rear"]))
+    add("mean mu_est front", lambda m: _f(m["mean_mu_est_front"], "{:.3f}"),
+        lambda c: PAPER[c]["mu_front"] or "")
+    add("mean mu_est rear", lambda m: _f(m["mean_mu_est_rear"], "{:.3f}"),
+        lambda c: PAPER[c]["mu_rear"] or "")
+    add("energy recovered", lambda m: _f(m["energy_recovered_kj"], "{:.0f} kJ"))
+    add("wheel locked", lambda m: ", ".join(w for w in WHEELS if m["wheel_locked"][w]) or "none")
+    add("real-time factor", lambda m: _f(m["real_time_factor"], "{:.1f}"))
+    widths = [22] + [max(12, max(len(r[1][k]) for r in rows) + 2) for k in range(2 * len(cols))]
+    names = []
+    for c in cols:
+        names += [c, f"paper {c}"]
+    lines = [head, "".join(n.ljust(wd) for n, wd in zip([""] + names, widths)).rstrip()]
+    for label, vals in rows:
+        lines.append("".join(x.ljust(wd) for x, wd in zip([label] + vals, widths)).rstrip())
+    if "abs" in cols and "coop" in cols:
+        ta, tc = metrics["abs"]["stopping_time_s"], metrics["coop"]["stopping_time_s"]
+        if ta and tc and math.isfinite(ta) and math.isfinite(tc):
+            lines.append(f"coop / ABS braking time {tc / ta:.3f}   (paper 4.9 / 6.8 = "
+                         f"{4.9 / 6.8:.3f}; the paper's 4.9 s beats an ideal stop on mu = 0.5, "
+                         f"so compare ratios and efficiencies)")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ figures
+
+KMH = 3.6
+BAR = 1e-5
+
+
+def _save(fig, path: Path) -> None:
+    """Write whole or not at all: a temporary file renamed into place."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _time(res: Result):
+    tr = res.traces
+    t = tr["time_s"] - res.scenario.brake_start_s
+    keep = t >= -0.1
+    return t, keep
+
+
+def _style(i: int) -> dict:
+    """Front blue, rear red; left wheels solid, right wheels dashed (they coincide on a
+    straight uniform road)."""
+    return {"color": "tab:blue" if i < 2 else "tab:red", "lw": 1.0,
+            "ls": "-" if i % 2 == 0 else (0, (4, 3))}
+
+
+def _decel(ax, res, title):
+    tr = res.traces
+    t, k = _time(res)
+    v = tr["vehicle_speed_mps"]
+    dt = np.gradient(tr["time_s"])
+    a = -np.gradient(v) / dt
+    n = max(1, int(round(0.02 / float(np.median(dt)))))
+    a = np.convolve(a, np.ones(n) / n, mode="same")
+    ax.plot(t[k], a[k], color="black", lw=1.0, label="deceleration (20 ms mean)")
+    mu = res.traces["road_mu"][:, 0]
+    ax.plot(t[k], mu[k] * 9.81, color="grey", ls=":", lw=1.0, label="peak mu g")
+    ax.set_ylabel("deceleration [m/s^2]")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="lower right")
+
+
+def _speeds(ax, res, cols, title):
+    tr = res.traces
+    t, k = _time(res)
+    ax.plot(t[k], tr["vehicle_speed_mps"][k] * KMH, color="black", lw=1.6, label="V (vehicle)")
+    for i in cols:
+        ax.plot(t[k], tr["wheel_linear_speed_mps"][k, i] * KMH, **_style(i),
+                label=f"V_w {WHEELS[i]} (r w)")
+    if "speed_est_mps" in res.controller_traces:
+        ax.plot(t[k], res.controller_traces["speed_est_mps"][k] * KMH, color="tab:green",
+                lw=0.9, ls="--", label="V estimated")
+    ax.set_ylabel("speed [km/h]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def _slip(ax, res, title):
+    tr = res.traces
+    t, k = _time(res)
+    v = tr["vehicle_speed_mps"]
+    fast = k & (v > SLIP_SPEED_MPS)
+    for i in range(4):
+        s = np.where(fast, tr["slip"][:, i], np.nan)
+        ax.plot(t[k], 100.0 * s[k], **_style(i), label=f"slip {WHEELS[i]}")
+    ax.axhline(15.0, color="grey", ls=":", lw=1.0, label="15 %")
+    ax.set_ylabel("slip [%] (above 15 km/h)")
+    ax.set_ylim(bottom=min(-2.0, ax.get_ylim()[0]))
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right", ncol=2)
+
+
+def _pressures(ax, res, title):
+    tr = res.traces
+    t, k = _time(res)
+    ax.plot(t[k], tr["booster_pressure_pa"][k] * BAR, color="black", lw=1.0,
+            label="booster (master)")
+    if "p_cmd_pa" in res.controller_traces:
+        ax.plot(t[k], res.controller_traces["p_cmd_pa"][k] * BAR, color="grey", lw=0.8,
+                ls="--", label="command")
+    ax.plot(t[k], tr["caliper_pressure_pa"][k, 0] * BAR, color="tab:blue", lw=0.9,
+            label="P_fb front (fl)")
+    ax.plot(t[k], tr["caliper_pressure_pa"][k, 2] * BAR, color="tab:red", lw=0.9,
+            label="P_fb rear (rl)")
+    ax.set_ylabel("pressure [bar]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def _friction_torque(ax, res, title):
+    tr = res.traces
+    t, k = _time(res)
+    for i in range(4):
+        ax.plot(t[k], tr["brake_torque_nm"][k, i], **_style(i), label=f"T_fb {WHEELS[i]}")
+    ax.set_ylabel("friction brake torque [N m]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def _mu(ax, res, title):
+    t, k = _time(res)
+    mu = res.controller_traces["mu_est"]
+    for i in range(4):
+        ax.plot(t[k], mu[k, i], **_style(i), label=f"mu_est {WHEELS[i]}")
+    ax.plot(t[k], res.traces["road_mu"][k, 0], color="black", ls=":", lw=1.0,
+            label="road peak mu")
+    ax.set_ylabel("mu [-]")
+    ax.set_ylim(0.0, max(1.0, 1.2 * float(np.nanmax(mu[k])) if k.any() else 1.0))
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="lower right", ncol=2)
+
+
+def _tlimit(ax, res, title):
+    t, k = _time(res)
+    tl = res.controller_traces["t_limit_nm"]
+    for i in range(4):
+        ax.plot(t[k], tl[k, i], **_style(i), label=f"T_limit {WHEELS[i]}")
+    ax.set_ylabel("torque limit (wheel) [N m]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def _motor(ax, res, title):
+    tr = res.traces
+    t, k = _time(res)
+    gear = res.scenario.vehicle.motor.gear_ratio
+    for i in range(4):
+        ax.plot(t[k], -gear * tr["motor_torque_nm"][k, i], **_style(i),
+                label=f"N T_m {WHEELS[i]} (braking +)")
+    if "regen_avail_nm" in res.controller_traces:
+        ax.plot(t[k], res.controller_traces["regen_avail_nm"][k, 0], color="grey", lw=0.8,
+                ls="--", label="regen limit (16 kW / 125 N m)")
+    ax.axhline(0.0, color="black", lw=0.5)
+    ax.set_ylabel("motor torque at wheel [N m]")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+
+
+def figures(results: dict, out_dir) -> list[Path]:
+    """Write ``fig17_abs.png`` and ``fig18_coop.png`` (the panels of the paper's Figures
+    17 and 18) for the results present, plus ``compare_speeds.png`` when both are.
+    Returns the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    res = results.get("abs")
+    if res is not None:
+        fig, axs = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+        s = res.summary
+        fig.suptitle(f"Figure 17: ABS braking, {res.scenario.speed_kmh:g} km/h on "
+                     f"{res.scenario.road.describe()}: stop in {_f(s['stopping_time_s'])} s "
+                     f"(paper 6.8 s)")
+        _speeds(axs[0, 0], res, (0, 1), "(a) front wheels")
+        _speeds(axs[0, 1], res, (2, 3), "(b) rear wheels")
+        _slip(axs[1, 0], res, "(c) slip ratio")
+        _pressures(axs[1, 1], res, "(d) brake pressures")
+        _friction_torque(axs[2, 0], res, "(e) friction brake torque")
+        _decel(axs[2, 1], res, "vehicle deceleration (the motors stay passive)")
+        for ax in axs[-1]:
+            ax.set_xlabel("time after brake application [s]")
+        fig.tight_layout()
+        p = out / "fig17_abs.png"
+        _save(fig, p)
+        plt.close(fig)
+        written.append(p)
+    res = results.get("coop")
+    if res is not None:
+        fig, axs = plt.subplots(4, 2, figsize=(12, 13), sharex=True)
+        s = res.summary
+        fig.suptitle(f"Figure 18: cooperative control, {res.scenario.speed_kmh:g} km/h on "
+                     f"{res.scenario.road.describe()}: stop in {_f(s['stopping_time_s'])} s "
+                     f"(paper 4.9 s)")
+        _speeds(axs[0, 0], res, (0, 1), "(a) front wheels")
+        _speeds(axs[0, 1], res, (2, 3), "(b) rear wheels")
+        _slip(axs[1, 0], res, "(c) slip ratio")
+        _mu(axs[1, 1], res, "(d) estimated road friction coefficient")
+        _pressures(axs[2, 0], res, "(e) friction braking pressure")
+        _friction_torque(axs[2, 1], res, "(f) friction brake torque")
+        _tlimit(axs[3, 0], res, "(g) torque limit T_limit (eq 13)")
+        _motor(axs[3, 1], res, "(h) motor torque")
+        for ax in axs[-1]:
+            ax.set_xlabel("time after brake application [s]")
+        fig.tight_layout()
+        p = out / "fig18_coop.png"
+        _save(fig, p)
+        plt.close(fig)
+        written.append(p)
+    if results.get("abs") is not None and results.get("coop") is not None:
+        fig, ax = plt.subplots(figsize=(8, 4.5))
+        for name, c in (("abs", "tab:red"), ("coop", "tab:blue")):
+            r = results[name]
+            t, k = _time(r)
+            ax.plot(t[k], r.traces["vehicle_speed_mps"][k] * KMH, color=c, lw=1.5,
+                    label=f"{name}: {_f(r.summary['stopping_time_s'])} s")
+            ax.plot(t[k], r.traces["wheel_linear_speed_mps"][k, 0] * KMH, color=c, lw=0.6,
+                    alpha=0.6)
+        ax.set_xlabel("time after brake application [s]")
+        ax.set_ylabel("vehicle and fl wheel speed [km/h]")
+        ax.set_title("ABS against cooperative control")
+        ax.legend()
+        fig.tight_layout()
+        p = out / "compare_speeds.png"
+        _save(fig, p)
+        plt.close(fig)
+        written.append(p)
+    return written
+
+
+# ------------------------------------------------------------------ command
+
+
+def _run_one(args, controller: str):
+    from . import cli
+    from .loop import run
+
+    sc = cli.scenario_from_args(args, controller=controller)
+    hil_config = getattr(cli, "hil_config", None)
+    cfg = hil_config(args, sc, tag=controller) if hil_config is not None else None
+    if cfg is not None:
+        from hil.runner import run_hil
+
+        if args.model is not None:
+            raise InputError("--model: not supported together with --hil")
+        res, _report = run_hil(sc, cfg)
+        return res
+    return run(sc, model_xml=args.model)
+
+
+def run_compare(args) -> int:
+    """``mjcoop compare``: run ABS and coop on the scenario, print, write what is asked."""
+    from . import cli
+
+    out = getattr(args, "out", None)
+    if out is not None and out.exists() and not out.is_dir():
+        raise InputError(f"--out: {out} exists and is not a directory")
+    if getattr(args, "rrd", None) is not None:
+        cli._check_output(args.rrd, ".rrd", "--rrd")
+    results: dict[str, Result | None] = {}
+    for name in CONTROLLERS:
+        try:
+            results[name] = _run_one(args, name)
+        except InputError as exc:
+            if "not available" not in str(exc):
+                raise
+            sys.stderr.write(f"mjcoop compare: {name} skipped: {exc}\n")
+            results[name] = None
+    present = {k: v for k, v in results.items() if v is not None}
+    if not present:
+        raise InputError("controller: neither abs nor coop is available in this installation")
+    metrics = {k: (compare_metrics(v) if v is not None else None) for k, v in results.items()}
+    if out is not None:
+        figures(present, out)
+    cli._rerun_outputs(args, present)
+    sc = next(iter(present.values())).scenario
+    print(cli.dumps(metrics) if args.json else format_table(metrics, sc))
+    return 0
