@@ -12,15 +12,19 @@ Two parts, kept apart on purpose:
 * :class:`AbsController` is the ECU: Bosch-style logic on wheel deceleration thresholds
   (-a, +a, +A) and on slip against a reference speed it estimates itself from the four
   wheel speeds and the accelerometer. It runs every ``ecu_period_s`` (5 ms) and commands
-  the valves for the next ECU period, including the short inlet pulses of a stepped
-  build. It reads only :class:`~mjcoop.controller.Sensors`: never the vehicle speed, the
-  road or a tyre force.
+  the valves until its next tick, including the inlet pulses of the stepped build, whose
+  lengths it computes from its own copy of the nominal valve model (run on its commands
+  and the master pressure sensor, as real ECUs estimate wheel pressure). It reads only
+  :class:`~mjcoop.controller.Sensors`: never the vehicle speed, the road, a tyre force
+  or the plant modulator's pressure.
 
 The booster gets the driver's pedal pressure straight through (the ABS only modulates
 downstream of the master cylinder); the in-wheel motors stay passive (0 torque).
 
-Phase codes published in ``abs_phase`` (per wheel): 0 off (ABS not controlling, inlet
-open, caliper follows the master), 1 build (fast or pulsed), 2 hold, 3 dump.
+Phase codes published in ``abs_phase`` (per wheel): 0 off (not controlling: inlet open,
+outlet closed, the caliper follows the master), 1 build (restore pulse, stepped build or
+fast build), 2 hold (both valves closed), 3 dump (outlet open). Rear channels with
+select-low share one phase.
 
 ``docs/abs.md`` describes the model, the logic, the thresholds and their tuning.
 """
@@ -31,6 +35,7 @@ import math
 from dataclasses import dataclass
 
 from mjcoop.controller import Commands, Controller, ControllerContext, Sensors
+from mjcoop.errors import InputError
 from mjcoop.params import GRAVITY_MPS2
 
 BAR = 1.0e5
@@ -40,12 +45,12 @@ PHASE_OFF, PHASE_BUILD, PHASE_HOLD, PHASE_DUMP = 0, 1, 2, 3
 
 # Internal ECU states of one control channel (fl, fr, rear).
 S_NORMAL = 0      # no control: inlet open, caliper follows the master
-S_HOLD_1 = 1      # first cycle: -a exceeded, pressure held, waiting for the slip threshold
+S_HOLD_1 = 1      # -a exceeded: pressure held until instability is confirmed (dump) or not
 S_DUMP = 2        # outlet open
 S_HOLD_2 = 3      # after a dump: wheel re-accelerating
 S_FAST = 4        # +A exceeded: inlet open (fast build)
 S_HOLD_3 = 5      # between +A and +a: hold
-S_PULSE = 6       # stepped build: short inlet pulses and holds
+S_PULSE = 6       # stepped build: one restore pulse, then short inlet pulses and holds
 _PHASE_OF = (PHASE_OFF, PHASE_HOLD, PHASE_DUMP, PHASE_HOLD, PHASE_BUILD, PHASE_HOLD, PHASE_BUILD)
 
 
@@ -69,69 +74,115 @@ class ModulatorParams:
 
 @dataclass(frozen=True)
 class AbsParams:
-    """ECU calibration. Accelerations are the wheel's circumferential acceleration
-    ``a = r dw/dt`` in m/s^2 (< 0 decelerating); ``a_rel = a + D`` is the same relative
-    to the car, D the vehicle deceleration from the accelerometer (filtered alike), so
-    ``a_rel < 0`` means the wheel's slip is growing."""
+    """ECU calibration.
 
+    Accelerations are the wheel's circumferential acceleration ``a = r dw/dt`` in m/s^2
+    (< 0 decelerating); ``a_rel = a + D`` is the same relative to the car, D the vehicle
+    deceleration from the accelerometer (through the same filter), so ``a_rel < 0``
+    means the wheel's slip is growing. Slip is ``(v_ref - r w) / v_ref`` against the
+    ECU's own reference speed, ``dv = v_ref - r w`` the speed deficit. Pressures are the
+    ECU's *model* of the caliper pressure (its own copy of the nominal valve model, run
+    on its valve commands and the master pressure sensor), never the plant's.
+    """
+
+    # --- timing and signals
     ecu_period_s: float = 0.005
     """Period of the ECU logic (the modulator integrates every controller call, 1 ms)."""
-    accel_filter_hz: float = 10.0
+    accel_filter_hz: float = 20.0
     """Cut-off of the 2nd-order Butterworth low-pass on the differentiated wheel speeds
-    (and on the accelerometer): passes the ABS cycle (2-10 Hz), removes the wheel's
-    torsional mode on the tyre's relaxation length (~25-30 Hz) that each pressure step
-    rings."""
+    (and on the accelerometer). Lower cut-offs remove more of the wheel's torsional ring
+    on the tyre (~25 Hz) but delay the detection and the end of the dumps."""
+
+    # --- acceleration thresholds (Bosch-style -a, +a, +A)
     minus_a_mps2: float = -1.6 * GRAVITY_MPS2
-    """-a: wheel deceleration beyond this signals instability (beyond the ~1.2 g a car
-    can reach on the best road, so stable braking never crosses it)."""
+    """-a: wheel deceleration beyond this marks a wheel about to become unstable (beyond
+    the ~1.2 g a car reaches on the best road, so stable braking never crosses it)."""
     minus_a_rel_mps2: float = -0.4 * GRAVITY_MPS2
-    """-a relative: the wheel decelerates this much faster than the car, i.e. its slip
-    is running away (low-mu roads, where -a alone comes late)."""
+    """-a relative to the car: the wheel decelerates this much faster than the car, its
+    slip grows (on low mu, -a alone comes late)."""
     plus_a_mps2: float = 0.6 * GRAVITY_MPS2
-    """+a: the wheel is re-accelerating; when it falls back below, the wheel is back near
-    the car's speed and pressure is rebuilt in steps. Below the ~1.3 g a released wheel
-    reaches even on ice."""
+    """+a: the wheel re-accelerates; when it falls back below, it is back near the car's
+    speed and pressure is rebuilt. Below the ~1.3 g a released wheel reaches on ice."""
     plus_A_mps2: float = 6.0 * GRAVITY_MPS2
-    """+A: re-acceleration so large the road takes far more than the held pressure (a
-    high-mu road, or a mu step up): build fast while it lasts."""
-    dump_end_a_rel_mps2: float = -0.2 * GRAVITY_MPS2
-    """A dump ends when the wheel decelerates less than this relative to the car (its slip
-    is about to fall; the filter lag and valve delay do the rest)."""
-    settled_a_rel_mps2: float = 0.1 * GRAVITY_MPS2
-    """After the hold wait, a wheel within this of the car's deceleration has settled."""
-    slip_min: float = 0.03
-    """No dump below this slip (with ``dv_min_mps``): guards against signal noise."""
-    slip_growth: float = 0.04
-    """In the hold that follows -a, a slip growth of this much (of the reference speed)
-    confirms the wheel is past the peak of its mu-slip curve: dump."""
+    """+A: a re-acceleration so large that the road takes far more than the held pressure
+    (a high-mu road, a mu step up): build fast while it lasts."""
+
+    # --- hold after -a: confirm instability or resume
+    slip_growth: float = 0.07
+    """In the hold that follows -a: a growth of the speed deficit by this fraction of the
+    reference speed confirms the wheel is past the peak of its mu-slip curve: dump.
+    Smaller: earlier dumps on steep curves (asphalt), but false dumps on flat ones
+    (cobblestone peaks at 40 % slip), where a stable wheel settles slowly."""
     dv_growth_min_mps: float = 0.4
-    """...but at least this speed deficit growth (low speeds)."""
-    slip_unstable: float = 0.06
-    """After a dump, a wheel still above this slip that does not recover gets more dump."""
+    """...but at least this much growth..."""
+    dv_growth_low_speed_m2s2: float = 5.0
+    """...and at least this divided by the reference speed: the speed swing that a
+    pressure step causes grows as the tyre's lag (relaxation length / V) grows..."""
+    recovering_rate_mps3: float = 100.0
+    """...and not while a_rel is rising faster than this (the wheel is settling already:
+    the growth was the transient of a pressure step on the lagging tyre)."""
+    slip_min: float = 0.03
+    """No dump below this slip (signal noise, reference errors)."""
+    resume_a_rel_mps2: float = 0.0
+    """A held wheel whose a_rel is back above this was only disturbed by the pressure
+    step (it settles at a new slip): building resumes..."""
+    hold_confirm_max_s: float = 0.15
+    """...as it does after this long without confirmation, unless the wheel still
+    decelerates faster than the car by -a relative (a slow runaway: dump)."""
     slip_max: float = 0.55
-    """Slip above which the wheel is dumped whatever its acceleration."""
+    """Slip above which a wheel is dumped whatever its acceleration."""
     dv_min_mps: float = 0.5
-    """The slip thresholds also require the wheel this much slower than the reference
-    (at low speed the slip ratio of a small speed error is large)."""
-    pulse_on_s: float = 0.002
-    """Inlet opening of one build pulse (stepped build)."""
+    """Every slip threshold also needs the wheel this much slower than the reference."""
+
+    # --- dump
+    dump_end_a_rel_mps2: float = -0.3 * GRAVITY_MPS2
+    """A dump ends when the wheel decelerates less than this relative to the car..."""
+    dump_end_lead_s: float = 0.015
+    """...judged on a_rel extrapolated this far ahead with its rate of change (the filter
+    and the valves lag: stop while the wheel is still recovering)."""
+
+    # --- hold after the dump
+    hold_wait_s: float = 0.030
+    """A wheel that has not re-accelerated past +a within this after a dump is judged:
+    still slipping (above ``slip_unstable``) and falling behind the car (a_rel below
+    minus ``settled_a_rel_mps2``) -> more dump; otherwise rebuild."""
+    settled_a_rel_mps2: float = 0.1 * GRAVITY_MPS2
+    slip_unstable: float = 0.06
+
+    # --- rebuild
+    restore_fraction: float = 0.6
+    """First build after a dump: one pulse back to this fraction of the way from the
+    dumped pressure to the pressure at which the wheel became unstable."""
+    step_fraction: float = 0.05
+    """Stepped build: each pulse adds this fraction of the last instability pressure..."""
+    step_min_pa: float = 0.3 * BAR
+    """...at least this much (and at least one 1 ms valve opening)."""
     pulse_period_s: float = 0.015
     """One build pulse every this (a multiple of ecu_period_s)."""
-    first_pulse_fraction: float = 0.5
-    """First pulse after a dump: open for this fraction of the preceding dump time (the
-    ECU restores most of what it dumped at once, then steps)."""
-    hold_wait_s: float = 0.030
-    """After a dump, a wheel that has not reached +a within this and is still slipping
-    (above ``slip_unstable``) without recovering gets more dump."""
     max_pulses: int = 60
-    """After this many pulses in one build the wheel is taken as stable: back to normal."""
-    ref_decel_margin_mps2: float = 0.5
-    """The reference speed may fall at the measured deceleration plus this."""
+    """After this many pulses in one build the wheel is taken as stable: back to normal
+    (inlet open), as when the modelled pressure reaches the master's."""
+    low_speed_mps: float = 15.0
+    """Below this reference speed the restore and the steps shrink in proportion to the
+    speed (down to ``low_speed_min_scale``): the tyre's lag grows as the car slows, and
+    with it the wheel-speed swing that a pressure step causes."""
+    low_speed_min_scale: float = 0.3
+
+    # --- reference speed
+    ref_decel_margin_mps2: float = 0.15
+    """The reference speed follows the fastest wheel, but falls at no more than the
+    measured deceleration plus this (while every wheel slips)..."""
+    ref_rise_margin_mps2: float = 0.3
+    """...and rises at no more than this above the measured trend: a wheel spun up by its
+    unwinding tyre (faster than the car for a moment) does not drag the reference up."""
+    quiet_a_rel_mps2: float = 3.0
+    quiet_s: float = 0.010
+    """...unless that wheel has rolled steadily with the car (|a_rel| below this) for this
+    long: then the reference takes its speed at once."""
     ref_decel_min_mps2: float = 0.5
     ref_decel_max_mps2: float = 1.3 * GRAVITY_MPS2
-    ref_rise_margin_mps2: float = 0.3
-    """...and rise at no more than this above the measured trend: a wheel spun up by its
-    unwinding tyre (faster than the car for a moment) does not drag the reference up."""
+
+    # --- scope
     off_speed_mps: float = 1.5
     """Below this reference speed the ABS stops controlling (the car is nearly stopped)."""
     rear_select_low: bool = True
@@ -174,7 +225,7 @@ class HydraulicModulator:
     def reset(self, dt: float) -> None:
         """Empty calipers, valves in their rest state (inlet open, outlet closed);
         ``dt`` is the step :meth:`step` will be called with (sets the delay line)."""
-        n = int(round(self.params.valve_delay_s / dt))
+        n = round(self.params.valve_delay_s / dt)
         self._n_delay = n
         self._k = 0
         for i in range(4):
@@ -194,8 +245,7 @@ class HydraulicModulator:
         p_acc = self.params.accumulator_pressure_pa
         half_in = 0.5 * self.k_in * dt
         half_out = 0.5 * self.k_out * dt
-        if master_pa < 0.0:
-            master_pa = 0.0
+        master_pa = max(master_pa, 0.0)
         n1 = self._n_delay + 1
         k = self._k
         kd = (k + 1) % n1  # the slot written n_delay steps ago (k itself when no delay)
@@ -242,7 +292,13 @@ class _Butter2:
 
 class AbsController(Controller):
     """Four-channel ABS: ECU logic every ``ecu_period_s`` (5 ms), hydraulic modulator
-    every call (``period_s`` = 1 ms). See the module docstring and ``docs/abs.md``."""
+    every call (``period_s`` = 1 ms). See the module docstring and ``docs/abs.md``.
+
+    ``modulator`` is the plant's hydraulic unit; ``ecu_model`` the valve model the ECU
+    calibrates with (nominal values; the same as the plant's unless given apart), which
+    it runs on its own commands and the master pressure sensor to know roughly what
+    pressure it holds.
+    """
 
     name = "abs"
     period_s = 0.001
@@ -251,20 +307,25 @@ class AbsController(Controller):
         ("ref_speed_mps", "m/s", 1),
         ("slip_est", "-", 4),
         ("wheel_accel_mps2", "m/s^2", 4),
+        ("pressure_model_pa", "Pa", 4),
         ("inlet_open", "bool", 4),
         ("outlet_open", "bool", 4),
     )
 
-    def __init__(self, params: AbsParams | None = None, modulator: ModulatorParams | None = None):
+    def __init__(self, params: AbsParams | None = None, modulator: ModulatorParams | None = None,
+                 ecu_model: ModulatorParams | None = None):
         super().__init__()
         self.params = params or AbsParams()
         self.modulator_params = modulator or ModulatorParams()
+        self.ecu_model_params = ecu_model or self.modulator_params
         self.modulator = HydraulicModulator(self.modulator_params)
+        self.model = HydraulicModulator(self.ecu_model_params)
         sl = self.signal_slices()
         self._sig_phase = sl["abs_phase"][0].start
         self._sig_ref = sl["ref_speed_mps"][0].start
         self._sig_slip = sl["slip_est"][0].start
         self._sig_acc = sl["wheel_accel_mps2"][0].start
+        self._sig_pm = sl["pressure_model_pa"][0].start
         self._sig_in = sl["inlet_open"][0].start
         self._sig_out = sl["outlet_open"][0].start
         # per wheel (index 4: the accelerometer through the same filter)
@@ -277,44 +338,58 @@ class AbsController(Controller):
         self._acc = [0.0] * 5
         self._slip = [0.0] * 4
         self._dv = [0.0] * 4
-        self._dv0 = [0.0] * 4
         # per control channel (0 fl, 1 fr, 2 rear [select-low] or 2 rl, 3 rr)
         self._state = [S_NORMAL] * 4
+        self._resume = [S_NORMAL] * 4
         self._ticks = [0] * 4
         self._pulses = [0] * 4
-        self._dump_s = [0.0] * 4
+        self._pulse_ms = [0] * 4
         self._seen_plus_a = [False] * 4
-        self._cycles = [0] * 4
-        self._pulse_left = [0.0] * 4
+        self._dv0 = [0.0] * 4
+        self._arel_prev = [0.0] * 4
+        self._p_unstable = [0.0] * 4
+        self._quiet = [0] * 4
 
+    # ------------------------------------------------------------------ setup
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
         p = self.params
         ratio = ctx.vehicle.brake.rear_pressure_ratio
-        self.modulator = HydraulicModulator(self.modulator_params, (1.0, 1.0, ratio, ratio))
+        src = (1.0, 1.0, ratio, ratio)
+        self.modulator = HydraulicModulator(self.modulator_params, src)
         self.modulator.reset(self.period_s)
+        self.model = HydraulicModulator(self.ecu_model_params, src)
+        self.model.reset(self.period_s)
         self.radius = float(ctx.rolling_radius_m)
         n = p.ecu_period_s / self.period_s
-        self._ecu_every = int(round(n))
+        self._ecu_every = round(n)
         if self._ecu_every < 1 or abs(n - self._ecu_every) > 1e-6:
-            raise ValueError("AbsParams.ecu_period_s must be a whole number of 1 ms periods")
+            raise InputError(
+                f"abs.ecu_period_s: must be a whole number of controller periods "
+                f"({self.period_s * 1e3:g} ms), got {p.ecu_period_s * 1e3:g} ms")
         self._ecu_dt = self._ecu_every * self.period_s
-        self._pulse_every = max(1, int(round(p.pulse_period_s / p.ecu_period_s)))
-        self._hold_wait = max(1, int(round(p.hold_wait_s / p.ecu_period_s)))
+        self._pulse_every = max(1, round(p.pulse_period_s / p.ecu_period_s))
+        self._hold_wait = max(1, round(p.hold_wait_s / p.ecu_period_s))
+        self._hold1_max = max(1, round(p.hold_confirm_max_s / p.ecu_period_s))
         self._filt = _Butter2(p.accel_filter_hz, self._ecu_dt)
         self._count = 0
         self._started = False
         self._ref = 0.0
+        self._master = 0.0
         for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
-                    self._acc, self._slip, self._dv, self._dv0, self._dump_s, self._pulse_left):
+                    self._acc, self._slip, self._dv, self._dv0, self._arel_prev,
+                    self._p_unstable):
             for i in range(len(lst)):
                 lst[i] = 0.0
         for i in range(4):
             self._state[i] = S_NORMAL
+            self._resume[i] = S_NORMAL
             self._ticks[i] = 0
             self._pulses[i] = 0
+            self._pulse_ms[i] = 0
             self._seen_plus_a[i] = False
-            self._cycles[i] = 0
+            self._quiet[i] = 0
+        self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
         self._channels = 3 if p.rear_select_low else 4
 
     # ------------------------------------------------------------------ every call
@@ -326,12 +401,15 @@ class AbsController(Controller):
         vs[1] += float(w[1]) * r
         vs[2] += float(w[2]) * r
         vs[3] += float(w[3]) * r
+        master = float(sensors.booster_pressure_pa)
+        self._master = master
         self._count += 1
         if self._count >= self._ecu_every:
             self._ecu(sensors)
         self._drive_valves()
+        self.model.step(self.period_s, master)
         mod = self.modulator
-        mod.step(self.period_s, sensors.booster_pressure_pa)
+        mod.step(self.period_s, master)
         cp = cmd.caliper_pressure_pa
         mp = mod.mean_pressure
         cp[0] = mp[0]
@@ -343,36 +421,36 @@ class AbsController(Controller):
         mt[0] = mt[1] = mt[2] = mt[3] = 0.0
 
     def _drive_valves(self) -> None:
-        """The valve commands of each channel's state for this call; a build pulse holds
-        the inlet open for its remaining on-time."""
-        mod = self.modulator
-        inl = mod.inlet_cmd
-        out = mod.outlet_cmd
-        dt = self.period_s
+        """This call's valve commands, from each channel's state; a build pulse keeps the
+        inlet open for its remaining whole milliseconds. The ECU's model gets the same."""
+        mod, mdl = self.modulator, self.model
+        inl, out = mod.inlet_cmd, mod.outlet_cmd
         nch = self._channels
         for c in range(nch):
             st = self._state[c]
             if st == S_NORMAL or st == S_FAST:
-                inl[c] = True
-                out[c] = False
+                i_open, o_open = True, False
             elif st == S_DUMP:
-                inl[c] = False
-                out[c] = True
-                self._dump_s[c] += dt
+                i_open, o_open = False, True
             elif st == S_PULSE:
-                left = self._pulse_left[c]
-                if left > 1e-9:
-                    inl[c] = True
-                    self._pulse_left[c] = left - dt
+                o_open = False
+                left = self._pulse_ms[c]
+                if left > 0:
+                    i_open = True
+                    self._pulse_ms[c] = left - 1
                 else:
-                    inl[c] = False
-                out[c] = False
+                    i_open = False
             else:  # holds
-                inl[c] = False
-                out[c] = False
+                i_open, o_open = False, False
+            inl[c] = i_open
+            out[c] = o_open
         if nch == 3:
             inl[3] = inl[2]
             out[3] = out[2]
+        m_in, m_out = mdl.inlet_cmd, mdl.outlet_cmd
+        for i in range(4):
+            m_in[i] = inl[i]
+            m_out[i] = out[i]
 
     # ------------------------------------------------------------------ ECU tick
     def _ecu(self, sensors: Sensors) -> None:
@@ -385,17 +463,14 @@ class AbsController(Controller):
         x1, x2, y1, y2 = self._x1, self._x2, self._y1, self._y2
         f = self._filt
         started = self._started
-        vmax = -1e9
         for i in range(5):
             if i < 4:
                 v = vs[i] * inv_n  # wheel speed averaged over the ECU period
                 vs[i] = 0.0
                 x = (v - vp[i]) / dt if started else 0.0
                 vp[i] = v
-                if v > vmax:
-                    vmax = v
             else:
-                x = -sensors.accel_x_mps2  # vehicle deceleration D (> 0 braking)
+                x = -float(sensors.accel_x_mps2)  # vehicle deceleration D (> 0 braking)
             y = f.b0 * x + f.b1 * x1[i] + f.b2 * x2[i] - f.a1 * y1[i] - f.a2 * y2[i]
             x2[i] = x1[i]
             x1[i] = x
@@ -403,7 +478,16 @@ class AbsController(Controller):
             y1[i] = y
             acc[i] = y
         decel = acc[4]
-        # reference speed: the fastest wheel, falling no faster than the car decelerates
+        vmax = -1e9
+        quiet_max = False
+        quiet = self._quiet
+        for i in range(4):
+            q = quiet[i] + 1 if abs(acc[i] + decel) < p.quiet_a_rel_mps2 else 0
+            quiet[i] = q
+            if vp[i] > vmax:
+                vmax = vp[i]
+                quiet_max = q >= self._quiet_ticks
+        # reference speed: the fastest wheel, kept within margins of the measured trend
         if not started:
             self._started = True
             self._ref = vmax
@@ -415,9 +499,14 @@ class AbsController(Controller):
                 slope = p.ref_decel_max_mps2
             lo = self._ref - slope * dt
             hi = self._ref - (decel - p.ref_rise_margin_mps2) * dt
-            self._ref = lo if vmax < lo else (hi if vmax > hi else vmax)
+            if vmax < lo:
+                self._ref = lo
+            elif vmax <= hi or quiet_max:
+                self._ref = vmax  # a wheel rolling steadily with the car: trust it
+            else:
+                self._ref = hi
         ref = self._ref
-        den = ref if ref > 0.5 else 0.5
+        den = max(0.5, ref)
         for i in range(4):
             dv = ref - vp[i]
             self._dv[i] = dv
@@ -435,39 +524,59 @@ class AbsController(Controller):
             else:
                 self._state[c] = S_NORMAL
                 self._ticks[c] = 0
-                self._cycles[c] = 0
 
         sig = self.signals
         mod = self.modulator
+        pm = self.model.pressure
         for i in range(4):
             c = i if (nch == 4 or i < 2) else 2
             sig[self._sig_phase + i] = _PHASE_OF[self._state[c]]
             sig[self._sig_slip + i] = self._slip[i]
             sig[self._sig_acc + i] = acc[i]
+            sig[self._sig_pm + i] = pm[i]
             sig[self._sig_in + i] = 1.0 if mod.inlet_open[i] else 0.0
             sig[self._sig_out + i] = 1.0 if mod.outlet_open[i] else 0.0
         sig[self._sig_ref] = ref
 
     def _enter(self, c: int, state: int) -> None:
+        prev = self._state[c]
         self._state[c] = state
         self._ticks[c] = 0
         if state == S_DUMP:
-            self._dump_s[c] = 0.0
+            if prev != S_HOLD_2:  # a further dump keeps the pressure that was too much
+                self._p_unstable[c] = self.model.pressure[c]
         elif state == S_PULSE:
             self._pulses[c] = 0
-            self._start_pulse(c, first=True)
+            # restore most of the dumped pressure in one pulse
+            pu = self._p_unstable[c]
+            now = self.model.pressure[c]
+            self._pulse_to(c, now + self.params.restore_fraction * self._gentle() * (pu - now))
         elif state == S_HOLD_2:
             self._seen_plus_a[c] = False
 
-    def _start_pulse(self, c: int, first: bool) -> None:
+    def _gentle(self) -> float:
+        """Scale of the build steps: 1 above ``low_speed_mps``, falling in proportion to
+        the reference speed below it (down to ``low_speed_min_scale``)."""
         p = self.params
-        on = p.pulse_on_s
-        if first:
-            restore = p.first_pulse_fraction * self._dump_s[c]
-            if restore > on:
-                on = restore
-            self._dump_s[c] = 0.0
-        self._pulse_left[c] = on
+        if p.low_speed_mps <= 0.0:
+            return 1.0
+        g = self._ref / p.low_speed_mps
+        if g > 1.0:
+            return 1.0
+        return max(p.low_speed_min_scale, g)
+
+    def _pulse_to(self, c: int, target: float) -> None:
+        """Open channel ``c``'s inlet long enough (whole ms, at least one) for the ECU's
+        valve model to reach ``target`` from its present pressure."""
+        mdl = self.model
+        src = self._master * mdl.source_ratio[c]
+        now = mdl.pressure[c]
+        target = min(target, src)
+        if target <= now:
+            self._pulse_ms[c] = 0
+            return
+        t = 2.0 * (math.sqrt(src - now) - math.sqrt(src - target)) / mdl.k_in
+        self._pulse_ms[c] = max(1, int(t / self.period_s + 0.5))
         self._pulses[c] += 1
 
     def _logic(self, c: int, a: float, a_rel: float, slip: float, dv: float) -> None:
@@ -476,32 +585,49 @@ class AbsController(Controller):
         p = self.params
         st = self._state[c]
         self._ticks[c] += 1
+        a_rel_prev = self._arel_prev[c]
+        self._arel_prev[c] = a_rel
         slip_ok = dv > p.dv_min_mps
         if st == S_NORMAL or st == S_PULSE:
             if slip_ok and slip > p.slip_max:
                 self._enter(c, S_DUMP)
             elif a_rel < p.minus_a_rel_mps2 or a < p.minus_a_mps2:
+                self._resume[c] = st
                 self._enter(c, S_HOLD_1)
                 self._dv0[c] = dv
             elif st == S_PULSE and self._ticks[c] % self._pulse_every == 0:
-                if self._pulses[c] >= p.max_pulses:
+                pm = self.model.pressure[c]
+                full = 0.98 * self._master * self.model.source_ratio[c]
+                if self._pulses[c] >= p.max_pulses or pm >= full:
                     self._enter(c, S_NORMAL)
                 else:
-                    self._start_pulse(c, first=False)
+                    step = p.step_fraction * self._gentle() * self._p_unstable[c]
+                    step = max(step, p.step_min_pa)
+                    self._pulse_to(c, pm + step)
         elif st == S_HOLD_1:
-            grow = p.slip_growth * self._ref
-            if grow < p.dv_growth_min_mps:
-                grow = p.dv_growth_min_mps
-            if slip_ok and (slip > p.slip_max or (dv > self._dv0[c] + grow and slip > p.slip_min)):
+            ref = self._ref
+            grow = p.slip_growth * ref
+            grow = max(grow, p.dv_growth_min_mps)
+            low = p.dv_growth_low_speed_m2s2 / max(1.0, ref)
+            grow = max(grow, low)
+            recovering = (a_rel - a_rel_prev) > p.recovering_rate_mps3 * self._ecu_dt
+            if slip_ok and (slip > p.slip_max or (dv > self._dv0[c] + grow and slip > p.slip_min
+                                                  and not recovering)):
                 self._enter(c, S_DUMP)
-            elif a_rel > 0.0:
-                self._state[c] = S_PULSE  # stable: the step was a transient; go on building
+            elif self._ticks[c] >= self._hold1_max and a_rel < p.minus_a_rel_mps2 \
+                    and slip_ok and slip > p.slip_min:
+                self._enter(c, S_DUMP)  # still running away after the whole hold: a slow
+                # runaway on a flat curve that the growth test misses
+            elif a_rel > p.resume_a_rel_mps2 or self._ticks[c] >= self._hold1_max:
+                # stable: the step was a transient; go on building as before
+                self._state[c] = self._resume[c]
                 self._ticks[c] = 0
         elif st == S_DUMP:
-            if a_rel > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2:
-                self._cycles[c] += 1
+            a_pred = a_rel + p.dump_end_lead_s * (a_rel - a_rel_prev) / self._ecu_dt
+            if a_pred > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2:
                 self._enter(c, S_HOLD_2)
         elif st == S_HOLD_2:
+            slipping = slip_ok and slip > p.slip_unstable
             if a > p.plus_A_mps2:
                 self._enter(c, S_FAST)
             elif a > p.plus_a_mps2:
@@ -509,15 +635,14 @@ class AbsController(Controller):
             elif self._seen_plus_a[c]:
                 self._enter(c, S_PULSE)
             elif self._ticks[c] >= self._hold_wait:
-                if a_rel < -p.settled_a_rel_mps2 and slip_ok and slip > p.slip_unstable:
+                if slipping and a_rel < -p.settled_a_rel_mps2:
                     self._enter(c, S_DUMP)  # not coming back: the road takes less
-                elif not (slip_ok and slip > p.slip_unstable) or a_rel < p.settled_a_rel_mps2:
-                    # stable again without a marked re-acceleration, or settled at the
-                    # car's speed (a released wheel: the reference is off)
+                elif not slipping or a_rel < p.settled_a_rel_mps2:
+                    # stable without a marked re-acceleration, or settled at the car's
+                    # speed (a released wheel: the reference is off)
                     self._enter(c, S_PULSE)
         elif st == S_FAST:
             if a < p.plus_A_mps2:
                 self._enter(c, S_HOLD_3)
-        elif st == S_HOLD_3:
-            if a < p.plus_a_mps2:
-                self._enter(c, S_PULSE)
+        elif st == S_HOLD_3 and a < p.plus_a_mps2:
+            self._enter(c, S_PULSE)
