@@ -14,10 +14,12 @@ curve family as a table). Nothing reads the simulator. docs/coop.md derives each
   ``rho = X S_c(lambda)`` for each of the six normalised Burckhardt shapes ``S_c``.
 
 Sign conventions (also in docs/coop.md): wheel speeds > 0 forward; motor torque at the
-rotor < 0 brakes; the friction brake torque ``T_b >= 0`` opposes rotation;
-``F_x_hat`` is the *braking* force, > 0 when the tyre decelerates the car (the paper's
-eq 7 convention: ``J_w dw/dt = N T_m - T_b - r F_x``). The plant records ``fx_n``
-forward positive, i.e. ``fx_n = -F_x``.
+rotor < 0 brakes; the friction brake torque ``T_b >= 0`` opposes rotation. ``F_x`` in
+the paper's eq 7, ``J_w dw/dt = N T_m - T_b - r F_x``, is the tyre's longitudinal force
+*forward positive* (as the plant's ``fx_n``): a braking tyre pushes the car backward,
+``F_x < 0``, and that force spins the braked wheel back up (``-r F_x > 0``). The observer
+estimates this ``F_x``; the controller's traction coefficient is the braking one,
+``rho = -F_x / F_z > 0``.
 """
 
 from __future__ import annotations
@@ -105,12 +107,13 @@ def observer_step(w, u, wh, integ, ad00, ad01, ad10, ad11, bd00, bd01, bd10, bd1
                   l0):  # pragma: no cover - compiled
     """One period of the PI observer of one wheel. ``w``: measured spin rate, ``u =
     N T_m - T_b`` (both held over the period), ``(wh, integ) = (w_hat, I)`` at the start.
-    Returns ``(F_hat, w_hat', I')``: the force estimate (braking > 0, at the observer's
-    nominal radius) for the measured ``w`` at the start of the period, and the state at
-    its end."""
-    f_hat = -l0 * (w - wh) - integ
+    Returns ``(F_hat, w_hat', I')``: the force estimate (forward positive, < 0 braking,
+    at the observer's nominal radius) averaged over the period, and the state at its end."""
     wh_n = ad00 * wh + ad01 * integ + bd00 * u + bd01 * w
     integ_n = ad10 * wh + ad11 * integ + bd10 * u + bd11 * w
+    # the mean over the period: unbiased when w ramps (a decelerating wheel); the value
+    # at the period's start would be off by l0 * (dw/dt) * dt / 2
+    f_hat = -l0 * (w - 0.5 * (wh + wh_n)) - 0.5 * (integ + integ_n)
     return f_hat, wh_n, integ_n
 
 
@@ -118,27 +121,37 @@ def observer_step(w, u, wh, integ, ad00, ad01, ad10, ad11, bd00, bd01, bd10, bd1
 
 
 @numba.njit(cache=True)
-def speed_step(v, a_mps2, vw, free_rolling, dt, k_up, k_roll):  # pragma: no cover - compiled
+def speed_step(v, a_mps2, vw, free_t, free_min_s, dt, k_up, k_roll,
+               up_rate):  # pragma: no cover - compiled
     """Vehicle speed estimate: ``v`` integrated with the (pitch compensated)
     accelerometer ``a_mps2`` (< 0 braking), then
 
-    * free rolling (no brake or motor torque): pulled toward the mean wheel speed
-      (fraction ``k_roll`` per period);
-    * braking: a braked wheel cannot turn faster than the car rolls, so ``v`` is pulled
-      up toward the fastest wheel when that one is faster (fraction ``k_up``), never
+    * if some wheels have been free (no brake or motor torque) for ``free_min_s`` or
+      longer (``free_t``: how long each has been), pulled toward their mean speed, up or
+      down (fraction ``k_roll`` per period): a free wheel rolls at the car's speed;
+    * otherwise (all wheels braked) a braked wheel cannot turn faster than the car
+      rolls, so ``v`` is pulled up toward the fastest wheel when that one is faster
+      (fraction ``k_up``, but at most ``up_rate`` m/s^2 above the accelerometer: a braked
+      wheel can spring ahead of the car for a moment, the car does not speed up), never
       down toward slipping wheels.
     ``vw``: wheel circumferential speeds (loaded radius times spin rate)."""
     vp = v + a_mps2 * dt
     vmax = vw[0]
-    vsum = 0.0
+    n_free = 0
+    s_free = 0.0
     for i in range(4):
         if vw[i] > vmax:
             vmax = vw[i]
-        vsum += vw[i]
-    if free_rolling:
-        vp += k_roll * (0.25 * vsum - vp)
+        if free_t[i] >= free_min_s:
+            n_free += 1
+            s_free += vw[i]
+    if n_free > 0:
+        vp += k_roll * (s_free / n_free - vp)
     elif vmax > vp:
-        vp += k_up * (vmax - vp)
+        dv = k_up * (vmax - vp)
+        if dv > up_rate * dt:
+            dv = up_rate * dt
+        vp += dv
     if vp < 0.0:
         vp = 0.0
     return vp
@@ -148,37 +161,59 @@ def speed_step(v, a_mps2, vw, free_rolling, dt, k_up, k_roll):  # pragma: no cov
 
 
 @numba.njit(cache=True)
-def surface_step(i, tab, slip, rho, weight, forget, ida, idb, idc, sel,
-                 hysteresis):  # pragma: no cover - compiled
-    """Add the point ``(slip, rho)`` of wheel ``i`` (weight ``weight``; 0 = no new
-    information, the sums are kept) to the exponentially forgotten least-squares fits
-    ``rho = X_k S_k(slip)`` of the six unit-peak shapes; pick the shape of smallest
-    residual (a new one must beat the current one by the factor ``hysteresis`` < 1) and
-    return its fitted peak ``X`` (0 while there is no data).
+def fit_update(i, tab, slip, rho, weight, forget, ida, idb, idc):  # pragma: no cover
+    """Add the point ``(slip, rho)`` of wheel ``i`` with weight ``weight`` to the
+    exponentially forgotten (factor ``forget`` per point) least-squares fits
+    ``rho = X_k S_k(slip)`` of the six unit-peak shapes. ``weight = F_z^2`` makes it a
+    fit in force units, so lightly loaded wheels (whose load estimate is least sure)
+    count less. No point, no forgetting.
 
     ``ida[i, k] = sum w S_k^2``, ``idb[i, k] = sum w rho S_k``, ``idc[i] = sum w rho^2``;
-    ``X_k = idb / ida`` and the residual is ``E_k = idc - idb^2 / ida``. ``sel[i]``: the
-    index of the selected shape (a float holding an integer)."""
+    then ``X_k = idb / ida`` and the residual is ``E_k = idc - idb^2 / ida``."""
+    if weight <= 0.0:
+        return
+    idc[i] = forget * idc[i] + weight * rho * rho
+    for k in range(tab.shape[0]):
+        s = tab[k, SH_C1] * (1.0 - math.exp(-tab[k, SH_C2] * slip)) - tab[k, SH_C3] * slip
+        ida[i, k] = forget * ida[i, k] + weight * s * s
+        idb[i, k] = forget * idb[i, k] + weight * rho * s
+
+
+@numba.njit(cache=True)
+def select_shape(i, j, tab, ida, idb, idc, cur, max_slip, admit, hysteresis):  # pragma: no cover
+    """The shape of smallest summed residual over wheels ``i`` and ``j`` (one side of
+    the car: same road), among those admissible: a shape whose 99 % slip exceeds
+    ``max_slip / admit`` (the largest slip seen yet, over ``admit``) is not, since the
+    data cannot have told it apart. A new shape must beat the current one ``cur`` by the
+    factor ``hysteresis`` (< 1). Returns the index."""
     n = tab.shape[0]
-    if weight > 0.0:
-        idc[i] = forget * idc[i] + weight * rho * rho
-        for k in range(n):
-            s = tab[k, SH_C1] * (1.0 - math.exp(-tab[k, SH_C2] * slip)) - tab[k, SH_C3] * slip
-            ida[i, k] = forget * ida[i, k] + weight * s * s
-            idb[i, k] = forget * idb[i, k] + weight * rho * s
-    cur = int(sel[i])
-    if ida[i, cur] <= 1e-12:
-        return 0.0
-    e_cur = idc[i] - idb[i, cur] * idb[i, cur] / ida[i, cur]
+    e_cur = 0.0
     best = cur
-    e_best = e_cur
+    e_best = 1e300
+    ok = False
     for k in range(n):
-        if ida[i, k] > 1e-12:
-            e = idc[i] - idb[i, k] * idb[i, k] / ida[i, k]
-            if e < e_best:
-                best = k
-                e_best = e
+        if ida[i, k] <= 1e-12 or ida[j, k] <= 1e-12:
+            continue
+        e = (idc[i] - idb[i, k] * idb[i, k] / ida[i, k]
+             + idc[j] - idb[j, k] * idb[j, k] / ida[j, k])
+        if k == cur:
+            e_cur = e
+            ok = True
+        if tab[k, SH_SLIP99] * admit > max_slip and k != cur:
+            continue
+        if e < e_best:
+            best = k
+            e_best = e
+    if not ok:
+        return cur
     if best != cur and e_best < hysteresis * e_cur:
-        sel[i] = best
-        cur = best
-    return idb[i, cur] / ida[i, cur]
+        return best
+    return cur
+
+
+@numba.njit(cache=True)
+def fitted_peak(i, k, ida, idb):  # pragma: no cover
+    """Peak ``X`` of shape ``k`` fitted to wheel ``i``'s data (0 without data)."""
+    if ida[i, k] <= 1e-12:
+        return 0.0
+    return idb[i, k] / ida[i, k]

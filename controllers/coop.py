@@ -1,0 +1,708 @@
+"""``coop``: cooperative control of the in-wheel motors and the electric booster brake
+(Ko, Song & Kim, section 3), with what a working implementation needs on top.
+
+Per controller period (2 ms), from the car's sensors only:
+
+A. Estimation (paper 3.1, :mod:`controllers.estimators`)
+   * normal loads per wheel from eq 14-15 with the measured deceleration (pitch
+     compensated accelerometer) and the estimated air drag as F_load;
+   * tyre braking force per wheel from the PI observer (eq 8-9), driven by the measured
+     motor torque (``N T_m``) and the friction torque of the measured booster pressure
+     through eq 6;
+   * vehicle speed from the accelerometer and the wheel speeds; slip per wheel with the
+     loaded radius of the estimated load;
+   * road mu per wheel, eq 10-12: the mu-slip curve of the Figure 11 family (the six
+     Burckhardt shapes, each scaled to any peak) through the measured (slip, F_x/F_z)
+     points; sliding region (slip beyond the curve's peak): ``mu = F_x_hat / F_z``;
+     adhesion region: the peak of the fitted curve (``K_road = F_x_hat/(slip F_z)``
+     mapped through the family);
+   * torque limit eq 13: ``T_limit = r mu_est F_z`` (wheel side).
+B. Booster (paper 3.2): maximum deceleration from mu_est (eq 19), the axle forces on the
+   ideal braking curve (eq 20), the friction force the motors cannot make (eq 21) and the
+   pressure command (eq 22, re-derived per wheel with the r / r_eff lever, see
+   docs/coop.md), never more than any wheel can take with its motor reversing.
+C. Motors (paper 3.3): ``T_m_c = T_limit - T_fb`` per wheel (eq 23) with the *measured*
+   friction torque, plus a slip feedback trim (PI on the slip error) at the motor's
+   bandwidth: the motors are fast (100 rad/s), the booster slow (22.6 rad/s).
+
+Additions beyond the paper (docs/coop.md gives the reasons): the slip PI trim, the
+integral part of which the booster takes over; the initial mu probe (the estimator has
+nothing to go on before the wheels slip); a reserve of motor torque both ways; a
+per-wheel cap on the pressure (the booster line is above the ideal curve for the rear
+on high-mu roads); driver demand below the road's limit is met with regenerative braking
+first; below 2 m/s the slip, too uncertain, is no longer fed back.
+
+The whole step is one compiled kernel working in preallocated arrays: no allocation per
+call. The controller never reads simulator truth; tests/test_coop.py replays recorded
+sensor data into a fresh controller outside the simulator to check that.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numba
+import numpy as np
+
+from mjcoop.controller import Commands, Controller, ControllerContext, Sensors
+from mjcoop.params import GRAVITY_MPS2
+
+from .estimators import (N_SHAPES, SH_PEAK_SLIP, SH_SLIP99, SHAPE_NAMES, observer_step,
+                         fit_update, fitted_peak, pi_observer_design, select_shape, shape_mu,
+                         shape_table, speed_step)
+
+
+@dataclass(frozen=True)
+class CoopTuning:
+    """Tuning of the cooperative controller: every number that is ours, not the car's
+    (docs/coop.md: how each was chosen)."""
+
+    observer_bandwidth_rad_s: float = 100.0
+    """omega_o of the PI force observer (eq 8): fast against the 100 rad/s motor, well
+    below the 500 Hz Nyquist rate of the 2 ms period (omega_o dt = 0.2)."""
+    observer_damping: float = 0.8
+    speed_pullup_tau_s: float = 0.02
+    """How fast the speed estimate is pulled up to a wheel turning faster than it."""
+    speed_pullup_rate_mps2: float = 0.5
+    """...but by at most this much faster than the accelerometer says (a wheel springing
+    ahead of the car for a moment must not drag the estimate up)."""
+    speed_rolling_tau_s: float = 0.05
+    """How fast it follows the mean speed of the wheels that roll free (no torque)."""
+    free_torque_nm: float = 20.0
+    free_torque_fraction: float = 0.2
+    """A wheel with less brake plus motor torque than ``free_torque_nm`` and than this
+    fraction of its T_limit counts as rolling free (on ice 20 N m still slips a wheel)..."""
+    free_accel_mps2: float = 1.0
+    """...once its circumferential acceleration is within this of the car's (a wheel
+    spinning back up from a slip is not free yet)."""
+    accel_filter_tau_s: float = 0.02
+    """Low-pass on the deceleration used for the load transfer of eq 14-15."""
+    mu_initial: float = 0.15
+    """mu assumed when braking starts, before any wheel has slipped: low enough that the
+    motors alone can hold it at 100 km/h (no booster pressure yet on an unknown road)."""
+    probe_rate_per_s: float = 8.0
+    """Rise of the assumed mu while a wheel has not yet shown slip (0.15 to 1.15 in 0.17 s)."""
+    mu_rise_rate_per_s: float = 8.0
+    """Slew limit of mu_est upward; downward it follows within ``mu_fall_tau_s``."""
+    mu_fall_tau_s: float = 0.05
+    mu_max: float = 1.4
+    mu_min: float = 0.02
+    slip_target_default: float = 0.08
+    """Slip target while the curve is not identified yet (>= 95 % of the peak on every
+    surface of Figure 11 except dry cobblestone)."""
+    slip_target_min: float = 0.10
+    """Slip target: the rising-side slip at 99 % of the identified curve's peak, but not
+    below this (every Figure 11 curve but the asphalt/cobblestone ones is flat there)."""
+    slip_target_max: float = 0.35
+    slip_learned: float = 0.015
+    """A wheel's curve counts as measured once its slip has passed this."""
+    id_forget_tau_s: float = 1.0
+    """Memory of the curve fit (exponential forgetting)."""
+    id_hysteresis: float = 0.7
+    """A new curve shape must fit with less than this fraction of the current residual."""
+    id_admit: float = 0.25
+    """A curve shape may be chosen once the slip has reached this fraction of the shape's
+    99 % slip (before that, the data cannot tell it apart)."""
+    id_slip_min: float = 0.004
+    id_speed_min_mps: float = 3.0
+    slip_bandwidth_rad_s: float = 30.0
+    """Crossover of the slip loop through the motors (phase margin ~45 deg with the
+    motor's 10 ms lag and 10 ms delay); gain scheduled with speed."""
+    slip_integral_rad_s: float = 6.0
+    """Integral corner of the slip PI (Ki = Kp * this)."""
+    slip_trim_add_max: float = 0.3
+    """The slip integrator may add at most this much mu (times r F_z) beyond T_limit."""
+    regen_reserve: float = 0.15
+    """Fraction of the motors' torque envelope kept free for the slip trim, each way."""
+    booster_lead_s: float = 0.03
+    """Lead time on the pressure target: the booster's ramp lag 2 zeta / w_n (0.062 s for
+    22.6 rad/s, zeta 0.8). 0 switches the lead off."""
+    booster_lead_filter_s: float = 0.01
+    """Low-pass on the target's rate of change used by the lead."""
+    overslip: float = 0.2
+    """A wheel slipping beyond this (and twice its target) hands its slip trim to the
+    booster: its motor alone, reversed to the limit, cannot take the friction back."""
+    low_speed_mps: float = 2.0
+    """Below this estimated speed the slip is not fed back and mu_est is held."""
+    wheel_speed_min_rad_s: float = 1.0
+    """Below this the friction torque is indeterminate (a held wheel): observer frozen."""
+
+
+# -------------------------------------------------------------- parameter vector
+(P_DT, P_GEAR, P_J, P_RNOM, P_M, P_L, P_LF, P_LR, P_HG, P_KZ, P_FZSTAT, P_AERO, P_FR, P_SIGMA,
+ P_PITCH, P_TMAX, P_PDRIVE, P_PREGEN, P_KBF, P_KBR, P_PMAX, P_L0, P_AD00, P_AD01, P_AD10,
+ P_AD11, P_BD00, P_BD01, P_BD10, P_BD11, P_KUP, P_KROLL, P_ALP, P_MU0, P_PROBE, P_MUUP,
+ P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
+ P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
+ P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP) = range(63)
+N_P = 63
+
+# -------------------------------------------------------------- scalar state
+S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT = range(8)
+N_S = 8
+
+# -------------------------------------------------------------- per-wheel state rows
+(W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
+ W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC) = range(24)
+N_W = 24
+
+SIGNAL_LAYOUT = (
+    ("mu_est", "1", 4),
+    ("t_limit_nm", "N m", 4),
+    ("fx_hat_n", "N", 4),  # forward positive like the plant's fx_n: < 0 braking
+    ("speed_est_mps", "m/s", 1),
+    ("slip_est", "1", 4),
+    ("p_cmd_pa", "Pa", 1),
+    ("mode", "1", 1),
+    ("fz_est_n", "N", 4),
+    ("slip_target", "1", 4),
+    ("t_target_nm", "N m", 4),
+    ("slip_trim_nm", "N m", 4),
+    ("surface_id", "1", 4),
+    ("accel_est_mps2", "m/s^2", 1),
+    ("regen_avail_nm", "N m", 4),
+)
+_OFF = {}
+_i = 0
+for _name, _unit, _n in SIGNAL_LAYOUT:
+    _OFF[_name] = _i
+    _i += _n
+G_MU, G_TLIM, G_FX, G_V, G_SLIP, G_P, G_MODE, G_FZ, G_LAMT, G_TDES, G_TRIM, G_SURF, G_A, \
+    G_RG = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
+N_SIG = _i
+
+SHAPE_DEFAULT = float(SHAPE_NAMES.index("wet_asphalt"))
+
+MODE_IDLE, MODE_DEMAND, MODE_ROAD, MODE_PROBE, MODE_LOW_SPEED = 0.0, 1.0, 2.0, 3.0, 4.0
+"""``mode`` signal: not braking; braking to the driver's demand (below the road's
+limit); braking at the estimated road limit (the paper's case); still probing the road
+(some wheel has not slipped yet); below ``low_speed_mps`` (slip no longer fed back)."""
+
+
+@numba.njit(cache=True)
+def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cover
+    """Deceleration (m/s^2) with every front tyre at mu_f and every rear one at mu_r,
+    eq 14-15 load transfer and road load f_aero (eq 18-19; equal mus: a = mu g + F/m)."""
+    num = (mu_f * (m * g * lr - h * f_aero) + mu_r * (m * g * lf + h * f_aero)) / L + f_aero
+    return num / (m * (1.0 - (mu_f - mu_r) * h / L))
+
+
+@numba.njit(cache=True)
+def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, motor_cmd,
+                caliper_cmd, sig):  # pragma: no cover - compiled
+    """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
+    the booster line) and ``sig``; returns the booster pressure command (Pa)."""
+    dt = prm[P_DT]
+    gear = prm[P_GEAR]
+    m = prm[P_M]
+    g = prm[P_G]
+    L = prm[P_L]
+    lf = prm[P_LF]
+    lr = prm[P_LR]
+    h = prm[P_HG]
+    kbf = prm[P_KBF]
+    kbr = prm[P_KBR]
+    wmin = prm[P_WMIN]
+    # ---- accelerometer: the chassis pitches nose down under the tyres' braking force
+    # (not under the air drag, which acts at the centre of mass) and the sensor then
+    # reads g sin(pitch) on top: a_meas = a - g k_p (-a - F_aero / m), so
+    # a = (a_meas - g k_p F_aero / m) / (1 + g k_p)
+    f_aero0 = prm[P_AERO] * st[S_V] * st[S_V]
+    a = (a_meas - prm[P_PITCH] * f_aero0 / prm[P_M]) / (1.0 + prm[P_PITCH])
+    if st[S_INIT] == 0.0:
+        st[S_INIT] = 1.0
+        st[S_AF] = a
+        vs = 0.0
+        for i in range(4):
+            vs += w[i] * prm[P_RNOM]
+            wst[W_WH, i] = w[i]
+            wst[W_I, i] = 0.0
+            wst[W_MU, i] = prm[P_MU0]
+            wst[W_SEL, i] = SHAPE_DEFAULT  # wet asphalt: the shape of the scaled family
+            wst[W_VW, i] = w[i] * prm[P_RNOM]
+            wst[W_WACC, i] = a
+        st[S_V] = 0.25 * vs
+    st[S_A] = a
+    af = st[S_AF] + prm[P_ALP] * (a - st[S_AF])
+    st[S_AF] = af
+    v = st[S_V]
+    braking = demand > 0.0
+    # ---- normal loads, eq 14-15 (a_x in g = dec / g), road load = air drag
+    dec = -af
+    f_aero = prm[P_AERO] * v * v
+    fzf = (m * g * lr + h * (m * dec - f_aero)) / L
+    lo = 0.05 * m * g
+    if fzf < lo:
+        fzf = lo
+    elif fzf > m * g - lo:
+        fzf = m * g - lo
+    fzr = m * g - fzf
+    for i in range(4):
+        fz = 0.5 * (fzf if i < 2 else fzr)
+        wst[W_FZ, i] = fz
+        rr = prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]
+        wst[W_RR, i] = rr
+        vw_new = rr * w[i]
+        wst[W_WACC, i] += prm[P_WACCLP] * ((vw_new - wst[W_VW, i]) / dt - wst[W_WACC, i])
+        wst[W_VW, i] = vw_new
+        # a wheel with (almost) no brake or motor torque, little against what the road
+        # takes (T_limit of the last period), that is not spinning up (its acceleration
+        # is the car's) rolls freely: how long so far
+        kb = kbf if i < 2 else kbr
+        tq = kb * p_meas + abs(gear * tm[i])
+        if (tq < prm[P_TFREE] and tq < prm[P_FREEFRAC] * wst[W_TLIM, i]
+                and abs(wst[W_WACC, i] - a) < prm[P_FREEACC]):
+            wst[W_FREET, i] += dt
+        else:
+            wst[W_FREET, i] = 0.0
+    # ---- PI observer of the braking force, eq 8-9
+    for i in range(4):
+        wi = w[i]
+        if wi > wmin:
+            kb = kbf if i < 2 else kbr
+            u = gear * tm[i] - kb * p_meas
+            f_hat, wh, ig = observer_step(wi, u, wst[W_WH, i], wst[W_I, i], prm[P_AD00],
+                                          prm[P_AD01], prm[P_AD10], prm[P_AD11], prm[P_BD00],
+                                          prm[P_BD01], prm[P_BD10], prm[P_BD11], prm[P_L0])
+            wst[W_WH, i] = wh
+            wst[W_I, i] = ig
+            wst[W_FX, i] = f_hat * prm[P_RNOM] / wst[W_RR, i]
+        else:
+            wst[W_WH, i] = wi
+        # braking traction coefficient rho = -F_x / F_z. The observer lumps the rolling
+        # resistance moment f_r F_z r (it opposes rotation like a brake) into F_hat as
+        # +f_r F_z; the tyre's own force is F_hat - f_r F_z.
+        wst[W_RHO, i] = -wst[W_FX, i] / wst[W_FZ, i] + prm[P_FR]
+    # ---- vehicle speed and slip
+    # free long enough for its slip to have relaxed (tyre sigma / v) and spun up
+    free_min = 4.0 * prm[P_SIGMA] / (v if v > 0.5 else 0.5)
+    if free_min < 0.05:
+        free_min = 0.05
+    v = speed_step(v, a, wst[W_VW], wst[W_FREET], free_min, dt, prm[P_KUP], prm[P_KROLL],
+                   prm[P_VUPRATE])
+    st[S_V] = v
+    vd = v if v > 1.0 else 1.0
+    vr = v if v > 0.5 else 0.5
+    alpha = 1.0 - math.exp(-dt * vr / prm[P_SIGMA])  # tyre relaxation sigma / v
+    for i in range(4):
+        lam = 1.0 - wst[W_VW, i] / vd
+        wst[W_LAM, i] = lam
+        wst[W_LAMF, i] += alpha * (lam - wst[W_LAMF, i])
+    # ---- braking phase bookkeeping
+    if braking and st[S_BRAKING] == 0.0:
+        st[S_BRAKING] = 1.0
+        st[S_PROBE] = prm[P_MU0]
+        for i in range(4):
+            wst[W_LEARN, i] = 0.0
+            wst[W_PINT, i] = 0.0
+            wst[W_LMAX, i] = 0.0
+            if wst[W_MU, i] > prm[P_MU0]:
+                wst[W_MU, i] = prm[P_MU0]
+    elif not braking:
+        st[S_BRAKING] = 0.0
+    low = v < prm[P_VLOW]
+    probing = False
+    if braking and not low:
+        st[S_PROBE] += prm[P_PROBE] * dt
+        if st[S_PROBE] > prm[P_MUMAX]:
+            st[S_PROBE] = prm[P_MUMAX]
+    # ---- mu estimation, eq 10-12, and torque limit eq 13
+    forget = prm[P_FORGET]
+    # a wheel that has not slipped yet takes the mean estimate of those that have (same
+    # road, most likely), or the probe while none has
+    n_learned = 0.0
+    mu_learned = 0.0
+    for i in range(4):
+        if wst[W_LEARN, i] > 0.0:
+            n_learned += 1.0
+            mu_learned += wst[W_MU, i]
+    mu_unlearned = mu_learned / n_learned if n_learned > 0.0 else st[S_PROBE]
+    for i in range(4):
+        lamf = wst[W_LAMF, i]
+        rho = wst[W_RHO, i]
+        valid = (braking and v > prm[P_IDV] and w[i] > wmin and lamf > prm[P_IDLAM]
+                 and lamf < 0.6 and rho > 0.01)
+        wst[W_VALID, i] = 1.0 if valid else 0.0
+        if valid:
+            fzk = 1e-3 * wst[W_FZ, i]
+            fit_update(i, tab, lamf, rho, fzk * fzk, forget, ida, idb, wst[W_IDC])
+            if lamf > wst[W_LMAX, i]:
+                wst[W_LMAX, i] = lamf
+    for side in range(2):
+        i = side
+        j = side + 2
+        lm = wst[W_LMAX, i] if wst[W_LMAX, i] > wst[W_LMAX, j] else wst[W_LMAX, j]
+        k = select_shape(i, j, tab, ida, idb, wst[W_IDC], int(wst[W_SEL, i]), lm,
+                         prm[P_ADMIT], prm[P_HYST])
+        wst[W_SEL, i] = k
+        wst[W_SEL, j] = k
+    for i in range(4):
+        lamf = wst[W_LAMF, i]
+        rho = wst[W_RHO, i]
+        valid = wst[W_VALID, i] > 0.0
+        k = int(wst[W_SEL, i])
+        x = fitted_peak(i, k, ida, idb)
+        if valid and lamf >= prm[P_LAMLEARN]:
+            wst[W_LEARN, i] = 1.0
+        if wst[W_LEARN, i] > 0.0:
+            if lamf >= tab[k, SH_PEAK_SLIP]:
+                mu_raw = rho  # sliding region, eq 10
+            elif lamf >= prm[P_LAMLEARN]:
+                # adhesion region, eq 11-12: K_road = rho / slip at the current point,
+                # mapped to a peak through the identified Figure 11 curve:
+                # X = K_road slip / S_k(slip)
+                mu_raw = rho / shape_mu(tab, k, lamf)
+            else:
+                # too little slip for the secant to mean much: the fitted curve's peak
+                mu_raw = x
+            lt = tab[k, SH_SLIP99]
+            if lt < prm[P_LAMMIN]:
+                lt = prm[P_LAMMIN]
+            if lt > prm[P_LAMMAX]:
+                lt = prm[P_LAMMAX]
+        else:
+            mu_raw = mu_unlearned
+            lt = prm[P_LAMDEF]
+            probing = True
+        if mu_raw > prm[P_MUMAX]:
+            mu_raw = prm[P_MUMAX]
+        elif mu_raw < prm[P_MUMIN]:
+            mu_raw = prm[P_MUMIN]
+        wst[W_LAMT, i] = lt
+        informative = (w[i] > wmin and lamf > prm[P_IDLAM] and rho > 0.01) \
+            or wst[W_LEARN, i] == 0.0
+        if braking and not low and informative:
+            mu = wst[W_MU, i]
+            if mu_raw > mu:
+                up = mu + prm[P_MUUP] * dt
+                mu = mu_raw if mu_raw < up else up
+            else:
+                mu += prm[P_MUDOWN] * (mu_raw - mu)
+            wst[W_MU, i] = mu
+        wst[W_TLIM, i] = wst[W_RR, i] * wst[W_MU, i] * wst[W_FZ, i]
+    # ---- demand: the utilised mu the driver asks for (eq 18 with F_load)
+    mu_dem = (m * demand - f_aero) / (m * g) if braking else 0.0
+    if mu_dem < 0.0:
+        mu_dem = 0.0
+    road_limited = False
+    for i in range(4):
+        if mu_dem >= wst[W_MU, i]:
+            road_limited = True
+    # ---- per-wheel torque targets: T_limit or the demand's share, with the slip trim
+    tmax = prm[P_TMAX]
+    res = 1.0 - prm[P_RESERVE]
+    dec_pos = dec if dec > 0.0 else 0.0
+    for i in range(4):
+        wr = abs(gear * w[i])
+        trg = tmax
+        tdr = tmax
+        if wr > 1e-6:
+            if prm[P_PREGEN] / wr < trg:
+                trg = prm[P_PREGEN] / wr
+            if prm[P_PDRIVE] / wr < tdr:
+                tdr = prm[P_PDRIVE] / wr
+        wst[W_RGW, i] = gear * trg  # wheel-side regenerative torque available
+        mu_i = wst[W_MU, i]
+        limited = mu_dem >= mu_i
+        mu_u = mu_i if limited else mu_dem
+        rr = wst[W_RR, i]
+        fz = wst[W_FZ, i]
+        # brake torque for the ground force mu_u F_z: less the rolling resistance moment
+        # (it brakes too), plus what decelerating the wheel's own inertia takes
+        t_tgt = rr * (mu_u - prm[P_FR]) * fz + prm[P_J] * dec_pos / rr
+        if t_tgt < 0.0:
+            t_tgt = 0.0
+        trim = 0.0
+        if braking:
+            if not low:
+                kp = prm[P_SLIPBW] * prm[P_J] * vd / rr
+                e = wst[W_LAM, i] - wst[W_LAMT, i]
+                pint = wst[W_PINT, i]
+                # conditional integration: not further into a saturated motor
+                sat = wst[W_SAT, i]
+                if not ((e < 0.0 and sat > 0.0) or (e > 0.0 and sat < 0.0)):
+                    pint += kp * prm[P_SLIPKI] * e * dt
+                # the integrator adds braking only at the estimated limit of a wheel
+                # whose curve is measured (while probing, the probe raises the torque)
+                lo_i = 0.0
+                if limited and wst[W_LEARN, i] > 0.0:
+                    lo_i = -prm[P_TRIMADD] * rr * fz
+                hi_i = t_tgt + gear * tdr
+                if pint < lo_i:
+                    pint = lo_i
+                elif pint > hi_i:
+                    pint = hi_i
+                wst[W_PINT, i] = pint
+                trim = kp * e + pint
+                if not limited and trim < 0.0:
+                    trim = 0.0
+            else:
+                trim = wst[W_PINT, i]
+        else:
+            wst[W_PINT, i] = 0.0
+        t_des = t_tgt - trim
+        if t_des < 0.0 or not braking:
+            t_des = 0.0
+        wst[W_TRIM, i] = trim
+        wst[W_TDES, i] = t_des
+        # store the drive envelope (wheel side) temporarily in the command array
+        motor_cmd[i] = gear * tdr
+    # ---- booster, eq 19-22: ideal curve at the maximum (or demanded) deceleration
+    p_cmd = 0.0
+    if braking:
+        # one road mu for the car, eq 19: the load-weighted mean of the wheels' estimates
+        # (the heavily loaded front ones, whose load estimate is surest, count most)
+        sw = 0.0
+        swm = 0.0
+        for i in range(4):
+            sw += wst[W_FZ, i]
+            swm += wst[W_FZ, i] * wst[W_MU, i]
+        mu_car = swm / sw
+        if mu_car > mu_dem:
+            mu_car = mu_dem
+        mu_f = mu_car
+        mu_r = mu_car
+        a_star = _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero)
+        fzf_s = (m * g * lr + h * (m * a_star - f_aero)) / L  # eq 14 at a_x = a* / g
+        fzr_s = m * g - fzf_s
+        lo_p = 0.0
+        hi_p = prm[P_PMAX]
+        for i in range(4):
+            if i < 2:
+                t_opt = wst[W_RR, i] * (mu_f - prm[P_FR]) * 0.5 * fzf_s  # F_opt_xf r / 2
+                kb = kbf
+            else:
+                t_opt = wst[W_RR, i] * (mu_r - prm[P_FR]) * 0.5 * fzr_s
+                kb = kbr
+            t_opt += prm[P_J] * a_star / wst[W_RR, i]
+            # the booster takes the feed-forward and the integral trim's reductions; the
+            # motors alone add braking beyond T_limit (a slow booster would overshoot)
+            pi_i = wst[W_PINT, i]
+            slow = t_opt - (pi_i if pi_i > 0.0 else 0.0)
+            need = (slow - res * wst[W_RGW, i]) / kb  # eq 21-22 for this wheel
+            # the cap keeps every wheel's friction torque within what its motor can take
+            # back; a wheel slipping far beyond its target (its motor reversed to the
+            # limit) also hands its slip trim to the booster
+            over = wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
+            cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
+            if need > lo_p:
+                lo_p = need
+            if cap < hi_p:
+                hi_p = cap
+        p_t = lo_p if lo_p < hi_p else hi_p
+        if p_t < 0.0:
+            p_t = 0.0
+        # lead on the pressure target: the booster lags a ramp by about 2 zeta / w_n;
+        # commanding P_t + T_lead dP_t/dt makes the line pressure follow P_t without that
+        # lag, so the target can rise quickly yet stop where the estimate says
+        dpt = (p_t - st[S_PT]) / dt
+        st[S_DPT] += prm[P_LEADLP] * (dpt - st[S_DPT])
+        st[S_PT] = p_t
+        p_cmd = p_t + prm[P_LEAD] * st[S_DPT]
+        if p_cmd < 0.0:
+            p_cmd = 0.0
+        elif p_cmd > prm[P_PMAX]:
+            p_cmd = prm[P_PMAX]
+    else:
+        st[S_PT] = 0.0
+        st[S_DPT] = 0.0
+    # ---- motors, eq 23 with the measured friction torque
+    for i in range(4):
+        kb = kbf if i < 2 else kbr
+        t_m = wst[W_TDES, i] - kb * p_meas  # wheel-side braking torque for the motor
+        tq = -t_m / gear
+        hi_m = motor_cmd[i] / gear
+        lo_m = -wst[W_RGW, i] / gear
+        sat = 0.0
+        if not braking:
+            tq = 0.0
+        elif tq > hi_m:
+            tq = hi_m
+            sat = -1.0
+        elif tq < lo_m:
+            tq = lo_m
+            sat = 1.0
+        wst[W_SAT, i] = sat
+        motor_cmd[i] = tq
+        caliper_cmd[i] = np.nan
+    # ---- signals
+    if not braking:
+        mode = MODE_IDLE
+    elif low:
+        mode = MODE_LOW_SPEED
+    elif probing:
+        mode = MODE_PROBE
+    elif road_limited:
+        mode = MODE_ROAD
+    else:
+        mode = MODE_DEMAND
+    for i in range(4):
+        sig[G_MU + i] = wst[W_MU, i]
+        sig[G_TLIM + i] = wst[W_TLIM, i]
+        sig[G_FX + i] = wst[W_FX, i]
+        sig[G_SLIP + i] = wst[W_LAM, i]
+        sig[G_FZ + i] = wst[W_FZ, i]
+        sig[G_LAMT + i] = wst[W_LAMT, i]
+        sig[G_TDES + i] = wst[W_TDES, i]
+        sig[G_TRIM + i] = wst[W_TRIM, i]
+        sig[G_SURF + i] = wst[W_SEL, i]
+        sig[G_RG + i] = wst[W_RGW, i]
+    sig[G_V] = v
+    sig[G_P] = p_cmd
+    sig[G_MODE] = mode
+    sig[G_A] = a
+    return p_cmd
+
+
+def pitch_gain(vehicle) -> float:
+    """``g k_p``: the accelerometer reads ``a (1 + g k_p)`` in steady braking, with
+    ``k_p = theta / a = m h_g / (k' L^2)`` the pitch per deceleration of the suspension
+    springs in series with the tyres (``k'`` per corner, same front and rear) — the
+    load transfer ``m a h_g / L`` compresses the front and extends the rear."""
+    c, s, t = vehicle.chassis, vehicle.suspension, vehicle.tire
+    kt = t.vertical_stiffness_npm
+    kf = s.front_stiffness_npm * kt / (s.front_stiffness_npm + kt)
+    kr = s.rear_stiffness_npm * kt / (s.rear_stiffness_npm + kt)
+    L = c.wheelbase_m
+    # load transfer dF per axle: front deflects dF / (2 kf), rear rises dF / (2 kr)
+    per_force = (1.0 / (2.0 * kf) + 1.0 / (2.0 * kr)) / L
+    k_p = c.mass_kg * c.cg_height_m / L * per_force
+    return GRAVITY_MPS2 * k_p
+
+
+class CoopController(Controller):
+    """The cooperative controller (paper section 3); see the module docstring.
+
+    ``CoopController(**tuning)`` overrides fields of :class:`CoopTuning`."""
+
+    name = "coop"
+    period_s = 0.002
+    """2 ms (500 Hz), two physics steps: the slip loop crosses over at 30 rad/s and the
+    observer runs at 100 rad/s, so omega dt <= 0.2; the actuator blocks run at 5 ms."""
+    signal_layout = SIGNAL_LAYOUT
+
+    def __init__(self, **tuning):
+        super().__init__()
+        names = {f.name for f in fields(CoopTuning)}
+        for k in tuning:
+            if k not in names:
+                raise TypeError(f"CoopController: unknown tuning {k!r}; allowed: {sorted(names)}")
+        self.tuning = CoopTuning(**tuning)
+        self.shapes = shape_table()
+        self.prm = np.zeros(N_P)
+        self.st = np.zeros(N_S)
+        self.wst = np.zeros((N_W, 4))
+        self.ida = np.zeros((4, N_SHAPES))
+        self.idb = np.zeros((4, N_SHAPES))
+
+    def reset(self, ctx: ControllerContext) -> None:
+        super().reset(ctx)
+        p, tu = ctx.vehicle, self.tuning
+        c, t, b, mo = p.chassis, p.tire, p.brake, p.motor
+        dt = self.period_s
+        j = t.wheel_inertia_kgm2 + mo.gear_ratio**2 * mo.rotor_inertia_kgm2
+        r = ctx.rolling_radius_m
+        l0, l1, ad, bd = pi_observer_design(j, r, tu.observer_bandwidth_rad_s,
+                                            tu.observer_damping, dt)
+        self.observer_gains = (l0, l1)
+        q = self.prm
+        q[P_DT] = dt
+        q[P_GEAR] = mo.gear_ratio
+        q[P_J] = j
+        q[P_RNOM] = r
+        q[P_M] = c.mass_kg
+        q[P_L] = c.wheelbase_m
+        q[P_LF] = c.cg_to_front_m
+        q[P_LR] = c.cg_to_rear_m
+        q[P_HG] = c.cg_height_m
+        q[P_KZ] = t.vertical_stiffness_npm
+        q[P_FZSTAT] = c.mass_kg * GRAVITY_MPS2 / 4.0
+        q[P_AERO] = 0.5 * c.air_density_kgm3 * c.drag_coefficient * c.frontal_area_m2
+        q[P_FR] = t.rolling_resistance
+        q[P_SIGMA] = t.relaxation_length_m
+        q[P_PITCH] = pitch_gain(p)
+        q[P_TMAX] = mo.max_torque_nm
+        q[P_PDRIVE] = mo.max_power_w
+        q[P_PREGEN] = min(mo.max_power_w, mo.max_regen_power_w)
+        q[P_KBF] = b.front.torque_per_pa
+        q[P_KBR] = b.rear.torque_per_pa * b.rear_pressure_ratio
+        q[P_PMAX] = p.booster.max_pressure_pa
+        q[P_L0] = l0
+        q[P_AD00], q[P_AD01], q[P_AD10], q[P_AD11] = ad.ravel()
+        q[P_BD00], q[P_BD01], q[P_BD10], q[P_BD11] = bd.ravel()
+        q[P_KUP] = 1.0 - math.exp(-dt / tu.speed_pullup_tau_s)
+        q[P_KROLL] = 1.0 - math.exp(-dt / tu.speed_rolling_tau_s)
+        q[P_VUPRATE] = tu.speed_pullup_rate_mps2
+        q[P_TFREE] = tu.free_torque_nm
+        q[P_FREEFRAC] = tu.free_torque_fraction
+        q[P_FREEACC] = tu.free_accel_mps2
+        q[P_WACCLP] = 1.0 - math.exp(-dt / 0.01)
+        q[P_ALP] = 1.0 - math.exp(-dt / tu.accel_filter_tau_s)
+        q[P_MU0] = tu.mu_initial
+        q[P_PROBE] = tu.probe_rate_per_s
+        q[P_MUUP] = tu.mu_rise_rate_per_s
+        q[P_MUDOWN] = 1.0 - math.exp(-dt / tu.mu_fall_tau_s)
+        q[P_MUMAX] = tu.mu_max
+        q[P_MUMIN] = tu.mu_min
+        q[P_LAMDEF] = tu.slip_target_default
+        q[P_LAMMIN] = tu.slip_target_min
+        q[P_LAMMAX] = tu.slip_target_max
+        q[P_LAMLEARN] = tu.slip_learned
+        q[P_FORGET] = math.exp(-dt / tu.id_forget_tau_s)
+        q[P_HYST] = tu.id_hysteresis
+        q[P_ADMIT] = tu.id_admit
+        q[P_LEAD] = tu.booster_lead_s
+        q[P_OVERSLIP] = tu.overslip
+        q[P_G] = GRAVITY_MPS2
+        q[P_LEADLP] = 1.0 - math.exp(-dt / tu.booster_lead_filter_s)
+        q[P_IDLAM] = tu.id_slip_min
+        q[P_IDV] = tu.id_speed_min_mps
+        q[P_SLIPBW] = tu.slip_bandwidth_rad_s
+        q[P_SLIPKI] = tu.slip_integral_rad_s
+        q[P_TRIMADD] = tu.slip_trim_add_max
+        q[P_RESERVE] = tu.regen_reserve
+        q[P_VLOW] = tu.low_speed_mps
+        q[P_WMIN] = tu.wheel_speed_min_rad_s
+        self.st[:] = 0.0
+        self.wst[:] = 0.0
+        self.ida[:] = 0.0
+        self.idb[:] = 0.0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernel before the run's clock starts,
+        on scratch copies of the state."""
+        w = np.full(4, 10.0)
+        coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
+                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, np.zeros(4),
+                    np.zeros(4), np.zeros(self.signals.size))
+
+    def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
+        cmd.booster_pressure_cmd_pa = coop_kernel(
+            self.prm, self.shapes, self.st, self.wst, self.ida, self.idb,
+            sensors.wheel_speed_rad_s, sensors.motor_torque_nm,
+            float(sensors.booster_pressure_pa), float(sensors.accel_x_mps2),
+            float(sensors.demand_decel_mps2), cmd.motor_torque_cmd_nm,
+            cmd.caliper_pressure_pa, self.signals)
+
+    @staticmethod
+    def surface_names() -> tuple[str, ...]:
+        """Names of the ``surface_id`` signal's values (0..5)."""
+        return SHAPE_NAMES
+
+
+def ideal_rear_force(f_xf: float, vehicle) -> float:
+    """Eq 20 re-derived: the rear braking force on the ideal braking curve for the front
+    braking force ``f_xf`` (both axles at the same utilised adhesion; F_load cancels):
+    ``F_xr = m g sqrt((L_r / 2h)^2 + L F_xf / (m g h)) - m g L_r / (2 h) - F_xf``."""
+    c = vehicle.chassis
+    mg, h, L, lr = c.mass_kg * GRAVITY_MPS2, c.cg_height_m, c.wheelbase_m, c.cg_to_rear_m
+    return mg * math.sqrt((lr / (2.0 * h)) ** 2 + L * f_xf / (mg * h)) - mg * lr / (2.0 * h) - f_xf
+
+
+def pressure_command_pa(f_opt_xf: float, t_m_max_f: float, vehicle, radius_m: float) -> float:
+    """Eq 22 re-derived from eq 6 and 21: ``P = (F_opt_xf r / 2 - T_m_max_f) /
+    (2 mu_disk A_cyl_f r_eff_f)`` for the two front wheels, ``T_m_max_f`` the
+    regenerative torque of one front motor at the wheel (N times its rotor torque)."""
+    return max(f_opt_xf * radius_m / 2.0 - t_m_max_f, 0.0) / vehicle.brake.front.torque_per_pa
