@@ -48,9 +48,20 @@ import numpy as np
 from mjcoop.controller import Commands, Controller, ControllerContext, Sensors
 from mjcoop.params import GRAVITY_MPS2
 
-from .estimators import (N_SHAPES, SH_PEAK_SLIP, SH_SLIP99, SHAPE_NAMES, observer_step,
-                         fit_update, fitted_peak, pi_observer_design, select_shape, shape_mu,
-                         shape_table, speed_step)
+from .estimators import (
+    N_SHAPES,
+    SH_PEAK_SLIP,
+    SH_SLIP99,
+    SHAPE_NAMES,
+    fit_update,
+    fitted_peak,
+    observer_step,
+    pi_observer_design,
+    select_shape,
+    shape_mu,
+    shape_table,
+    speed_step,
+)
 
 
 @dataclass(frozen=True)

@@ -51,8 +51,10 @@ class IdealActuator:
         self._y = np.zeros(self._n) if self._n else 0.0
 
     def step(self, u, *_):
-        self._y = np.clip(u, -self._limit, self._limit) if self._n else float(u)
-        return self._y
+        # no clipping here: MuJoCo's ctrlrange clamps the motors, the hydraulics clamp
+        # the pressure; the benchmark wants the cheapest possible stand-in
+        self._y = u
+        return u
 
     @property
     def output(self):

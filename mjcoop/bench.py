@@ -98,5 +98,8 @@ def format_bench(r: dict) -> str:
         f"booster blocks add {100 * r['blocks_overhead']:.1f} %",
     ]
     if "rrd_overhead" in r:
-        lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of the run's wall time")
+        lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of the run() call's wall time "
+                     f"({r['rrd_save_s'] * 1e3:.0f} ms to save, {r['run_wall_s'] * 1e3:.0f} ms to run)")
+        lines.append(f"                 {100 * r['cli_rrd_overhead']:.1f} % of the `mjcoop brake` command's "
+                     f"wall time ({r['cli_wall_s']:.2f} s plain, {r['cli_rrd_wall_s']:.2f} s with --rrd)")
     return "\n".join(lines)

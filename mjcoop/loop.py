@@ -26,13 +26,28 @@ import numpy as np
 
 from . import model as model_mod
 from .actuator_loop import ActuatorChain
-from .controller import (Commands, Controller, ControllerContext, NoController, Sensors,
-                         pedal_pressure_pa)
+from .controller import (
+    Commands,
+    Controller,
+    ControllerContext,
+    NoController,
+    Sensors,
+    pedal_pressure_pa,
+)
 from .errors import InputError, SimulationDiverged
 from .result import PLANT_CHANNELS, WHEELS, Result
 from .scenario import Scenario
-from .tire import (BAD_NAMES, N_COLUMNS, S_BAD, S_BAD_VALUE, S_SPEED, SCALAR_COLUMNS,
-                   WHEEL_COLUMNS, TireForces, exclusive)
+from .tire import (
+    BAD_NAMES,
+    N_COLUMNS,
+    S_BAD,
+    S_BAD_VALUE,
+    S_SPEED,
+    SCALAR_COLUMNS,
+    WHEEL_COLUMNS,
+    TireForces,
+    exclusive,
+)
 
 
 def make_controller(name: str) -> Controller:

@@ -16,8 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.abs import (BAR, PHASE_DUMP, AbsController, AbsParams, HydraulicModulator,
-                             ModulatorParams)
+from controllers.abs import (
+    BAR,
+    PHASE_DUMP,
+    AbsController,
+    AbsParams,
+    HydraulicModulator,
+    ModulatorParams,
+)
 from mjcoop.controller import Commands, ControllerContext, Sensors
 from mjcoop.loop import run
 from mjcoop.params import GRAVITY_MPS2, VehicleParams

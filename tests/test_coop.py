@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.coop import (SIGNAL_LAYOUT, CoopController, ideal_rear_force,
-                              pressure_command_pa)
+from controllers.coop import SIGNAL_LAYOUT, CoopController, ideal_rear_force, pressure_command_pa
 from controllers.estimators import SH_SLIP99, observer_step, pi_observer_design, shape_table
 from mjcoop.controller import Commands, ControllerContext, Sensors
 from mjcoop.loop import RunOptions, run
