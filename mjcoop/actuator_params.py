@@ -26,14 +26,19 @@ from .errors import InputError
 
 def _check(obj, where: str, may_be_zero: frozenset[str] = frozenset()) -> None:
     """Every field a finite number, > 0 (or >= 0 for the names in ``may_be_zero``)."""
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        name = f"{where}.{f.name}"
+    check_fields(obj, where, may_be_zero, [f.name for f in dataclasses.fields(obj)])
+
+
+def check_fields(obj, where: str, may_be_zero: frozenset[str], names: list[str]) -> None:
+    """:func:`_check` for the fields ``names`` of ``obj`` (shared with mjcoop.params)."""
+    for field_name in names:
+        value = getattr(obj, field_name)
+        name = f"{where}.{field_name}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise InputError(f"{name}: must be a number, got {value!r}")
         if not math.isfinite(value):
             raise InputError(f"{name}: must be finite, got {value}")
-        if f.name in may_be_zero:
+        if field_name in may_be_zero:
             if value < 0.0:
                 raise InputError(f"{name}: must be >= 0, got {value}")
         elif value <= 0.0:

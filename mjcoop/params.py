@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
+from .actuator_params import check_fields as _check_leaves
 from .errors import InputError
 
 GRAVITY_MPS2 = 9.81
@@ -207,21 +208,15 @@ _MAY_BE_ZERO = {
 
 
 def _validate_positive(obj: Any, path: str) -> None:
+    """Every number finite and > 0 (>= 0 for the names in ``_MAY_BE_ZERO``), through
+    nested sections; the check itself is the actuator parameters' one."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        name = f"{path}.{f.name}"
         if dataclasses.is_dataclass(value):
-            _validate_positive(value, name)
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"{name}: must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise InputError(f"{name}: must be finite, got {value}")
-        if f.name in _MAY_BE_ZERO:
-            if value < 0.0:
-                raise InputError(f"{name}: must be >= 0, got {value}")
-        elif value <= 0.0:
-            raise InputError(f"{name}: must be > 0, got {value}")
+            _validate_positive(value, f"{path}.{f.name}")
+    leaves = [f for f in dataclasses.fields(obj) if not dataclasses.is_dataclass(getattr(obj, f.name))]
+    if leaves:
+        _check_leaves(obj, path, frozenset(_MAY_BE_ZERO), [f.name for f in leaves])
 
 
 def override(params: VehicleParams, changes: dict[str, Any], where: str = "vehicle") -> VehicleParams:
