@@ -40,11 +40,14 @@ class StepCommand(Controller):
 
 
 def continuous_step(model, amplitude, t_eval):
-    """forced_response of model.system to a step at T_STEP delayed by model.delay_s."""
-    t = np.arange(0.0, t_eval[-1] + 1e-4, 1e-4)
-    u = np.where(t >= T_STEP + model.delay_s - 1e-12, amplitude, 0.0)
-    resp = control.forced_response(model.system, T=t, U=u)
-    return np.interp(t_eval, t, np.asarray(resp.outputs).ravel())
+    """forced_response of model.system to a step at T_STEP delayed by model.delay_s,
+    on a fine grid that starts exactly at the delayed step (so the input is exact)."""
+    t0 = T_STEP + model.delay_s
+    t = np.linspace(0.0, t_eval[-1] - t0, 20001)
+    resp = control.forced_response(model.system, T=t, U=np.full_like(t, amplitude))
+    y = np.asarray(resp.outputs).ravel()
+    rel = t_eval - t0
+    return np.where(rel < -1e-9, 0.0, np.interp(np.clip(rel, 0.0, None), t, y))
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +69,7 @@ def test_motor_block_in_the_loop_matches_forced_response(step_run):
     ref = continuous_step(motor_model(P.motor_dynamics), -20.0, t)
     for i in range(4):
         np.testing.assert_allclose(got[:, i], ref, atol=0.01 * 20.0)
+    assert np.abs(got - ref[:, None]).max() < 1e-3 * 20.0  # exact ZOH: far inside the 1 %
     assert abs(ref[-1] + 20.0) < 0.01 * 20.0  # settled, so the comparison covers the step
 
 
