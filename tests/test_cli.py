@@ -175,3 +175,30 @@ def test_brake_rrd_is_accepted_by_rerun_verify(capsys, tmp_path):
                           capture_output=True, text=True, timeout=120,
                           env={**__import__("os").environ, "CI": "true"})
     assert proc.returncode == 0, proc.stderr
+
+
+def test_readme_pytest_example_passes(root, tmp_path):
+    """The README's "pytest on stopping time" example, run as a user would."""
+    text = (root / "README.md").read_text()
+    block = next(b for b in re.findall(r"```python\n(.*?)```", text, re.S)
+                 if "def test_locked_wheel_stop_is_within_budget" in b)
+    (tmp_path / "test_my_brakes.py").write_text(block)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           str(tmp_path / "test_my_brakes.py")],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "2 passed" in proc.stdout
+
+
+def test_readme_python_examples_run(root):
+    """The README's API and controller examples execute as written."""
+    text = (root / "README.md").read_text()
+    blocks = [b for b in re.findall(r"```python\n(.*?)```", text, re.S)
+              if "def test_" not in b]
+    assert len(blocks) >= 2
+    namespace: dict = {}  # the examples build on each other, as in a session
+    for b in blocks:
+        if "save_rrd" in b or "spawn" in b:
+            continue
+        exec(compile(b, "README.md", "exec"), namespace)
+    assert namespace["res"].controller_traces["p_cmd_pa"].max() > 0.0
