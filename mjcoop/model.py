@@ -98,6 +98,9 @@ def _one_line(exc: Exception) -> str:
 def _apply(spec: mujoco.MjSpec, p: VehicleParams) -> None:
     c, s, t, mo = p.chassis, p.suspension, p.tire, p.motor
     spec.option.timestep = p.sim.timestep_s
+    # tyre forces are the callback's; MuJoCo contacts (kept in the XML for the plain
+    # viewer) would add a second, unmodelled tyre
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     spec.option.gravity = [0.0, 0.0, -GRAVITY_MPS2]
     fz_front, fz_rear = static_corner_loads(p)
     knuckle_mass = c.unsprung_mass_kg - WHEEL_ROTATING_MASS_KG - LINK_MASS_KG

@@ -1,5 +1,6 @@
-<!-- The world around the car: a visual road plane and lights. Tyre forces come from the
-     tyre-force callback, so the plane takes part in no contact. -->
+<!-- The world around the car: the road plane and lights. In mjcoop the tyre forces come
+     from the tyre-force callback and contacts are off; the plane collides only for the
+     plain MuJoCo viewer. -->
 <mujoco model="mjcoop_scene">
   <include file="vehicle.xml"/>
   <visual>
@@ -13,7 +14,7 @@
   </asset>
   <worldbody>
     <light pos="0 0 30" dir="0 0 -1" directional="true"/>
-    <geom name="road" type="plane" size="0 0 0.1" material="road" contype="0"
-          conaffinity="0"/>
+    <geom name="road" type="plane" size="0 0 0.1" material="road" contype="1"
+          conaffinity="1"/>
   </worldbody>
 </mujoco>

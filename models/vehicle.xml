@@ -11,16 +11,17 @@
   The chassis body frame sits on the road, under the centre of mass of the whole car,
   at static ride height. Tyre forces (vertical, longitudinal, lateral) are not MuJoCo
   contacts: the tyre-force callback (mjcoop/tire.py) computes them from the wheel
-  kinematics and applies them at the contact point each step, so contacts are off.
+  kinematics and applies them at the contact point each step, and mjcoop.model turns
+  MuJoCo's contacts off. The tyre geoms collide only so that the plain viewer
+  (python -m mujoco.viewer --mjcf models/scene.xml), which has no tyre callback, shows
+  the car standing on the road.
   Brakes are the spin joints' friction loss, set each step from caliper pressure (eq 6):
   MuJoCo's friction-loss constraint only opposes rotation and holds a stopped wheel.
 -->
 <mujoco model="mjcoop_vehicle">
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81">
-    <flag contact="disable"/>
-  </option>
+  <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81"/>
 
   <default>
     <default class="car">
@@ -50,7 +51,8 @@
         <motor gear="5" ctrlrange="-125 125"/>
       </default>
       <default class="wheel_visual">
-        <geom type="cylinder" size="0.31 0.0975" euler="1.5707963 0 0" rgba="0.1 0.1 0.1 1"/>
+        <geom type="cylinder" size="0.31 0.0975" euler="1.5707963 0 0" rgba="0.1 0.1 0.1 1"
+              contype="1" conaffinity="1"/>
       </default>
       <default class="hub_visual">
         <geom type="cylinder" size="0.19 0.1" euler="1.5707963 0 0" rgba="0.6 0.6 0.65 1"/>

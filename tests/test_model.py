@@ -96,3 +96,15 @@ def test_bad_model_files_are_refused(tmp_path, root):
     (tmp_path / "vehicle.xml").write_text(text)
     with pytest.raises(InputError, match="model: .* (does not compile|does not load)"):
         model_mod.build(xml_path=tmp_path / "vehicle.xml")
+
+
+def test_contacts_are_off_in_mjcoop_and_on_for_the_plain_viewer(root):
+    """The tyres are the callback's: the built model has no MuJoCo contacts. The plain
+    scene (the viewer's) keeps them so the car stands on the road there."""
+    car = model_mod.build()
+    assert car.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    m = mujoco.MjModel.from_xml_path(str(root / "models" / "scene.xml"))
+    d = mujoco.MjData(m)
+    for _ in range(2000):
+        mujoco.mj_step(m, d)
+    assert d.ncon >= 4 and abs(d.qpos[2]) < 0.05  # resting on its four tyres
