@@ -115,6 +115,8 @@ class FaultConfig:
     def from_dict(cls, doc: dict | None, where: str = "hil.faults") -> FaultConfig:
         """From a scenario table / CLI mapping; unknown keys refused, naming them.
         ``None`` for ``end_s`` / ``*_for_s`` means forever."""
+        if doc is not None and not isinstance(doc, dict):
+            raise InputError(f"{where}: must be a table [{where}], got {doc!r}")
         doc = dict(doc or {})
         names = {f.name for f in dataclasses.fields(cls)}
         for key in doc:

@@ -94,6 +94,8 @@ class HilConfig:
     @classmethod
     def from_dict(cls, doc: dict | None, base: HilConfig | None = None) -> HilConfig:
         """From the ``[hil]`` table (``[hil.faults]`` inside); unknown keys refused."""
+        if doc is not None and not isinstance(doc, dict):
+            raise InputError(f"hil: must be a table [hil], got {doc!r}")
         doc = dict(doc or {})
         names = {f.name for f in dataclasses.fields(cls)}
         for key in doc:
@@ -103,6 +105,9 @@ class HilConfig:
             doc["faults"] = FaultConfig.from_dict(doc["faults"])
         if "log" in doc:
             log = doc["log"]
+            if not (isinstance(log, str) or (isinstance(log, list)
+                                             and all(isinstance(x, str) for x in log))):
+                raise InputError(f"hil.log: must be a file name or a list of file names, got {log!r}")
             doc["log"] = (log,) if isinstance(log, str) else tuple(log)
         cfg = dataclasses.replace(base or cls(), **doc)
         cfg.validate()

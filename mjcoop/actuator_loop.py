@@ -97,6 +97,9 @@ class ActuatorChain:
         self._spin = np.asarray(car.spin_dofs, dtype=np.int64)
         self._motor_act = car.motor_actuators
         self._frictionloss = self.model.dof_frictionloss
+        self._motor_direct = bool(getattr(self.motor, "direct", False))
+        self._booster_direct = bool(getattr(self.booster, "direct", False))
+        self._ctrl = None
 
     def reset(self) -> None:
         self.motor.reset()
@@ -117,13 +120,15 @@ class ActuatorChain:
         """
         motor, booster = self.motor, self.booster
         self._p_cmd = cmd.booster_pressure_cmd_pa
-        if getattr(motor, "direct", False):
+        if self._motor_direct:
             self.motor_torque_nm[:] = motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
         else:
             self.motor_torque_nm[:] = motor.output
             motor.step(cmd.motor_torque_cmd_nm, wheel_speed_rad_s)
-        d.ctrl[self._motor_act] = self.motor_torque_nm
-        if getattr(booster, "direct", False):
+        if self._ctrl is None:
+            self._ctrl = d.ctrl  # one view of MjData's buffer, kept for the run
+        self._ctrl[self._motor_act] = self.motor_torque_nm
+        if self._booster_direct:
             self.booster_pressure_pa = float(booster.step(self._p_cmd))
         else:
             self.booster_pressure_pa = float(booster.output)

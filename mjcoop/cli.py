@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import sys
+import tempfile
 from pathlib import Path
 
 from .errors import InputError, SimulationDiverged
@@ -110,6 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationDiverged as exc:
         sys.stderr.write(f"mjcoop {args.command}: error: {exc}\n")
         return 3
+    except OSError as exc:  # an output that became unwritable during the run
+        where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        sys.stderr.write(f"mjcoop {args.command}: error: cannot write{where}: {exc.strerror or exc}\n")
+        return 2
     return 0
 
 
@@ -163,12 +168,37 @@ def dumps(obj) -> str:
 
 
 def _check_output(path: Path | None, suffix: str, option: str) -> None:
+    """Refuse, before any simulation, an output file that could not be written."""
     if path is None:
         return
     if path.suffix.lower() != suffix:
         raise InputError(f"{option}: the file name must end in {suffix}, got {path.name}")
     if not path.parent.exists():
         raise InputError(f"{option}: directory {path.parent} does not exist")
+    if path.is_dir():
+        raise InputError(f"{option}: {path} is a directory")
+    _check_writable_dir(path.parent, option)
+
+
+def _check_writable_dir(directory: Path, option: str) -> None:
+    try:
+        with tempfile.TemporaryFile(dir=directory):
+            pass
+    except OSError as exc:
+        raise InputError(f"{option}: cannot write in {directory}: {exc.strerror}") from None
+
+
+def check_out_dir(directory: Path | None, option: str = "--out") -> None:
+    """An output directory: created if missing (its parent must exist), writable."""
+    if directory is None:
+        return
+    if directory.exists() and not directory.is_dir():
+        raise InputError(f"{option}: {directory} exists and is not a directory")
+    try:
+        directory.mkdir(parents=False, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{option}: cannot create {directory}: {exc.strerror}") from None
+    _check_writable_dir(directory, option)
 
 
 def _brake(args) -> int:
@@ -215,11 +245,9 @@ def _compare(args) -> int:
 def _bode(args) -> int:
     from . import bode
 
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise InputError(f"--out: {args.out} exists and is not a directory")
+    check_out_dir(args.out)
     res = bode.analyse()
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
         bode.write_figures(args.out)
     print(dumps(res) if args.json else bode.format_report(res))
     return 0

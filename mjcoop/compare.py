@@ -394,8 +394,7 @@ def run_compare(args) -> int:
     from . import cli
 
     out = getattr(args, "out", None)
-    if out is not None and out.exists() and not out.is_dir():
-        raise InputError(f"--out: {out} exists and is not a directory")
+    cli.check_out_dir(out)
     if getattr(args, "rrd", None) is not None:
         cli._check_output(args.rrd, ".rrd", "--rrd")
     results: dict[str, Result | None] = {}

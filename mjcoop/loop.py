@@ -142,10 +142,12 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     v_stop = sc.stop_speed_mps
     qvel = d.qvel
     sdata = d.sensordata
-    spin = car.spin_dofs
+    spin = np.asarray(car.spin_dofs, dtype=np.int64)
+    wheel_speed = np.zeros(4)
     acc = car.accel_sensor_adr
     gyro_z = car.gyro_sensor_adr + 2
     steer_act = car.steer_actuators
+    ctrl_view = d.ctrl
     step = mujoco.mj_step
     booster_reports_faults = hasattr(chain.booster, "fault_active")
 
@@ -163,7 +165,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 pacer.wait(k)
             braking = k >= brake_step
             if k % ctrl_every == 0:
-                sensors.wheel_speed_rad_s[:] = qvel[spin]
+                np.take(qvel, spin, out=sensors.wheel_speed_rad_s)
                 sensors.motor_torque_nm[:] = chain.motor_torque_nm
                 sensors.booster_pressure_pa = chain.booster_pressure_pa
                 sensors.accel_x_mps2 = sdata[acc]
@@ -180,10 +182,11 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
             if k % chain_every == 0:
                 if steering:
                     a = float(np.interp(d.time, steer_t, steer_a))
-                    d.ctrl[steer_act[0]] = a
-                    d.ctrl[steer_act[1]] = a
+                    ctrl_view[steer_act[0]] = a
+                    ctrl_view[steer_act[1]] = a
                     sensors.steer_angle_rad = a
-                chain.update_blocks(cmd, qvel[spin], d)
+                np.take(qvel, spin, out=wheel_speed)
+                chain.update_blocks(cmd, wheel_speed, d)
                 chain.apply(cmd, act)
                 act[0] = sensors.demand_decel_mps2
             step(m, d)

@@ -93,12 +93,6 @@ class TireParams:
     rolling_resistance: float = 0.010
     """Rolling resistance coefficient f_r (rolling resistance force = f_r F_z)."""
 
-    @property
-    def static_rolling_radius_m(self) -> float:
-        """Loaded radius under the average static corner load: what a wheel-speed sensor
-        calibration yields, used by controllers to turn wheel speed into a speed."""
-        return self.radius_m
-
 
 @dataclass(frozen=True)
 class BrakeAxleParams:

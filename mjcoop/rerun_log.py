@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import tempfile
 import uuid
 import warnings
 import zlib
@@ -760,14 +761,23 @@ def save_rrd(results: Any, path: str | os.PathLike[str], *, blueprint: bool = Tr
     named = _as_named(results)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rec = _new_recording(named)
-    bp = _make_blueprint([p for p, _ in named]) if blueprint else None
-    rec.save(out, default_blueprint=bp)
+    # written whole or not at all: a temporary file beside the target, renamed at the end
+    fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(tmp_name)
     try:
-        _log_all(rec, named)
-    finally:
-        rec.flush()
-        rec.disconnect()  # closes the file sink and writes the footer
+        rec = _new_recording(named)
+        bp = _make_blueprint([p for p, _ in named]) if blueprint else None
+        rec.save(tmp, default_blueprint=bp)
+        try:
+            _log_all(rec, named)
+        finally:
+            rec.flush()
+            rec.disconnect()  # closes the file sink and writes the footer
+        os.replace(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return out
 
 

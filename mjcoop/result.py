@@ -26,7 +26,9 @@ PLANT_CHANNELS: dict[str, tuple[str, bool, str]] = {
     "pitch_rad": ("rad", False, "chassis pitch angle, nose down positive"),
     "yaw_rate_rad_s": ("rad/s", False, "chassis yaw rate"),
     "vehicle_speed_mps": ("m/s", False, "true speed of the centre of mass along the heading"),
-    "vehicle_accel_mps2": ("m/s^2", False, "longitudinal acceleration (accelerometer), < 0 braking"),
+    "vehicle_accel_mps2": ("m/s^2", False, "longitudinal accelerometer, < 0 braking (the "
+                           "sensor's value of the previous step: MuJoCo computes it after the "
+                           "tyre callback)"),
     "demand_decel_mps2": ("m/s^2", False, "driver's demanded deceleration (0 before braking)"),
     "booster_pressure_cmd_pa": ("Pa", False, "booster pressure command"),
     "booster_pressure_pa": ("Pa", False, "booster output pressure"),

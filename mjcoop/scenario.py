@@ -88,6 +88,11 @@ class Scenario:
         _num("max_time_s", self.max_time_s)
         if not 0.0 < self.max_time_s <= 600.0:
             raise InputError(f"max_time_s: must lie in (0, 600] s, got {self.max_time_s:g}")
+        if self.brake_start_s >= self.max_time_s:
+            raise InputError(
+                f"brake.start_s: must come before max_time_s ({self.max_time_s:g} s), "
+                f"got {self.brake_start_s:g}"
+            )
         _num("stop_speed_kmh", self.stop_speed_kmh)
         if not 0.0 < self.stop_speed_kmh < self.speed_kmh:
             raise InputError(
@@ -205,7 +210,8 @@ def _road(rows: Any) -> Road:
         start = row.get("from_m", -math.inf if i == 0 else None)
         if start is None:
             raise InputError(f"{where}.from_m: required for every patch but the first")
-        _num(f"{where}.from_m", start if not math.isinf(start) else 0.0)
+        if not (i == 0 and "from_m" not in row):
+            _num(f"{where}.from_m", start)
         if "surface" in row:
             if "left" in row or "right" in row:
                 raise InputError(f"{where}: give either surface or left and right, not both")

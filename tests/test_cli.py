@@ -94,6 +94,13 @@ BAD = [
     (["brake", "--controller", "pid"], r"controller: unknown 'pid'"),
     (["brake", "--trace", "/nonexistent/dir/x.csv"], r"--trace: directory /nonexistent/dir does not exist"),
     (["brake", "--trace", "x.txt"], r"--trace: the file name must end in .csv"),
+    (["brake", "--trace", "/proc/x.csv"], r"--trace: cannot write in /proc"),
+    (["brake", "--rrd", "/proc/x.rrd"], r"--rrd: cannot write in /proc"),
+    (["bode", "--out", "/proc/x"], r"--out: cannot create /proc/x"),
+    (["compare", "--out", "/proc/x"], r"--out: cannot create /proc/x"),
+    (["brake", "--speed", "nan"], r"speed: must be > 0 and <= 300 km/h"),
+    (["table", "--speed", "0"], r"--speed: must be > 0"),
+    (["bench", "--steps", "10"], r"--steps: must be >= 1000"),
 ]
 
 
@@ -118,6 +125,13 @@ SCENARIOS = {
     "bad_patch.toml": ('[[road]]\nsurface = "ice"\n[[road]]\nleft = "ice"\n', r"road\[1\]"),
     "bad_brake.toml": ("[brake]\nstart = 1\n", r"brake.start: unknown key"),
     "bad_steer.toml": ("[[steering]]\nt_s = 1\n", r"steering\[0\]: needs both"),
+    "bad_from.toml": ('[[road]]\nsurface = "ice"\n[[road]]\nfrom_m = "x"\nsurface = "ice"\n',
+                      r"road\[1\].from_m: must be a finite number"),
+    "late_brake.toml": ("[brake]\nstart_s = 200\n", r"brake.start_s: must come before max_time_s"),
+    "bad_hil.toml": ("hil = 5\n", r"hil: must be a table"),
+    "bad_hil_key.toml": ("[hil]\nmod = 1\n", r"hil.mod: unknown key"),
+    "bad_hil_log.toml": ("[hil]\nlog = 5\n", r"hil.log: must be a file name"),
+    "bad_hil_faults.toml": ("[hil]\nfaults = 3\n", r"hil.faults: must be a table"),
 }
 
 
@@ -149,6 +163,27 @@ def test_no_half_written_trace_on_error(capsys, tmp_path):
     path = tmp_path / "run.csv"
     code, _, _ = run_cli(capsys, "brake", "--road", "lava", "--trace", str(path))
     assert code == 2 and not path.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_failed_writes_leave_no_file(capsys, tmp_path, monkeypatch):
+    """The write itself fails: neither the CSV nor the .rrd is left half-written."""
+    import mjcoop.report
+    import mjcoop.rerun_log
+
+    def boom(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(mjcoop.report.np, "savetxt", boom)
+    code, _, err = run_cli(capsys, "brake", "--speed", "30", "--road", "snow",
+                           "--trace", str(tmp_path / "run.csv"))
+    assert code == 2 and "No space left on device" in err
+    assert list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    monkeypatch.setattr(mjcoop.rerun_log, "_log_all", boom)
+    code, _, err = run_cli(capsys, "brake", "--speed", "30", "--road", "snow",
+                           "--rrd", str(tmp_path / "run.rrd"))
+    assert code == 2 and "No space left on device" in err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_divergence_names_time_and_quantity(capsys, tmp_path):

@@ -187,7 +187,7 @@ def test_nested_run_from_the_same_thread_is_refused():
         period_s = 0.01
 
         def step(self, t_s, sensors, cmd):
-            run(Scenario(speed_kmh=50.0, max_time_s=0.1))
+            run(Scenario(speed_kmh=50.0, brake_start_s=0.0, max_time_s=0.1))
 
     with pytest.raises(RuntimeError, match="another mjcoop run is active"):
-        run(Scenario(speed_kmh=50.0, max_time_s=0.1), RunOptions(controller=Nested()))
+        run(Scenario(speed_kmh=50.0, brake_start_s=0.0, max_time_s=0.1), RunOptions(controller=Nested()))
