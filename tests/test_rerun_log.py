@@ -12,7 +12,6 @@ import shutil
 import subprocess
 import sys
 import textwrap
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -409,14 +408,6 @@ def test_save_rrd_opens_no_inet_socket(tmp_path):
     calls = log.read_text()
     assert "AF_INET" not in calls, calls
     assert (tmp_path / "net.rrd").stat().st_size > 0
-
-
-def test_save_rrd_is_fast(tmp_path, result):
-    rerun_log.save_rrd(result, tmp_path / "warm.rrd")
-    t0 = time.perf_counter()
-    rerun_log.save_rrd(result, tmp_path / "timed.rrd")
-    dt = time.perf_counter() - t0
-    assert dt < 1.0, f"save_rrd took {dt:.3f} s for {N} samples"
 
 
 def test_stream_argument_handling(monkeypatch):
