@@ -306,45 +306,22 @@ def figures(results: dict, out_dir) -> list[Path]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    res = results.get("abs")
-    if res is not None:
-        fig, axs = plt.subplots(3, 2, figsize=(12, 10), sharex=True)
+    for key, (name, title, paper_s, grid, panels) in _FIGURES.items():
+        res = results.get(key)
+        if res is None:
+            continue
+        rows, cols, size = grid
+        fig, axs = plt.subplots(rows, cols, figsize=size, sharex=True)
         s = res.summary
-        fig.suptitle(f"Figure 17: ABS braking, {res.scenario.speed_kmh:g} km/h on "
+        fig.suptitle(f"{title}, {res.scenario.speed_kmh:g} km/h on "
                      f"{res.scenario.road.describe()}: stop in {_f(s['stopping_time_s'])} s "
-                     f"(paper 6.8 s)")
-        _speeds(axs[0, 0], res, (0, 1), "(a) front wheels")
-        _speeds(axs[0, 1], res, (2, 3), "(b) rear wheels")
-        _slip(axs[1, 0], res, "(c) slip ratio")
-        _pressures(axs[1, 1], res, "(d) brake pressures")
-        _friction_torque(axs[2, 0], res, "(e) friction brake torque")
-        _decel(axs[2, 1], res, "vehicle deceleration (the motors stay passive)")
+                     f"(paper {paper_s} s)")
+        for ax, (draw, label) in zip(axs.flat, panels):
+            draw(ax, res, label)
         for ax in axs[-1]:
             ax.set_xlabel("time after brake application [s]")
         fig.tight_layout()
-        p = out / "fig17_abs.png"
-        _save(fig, p)
-        plt.close(fig)
-        written.append(p)
-    res = results.get("coop")
-    if res is not None:
-        fig, axs = plt.subplots(4, 2, figsize=(12, 13), sharex=True)
-        s = res.summary
-        fig.suptitle(f"Figure 18: cooperative control, {res.scenario.speed_kmh:g} km/h on "
-                     f"{res.scenario.road.describe()}: stop in {_f(s['stopping_time_s'])} s "
-                     f"(paper 4.9 s)")
-        _speeds(axs[0, 0], res, (0, 1), "(a) front wheels")
-        _speeds(axs[0, 1], res, (2, 3), "(b) rear wheels")
-        _slip(axs[1, 0], res, "(c) slip ratio")
-        _mu(axs[1, 1], res, "(d) estimated road friction coefficient")
-        _pressures(axs[2, 0], res, "(e) friction braking pressure")
-        _friction_torque(axs[2, 1], res, "(f) friction brake torque")
-        _tlimit(axs[3, 0], res, "(g) torque limit T_limit (eq 13)")
-        _motor(axs[3, 1], res, "(h) motor torque")
-        for ax in axs[-1]:
-            ax.set_xlabel("time after brake application [s]")
-        fig.tight_layout()
-        p = out / "fig18_coop.png"
+        p = out / name
         _save(fig, p)
         plt.close(fig)
         written.append(p)
@@ -416,3 +393,34 @@ def run_compare(args) -> int:
     sc = next(iter(present.values())).scenario
     print(cli.dumps(metrics) if args.json else format_table(metrics, sc))
     return 0
+
+
+def _front(ax, res, label):
+    _speeds(ax, res, (0, 1), label)
+
+
+def _rear(ax, res, label):
+    _speeds(ax, res, (2, 3), label)
+
+
+# key -> (file, title, paper's braking time, (rows, cols, figsize), panels in order)
+_FIGURES = {
+    "abs": ("fig17_abs.png", "Figure 17: ABS braking", "6.8", (3, 2, (12, 10)), (
+        (_front, "(a) front wheels"),
+        (_rear, "(b) rear wheels"),
+        (_slip, "(c) slip ratio"),
+        (_pressures, "(d) brake pressures"),
+        (_friction_torque, "(e) friction brake torque"),
+        (_decel, "vehicle deceleration (the motors stay passive)"),
+    )),
+    "coop": ("fig18_coop.png", "Figure 18: cooperative control", "4.9", (4, 2, (12, 13)), (
+        (_front, "(a) front wheels"),
+        (_rear, "(b) rear wheels"),
+        (_slip, "(c) slip ratio"),
+        (_mu, "(d) estimated road friction coefficient"),
+        (_pressures, "(e) friction braking pressure"),
+        (_friction_torque, "(f) friction brake torque"),
+        (_tlimit, "(g) torque limit T_limit (eq 13)"),
+        (_motor, "(h) motor torque"),
+    )),
+}
