@@ -9,22 +9,31 @@ Entry points for the CLI: :func:`run_hil`, :func:`make_can_booster`,
 :func:`bench_realtime`, :func:`main_booster_node`, :func:`main_hub`.
 """
 
-from .can_booster import CanBooster, HilConnectError, RealtimePacer, detection_latency
-from .faults import DETECTION_CYCLES, FaultConfig
-from .hub import SocketcandHub, main_hub
-from .logs import CanLog, decode_log, read_log
-from .node import BoosterNode, PressureSensor, main_booster_node
-from .protocol import DBC_PATH, Codec, crc8_sae_j1850, frame_checksum, load_db, open_bus
-from .runner import (
-                     HilConfig,
-                     NodeProcess,
-                     add_cli_arguments,
-                     bench_realtime,
-                     config_from_args,
-                     format_bench_realtime,
-                     make_can_booster,
-                     run_hil,
-)
+import importlib
+
+# Exported names -> the module that defines them, imported on first use: the CLI builds
+# its parser from hil.runner without paying for python-control and the booster model.
+_WHERE = {
+    "CanBooster": "can_booster", "HilConnectError": "can_booster",
+    "RealtimePacer": "can_booster", "detection_latency": "can_booster",
+    "DETECTION_CYCLES": "faults", "FaultConfig": "faults",
+    "SocketcandHub": "hub", "main_hub": "hub",
+    "CanLog": "logs", "decode_log": "logs", "read_log": "logs",
+    "BoosterNode": "node", "PressureSensor": "node", "main_booster_node": "node",
+    "DBC_PATH": "protocol", "Codec": "protocol", "crc8_sae_j1850": "protocol",
+    "frame_checksum": "protocol", "load_db": "protocol", "open_bus": "protocol",
+    "HilConfig": "runner", "NodeProcess": "runner", "add_cli_arguments": "runner",
+    "bench_realtime": "runner", "config_from_args": "runner",
+    "format_bench_realtime": "runner", "make_can_booster": "runner", "run_hil": "runner",
+}
+
+
+def __getattr__(name):
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'hil' has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{mod}", __name__), name)
+
 
 __all__ = [
                      "DBC_PATH",

@@ -35,7 +35,6 @@ from pathlib import Path
 from mjcoop.errors import InputError
 
 from . import protocol as P
-from .can_booster import CanBooster, RealtimePacer
 from .faults import FaultConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -209,10 +208,11 @@ def node_argv(cfg: HilConfig, *, interface: str, channel: str, bus_kwargs: dict,
     return argv
 
 
-def make_can_booster(scenario, cfg: HilConfig | None = None) -> CanBooster:
+def make_can_booster(scenario, cfg: HilConfig | None = None):
     """A :class:`CanBooster` for ``scenario`` (block period and booster parameters from
     ``scenario.vehicle``) with its node set up as ``cfg`` says. Use as a context manager
     or call ``close()``: it owns the buses, node thread, hub and child process."""
+    from .can_booster import CanBooster
     from .hub import SocketcandHub
     from .node import BoosterNode
 
@@ -282,6 +282,8 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
     ``result.summary`` gains the ``hil_*`` keys of :meth:`CanBooster.summary_keys`;
     ``report`` is :meth:`CanBooster.report` (plus ``node_process_stderr`` on failure)."""
     from mjcoop.loop import RunOptions, run
+
+    from .can_booster import RealtimePacer
 
     with make_can_booster(scenario, cfg) as cb:
         opts = dataclasses.replace(options or RunOptions(), booster=cb)
