@@ -150,6 +150,11 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     ctrl_view = d.ctrl
     step = mujoco.mj_step
     booster_reports_faults = hasattr(chain.booster, "fault_active")
+    sn = sc.sensors
+    noisy = sn.enabled
+    rng = np.random.default_rng(sn.seed)
+    noise4 = np.zeros(4)
+    noise3 = np.zeros(3)
 
     with tire:
         model_mod.initial_state(car, d, sc.speed_mps)
@@ -174,6 +179,14 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 sensors.pedal_pressure_pa = pedal if braking else 0.0
                 if booster_reports_faults:
                     sensors.booster_fault = bool(chain.booster.fault_active)
+                if noisy:
+                    rng.standard_normal(out=noise4)
+                    noise4 *= sn.wheel_speed_std_rad_s
+                    sensors.wheel_speed_rad_s += noise4
+                    rng.standard_normal(out=noise3)
+                    sensors.accel_x_mps2 += sn.accel_std_mps2 * noise3[0]
+                    sensors.yaw_rate_rad_s += sn.yaw_rate_std_rad_s * noise3[1]
+                    sensors.booster_pressure_pa += sn.booster_pressure_std_pa * noise3[2]
                 ctrl.step(d.time, sensors, cmd)
                 sig_buf[j] = ctrl.signals
                 sig_t[j] = d.time

@@ -28,6 +28,34 @@ CONTROLLERS = ("none", "abs", "coop")
 
 
 @dataclass(frozen=True)
+class SensorNoise:
+    """White Gaussian noise on what the controller sees (standard deviations, SI), from
+    a seeded generator: equal seeds give identical runs. All zero by default."""
+
+    wheel_speed_std_rad_s: float = 0.0
+    accel_std_mps2: float = 0.0
+    booster_pressure_std_pa: float = 0.0
+    yaw_rate_std_rad_s: float = 0.0
+    seed: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        return any(getattr(self, f.name) > 0.0 for f in dataclasses.fields(self)
+                   if f.name != "seed")
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name == "seed":
+                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                    raise InputError(f"sensors.seed: must be an integer >= 0, got {v!r}")
+                continue
+            _num(f"sensors.{f.name}", v)
+            if v < 0.0:
+                raise InputError(f"sensors.{f.name}: must be >= 0, got {v:g}")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One scripted run.
 
@@ -57,6 +85,8 @@ class Scenario:
     name: str = "brake"
     hil: dict | None = None
     """The ``[hil]`` table of a scenario file (booster over CAN, see hil/); None: none."""
+    sensors: SensorNoise = field(default_factory=SensorNoise)
+    """Noise on the controller's sensors (``[sensors]`` table)."""
 
     def __post_init__(self):
         if isinstance(self.road, str):
@@ -110,6 +140,7 @@ class Scenario:
                 raise InputError(f"steering.angle_deg: must lie within +-34 deg, got {math.degrees(a):.1f}")
             last = t
         self.vehicle.validate()
+        self.sensors.validate()
 
     def steering_table(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.steering:
@@ -131,6 +162,7 @@ class Scenario:
             "stop_speed_kmh": self.stop_speed_kmh,
             "max_time_s": self.max_time_s,
             "hil": self.hil,
+            "sensors": dataclasses.asdict(self.sensors),
             "vehicle": dataclasses.asdict(self.vehicle),
         }
 
@@ -141,7 +173,7 @@ def _num(name: str, value: Any) -> None:
 
 
 _TOP_KEYS = {"name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh", "brake",
-             "road", "steering", "vehicle", "hil"}
+             "road", "steering", "vehicle", "hil", "sensors"}
 _BRAKE_KEYS = {"start_s", "demand_g"}
 _ROAD_KEYS = {"from_m", "surface", "left", "right"}
 _STEER_KEYS = {"t_s", "angle_deg"}
@@ -187,6 +219,10 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
         kw["steering"] = tuple(steer)
     if "vehicle" in doc:
         kw["vehicle"] = override(base.vehicle, doc["vehicle"])
+    if "sensors" in doc:
+        names = {f.name for f in dataclasses.fields(SensorNoise)}
+        table = _check_keys(doc["sensors"], names, "sensors")
+        kw["sensors"] = SensorNoise(**{k: (v if k == "seed" else v) for k, v in table.items()})
     if "hil" in doc:
         from hil.runner import HilConfig
 
