@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjcoop.errors import InputError
+from mjcoop.errors import InputError, check_table
 
 FAULT_KINDS = ("drop", "delay", "corrupt", "alive_frozen", "silent", "restart", "babble")
 
@@ -115,13 +115,8 @@ class FaultConfig:
     def from_dict(cls, doc: dict | None, where: str = "hil.faults") -> FaultConfig:
         """From a scenario table / CLI mapping; unknown keys refused, naming them.
         ``None`` for ``end_s`` / ``*_for_s`` means forever."""
-        if doc is not None and not isinstance(doc, dict):
-            raise InputError(f"{where}: must be a table [{where}], got {doc!r}")
-        doc = dict(doc or {})
-        names = {f.name for f in dataclasses.fields(cls)}
-        for key in doc:
-            if key not in names:
-                raise InputError(f"{where}.{key}: unknown key; allowed: {', '.join(sorted(names))}")
+        doc = dict(check_table({} if doc is None else doc,
+                               {f.name for f in dataclasses.fields(cls)}, where))
         for key in ("end_s", "freeze_for_s", "silent_for_s"):
             if key in doc and doc[key] is None:
                 doc[key] = math.inf

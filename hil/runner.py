@@ -32,7 +32,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from mjcoop.errors import InputError
+from mjcoop.errors import InputError, check_table
 
 from . import protocol as P
 from .faults import FaultConfig
@@ -93,13 +93,8 @@ class HilConfig:
     @classmethod
     def from_dict(cls, doc: dict | None, base: HilConfig | None = None) -> HilConfig:
         """From the ``[hil]`` table (``[hil.faults]`` inside); unknown keys refused."""
-        if doc is not None and not isinstance(doc, dict):
-            raise InputError(f"hil: must be a table [hil], got {doc!r}")
-        doc = dict(doc or {})
-        names = {f.name for f in dataclasses.fields(cls)}
-        for key in doc:
-            if key not in names:
-                raise InputError(f"hil.{key}: unknown key; allowed: {', '.join(sorted(names))}")
+        doc = dict(check_table({} if doc is None else doc,
+                               {f.name for f in dataclasses.fields(cls)}, "hil"))
         if "faults" in doc:
             doc["faults"] = FaultConfig.from_dict(doc["faults"])
         if "log" in doc:

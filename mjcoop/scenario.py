@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from .actuator_params import check_fields
+from .errors import InputError, check_table
 from .params import VehicleParams, override
 from .road import Patch, Road, surface
 
@@ -44,15 +45,11 @@ class SensorNoise:
                    if f.name != "seed")
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name == "seed":
-                if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                    raise InputError(f"sensors.seed: must be an integer >= 0, got {v!r}")
-                continue
-            _num(f"sensors.{f.name}", v)
-            if v < 0.0:
-                raise InputError(f"sensors.{f.name}: must be >= 0, got {v:g}")
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise InputError(f"sensors.seed: must be an integer >= 0, got {seed!r}")
+        stds = [f.name for f in dataclasses.fields(self) if f.name != "seed"]
+        check_fields(self, "sensors", frozenset(stds), stds)
 
 
 @dataclass(frozen=True)
@@ -179,25 +176,17 @@ _ROAD_KEYS = {"from_m", "surface", "left", "right"}
 _STEER_KEYS = {"t_s", "angle_deg"}
 
 
-def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
-    if not isinstance(table, dict):
-        raise InputError(f"{where}: must be a table, got {table!r}")
-    for key in table:
-        if key not in allowed:
-            raise InputError(f"{where}.{key}: unknown key; allowed: {', '.join(sorted(allowed))}")
-    return table
-
 
 def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
     """Build a scenario from the TOML document structure (see the README)."""
     base = base or Scenario()
-    _check_keys(doc, _TOP_KEYS, "scenario")
+    check_table(doc, _TOP_KEYS, "scenario")
     kw: dict[str, Any] = {}
     for key in ("name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh"):
         if key in doc:
             kw[key] = doc[key]
     if "brake" in doc:
-        brake = _check_keys(doc["brake"], _BRAKE_KEYS, "brake")
+        brake = check_table(doc["brake"], _BRAKE_KEYS, "brake")
         if "start_s" in brake:
             kw["brake_start_s"] = brake["start_s"]
         if "demand_g" in brake:
@@ -210,7 +199,7 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
             raise InputError("steering: must be an array of tables [[steering]] with t_s and angle_deg")
         steer = []
         for i, row in enumerate(rows):
-            _check_keys(row, _STEER_KEYS, f"steering[{i}]")
+            check_table(row, _STEER_KEYS, f"steering[{i}]")
             if set(row) != _STEER_KEYS:
                 raise InputError(f"steering[{i}]: needs both t_s and angle_deg")
             _num(f"steering[{i}].t_s", row["t_s"])
@@ -221,8 +210,8 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
         kw["vehicle"] = override(base.vehicle, doc["vehicle"])
     if "sensors" in doc:
         names = {f.name for f in dataclasses.fields(SensorNoise)}
-        table = _check_keys(doc["sensors"], names, "sensors")
-        kw["sensors"] = SensorNoise(**{k: (v if k == "seed" else v) for k, v in table.items()})
+        table = check_table(doc["sensors"], names, "sensors")
+        kw["sensors"] = SensorNoise(**table)
     if "hil" in doc:
         from hil.runner import HilConfig
 
@@ -242,7 +231,7 @@ def _road(rows: Any) -> Road:
     patches = []
     for i, row in enumerate(rows):
         where = f"road[{i}]"
-        _check_keys(row, _ROAD_KEYS, where)
+        check_table(row, _ROAD_KEYS, where)
         start = row.get("from_m", -math.inf if i == 0 else None)
         if start is None:
             raise InputError(f"{where}.from_m: required for every patch but the first")
