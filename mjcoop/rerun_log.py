@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 # Must happen before rerun is imported: the SDK's tracing reads it at first use, the
 # native side at start-up. rerun 0.41 has no `RERUN_TELEMETRY_ENABLED`; its usage
@@ -242,58 +243,202 @@ def _time_column(ns: np.ndarray) -> rr.TimeColumn:
     return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
 
 
-def _signals(result: Any, n: int) -> list[tuple[str, str, str, np.ndarray, bool]]:
-    """(relative path, label, unit as stored, 1-D float64 values, is_code) for every trace."""
-    units = dict(getattr(result, "units", {}) or {})
-    out: list[tuple[str, str, str, np.ndarray, bool]] = []
-    groups = (
-        (result.traces, _PLANT_PATHS, PLANT_CHANNELS, "other"),
-        (getattr(result, "controller_traces", {}) or {}, _CONTROLLER_PATHS, None, "controller"),
-    )
-    for traces, paths, table, root in groups:
-        for name, values in traces.items():
-            if name == "time_s":
-                continue
-            arr = np.asarray(values)
-            if (
-                arr.shape[:1] != (n,)
-                or arr.ndim not in (1, 2)
-                or (arr.ndim == 2 and arr.shape[1] != 4)
-            ):
-                warnings.warn(
-                    f"rerun_log: skipping trace {name!r} of shape {arr.shape} "
-                    f"(expected ({n},) or ({n}, 4))",
-                    stacklevel=3,
-                )
-                continue
-            is_code = arr.dtype.kind in "iub"
-            unit = _unit_of(name, units, table)
-            if name in paths:
-                path_t, label_t = paths[name]
-            elif root == "controller" or arr.ndim == 2:
-                stem = _stem(name)
-                path_t = f"{root}/{{w}}/{stem}" if arr.ndim == 2 else f"{root}/{stem}"
-                label_t = f"{{w}} {stem}" if arr.ndim == 2 else stem
-            else:
-                stem = _stem(name)
-                path_t, label_t = f"{root}/{stem}", stem
-            if arr.ndim == 2 and "{w}" not in path_t:  # a per-wheel array under a scalar name
-                path_t, label_t = f"{path_t}/{{w}}", f"{{w}} {label_t}"
-            columns = [arr[:, i] for i in range(4)] if arr.ndim == 2 else [arr]
-            wheels = WHEELS if arr.ndim == 2 else ("",)
-            for w, col in zip(wheels, columns):
-                shown, shown_unit = _display(col, unit)
-                out.append((path_t.format(w=w), label_t.format(w=w), shown_unit, shown, is_code))
+class _Channel:
+    """One time series: where it goes, how it is named, and the full array it reads from."""
+
+    __slots__ = ("path", "label", "unit", "values", "display", "is_code")
+
+    def __init__(self, path, label, unit, values, display, is_code):
+        self.path = path
+        self.label = label
+        self.unit = unit  # as stored (after the display conversion)
+        self.values = values  # 1-D float64 array as recorded (a view is fine)
+        self.display = display  # None or the recorded -> stored conversion
+        self.is_code = is_code
+
+
+def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: str, n: int,
+              paths: Mapping[str, tuple[str, str]]) -> list[_Channel]:
+    """The time series of one group of traces (``n`` rows each), in trace order."""
+    out: list[_Channel] = []
+    for name, values in traces.items():
+        if name == "time_s":
+            continue
+        arr = np.asarray(values)
+        if arr.shape[:1] != (n,) or arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[1] != 4):
+            warnings.warn(
+                f"rerun_log: skipping trace {name!r} of shape {arr.shape} "
+                f"(expected ({n},) or ({n}, 4))",
+                stacklevel=4,
+            )
+            continue
+        is_code = arr.dtype.kind in "iub"
+        if arr.dtype != np.float64:
+            arr = arr.astype(np.float64)
+        unit = _unit_of(name, units, table)
+        if name in paths:
+            path_t, label_t = paths[name]
+        elif root == "controller" or arr.ndim == 2:
+            stem = _stem(name)
+            path_t = f"{root}/{{w}}/{stem}" if arr.ndim == 2 else f"{root}/{stem}"
+            label_t = f"{{w}} {stem}" if arr.ndim == 2 else stem
+        else:
+            stem = _stem(name)
+            path_t, label_t = f"{root}/{stem}", stem
+        if arr.ndim == 2 and "{w}" not in path_t:  # a per-wheel array under a scalar name
+            path_t, label_t = f"{path_t}/{{w}}", f"{{w}} {label_t}"
+        shown_unit, fn = _DISPLAY_UNITS.get(unit, (unit, None))
+        columns = [arr[:, i] for i in range(4)] if arr.ndim == 2 else [arr]
+        wheels = WHEELS if arr.ndim == 2 else ("",)
+        for w, col in zip(wheels, columns):
+            out.append(_Channel(path_t.format(w=w), label_t.format(w=w), shown_unit, col, fn,
+                                is_code))
     return out
+
+
+def _result_channels(result: Any, n: int) -> list[_Channel]:
+    units = dict(getattr(result, "units", {}) or {})
+    return _channels(result.traces, units, PLANT_CHANNELS, "other", n, _PLANT_PATHS) + _channels(
+        getattr(result, "controller_traces", {}) or {}, units, None, "controller", n,
+        _CONTROLLER_PATHS)
+
+
+def _signals(result: Any, n: int) -> list[tuple[str, str, str, np.ndarray, bool]]:
+    """(relative path, label, unit as stored, 1-D float64 values as stored, is_code)."""
+    return [(c.path, c.label, c.unit, c.display(c.values) if c.display else c.values, c.is_code)
+            for c in _result_channels(result, n)]
+
+
+# --- fast columns --------------------------------------------------------------------
+# rerun's `send_columns` takes any object with the TimeColumnLike / ComponentBatchLike
+# methods. Building the Arrow arrays here (zero-copy from numpy) skips the SDK's generic
+# converters, which cost more per call than the data itself at these sizes.
+
+_SCALARS = rr.Scalars.descriptor_scalars()
+
+
+class _Index:
+    __slots__ = ("array",)
+
+    def __init__(self, ns: np.ndarray):
+        self.array = pa.array(ns.view("timedelta64[ns]"), type=pa.duration("ns"))
+
+    def timeline_name(self) -> str:
+        return TIMELINE
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _ScalarColumn:
+    __slots__ = ("array",)
+
+    def __init__(self, values: np.ndarray, offsets: pa.Array):
+        self.array = pa.ListArray.from_arrays(offsets, pa.array(values, type=pa.float64()))
+
+    def component_descriptor(self):
+        return _SCALARS
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class SeriesWriter:
+    """Sends time series by columns, in pieces as their rows become final.
+
+    Each channel stores a sample only where its value changes (bit for bit), plus its
+    first and last rows: under rerun's latest-at semantics (a value holds until the next
+    one) that is the whole trace, sample for sample, at a fraction of the rows for the
+    many signals that are held (controller outputs, 200 Hz blocks, road mu, modes).
+
+    ``groups``: ``(time_s, channels)`` pairs, one per time base (the physics steps; a
+    controller's own period). ``time_s`` and every channel's ``values`` are full-length
+    arrays; :meth:`push` sends rows up to a row count, :meth:`finish` closes each series.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, prefix: str, variant: int,
+                 groups: list[tuple[np.ndarray, list[_Channel]]]):
+        self.rec = rec
+        self.prefix = prefix
+        self.variant = variant
+        self.groups = groups
+        self.sent = [0] * len(groups)  # rows handed on, per group
+        self.last = [np.full(len(ch), -1, dtype=np.int64) for _, ch in groups]  # row last stored
+        cap = max((len(t) for t, _ in groups), default=0)
+        self._offsets = np.arange(cap + 1, dtype=np.int32)
+
+    def names(self) -> dict[str, str]:
+        return {self.prefix + c.path: _series_name(self.prefix, c.label, c.unit)
+                for _, chans in self.groups for c in chans}
+
+    def statics(self) -> None:
+        """The series' names, colours and widths (static, before any data)."""
+        p = self.prefix
+        for _, chans in self.groups:
+            for c in chans:
+                color, width = _series_style(c.path, self.variant)
+                self.rec.log(
+                    p + c.path,
+                    rr.SeriesLines(
+                        names=_series_name(p, c.label, c.unit),
+                        colors=np.array(
+                            [(color[0] << 24) | (color[1] << 16) | (color[2] << 8) | 255],
+                            dtype=np.uint32,
+                        ),  # packed RGBA: skips a slow conversion
+                        widths=width,
+                        interpolation_mode=rr.components.InterpolationMode.StepAfter
+                        if c.is_code
+                        else None,
+                    ),
+                    static=True,
+                )
+
+    def push(self, group: int, rows: int, *, final: bool = False) -> None:
+        """Send rows ``[sent, rows)`` of ``group``; ``final``: ``rows`` is the last count."""
+        i0 = self.sent[group]
+        if rows <= i0 and not final:
+            return
+        t_s, chans = self.groups[group]
+        rows = max(rows, i0)
+        ns = _sim_time_ns(t_s[i0:rows])
+        last = self.last[group]
+        p = self.prefix
+        for k, c in enumerate(chans):
+            if rows > i0:
+                base, seg, seg_ns = i0, c.values[i0:rows], ns
+                bits = seg.view(np.int64)
+                keep = np.empty(len(seg), dtype=bool)
+                keep[0] = i0 == 0 or bits[0] != c.values[i0 - 1 : i0].view(np.int64)[0]
+                np.not_equal(bits[1:], bits[:-1], out=keep[1:])
+                if final:
+                    keep[-1] = True
+                idx = np.flatnonzero(keep)
+                if not len(idx):
+                    continue
+            elif final and rows > 0 and last[k] != rows - 1:  # close the series at the end
+                base, seg, seg_ns = rows - 1, c.values[rows - 1 : rows], _sim_time_ns(
+                    t_s[rows - 1 : rows])
+                idx = np.zeros(1, dtype=np.int64)
+            else:
+                continue
+            vals = seg[idx]
+            if c.display is not None:
+                vals = c.display(vals)
+            self.rec.send_columns(
+                p + c.path,
+                indexes=[_Index(seg_ns[idx])],
+                columns=[_ScalarColumn(vals, pa.array(self._offsets[: len(idx) + 1]))],
+                strict=True,
+            )
+            last[k] = base + int(idx[-1])
+        self.sent[group] = rows
 
 
 def entity_paths(result: Any, prefix: str = "") -> dict[str, str]:
     """Entity path -> series name (with unit) of every time series :func:`log_result` writes."""
     n = len(np.asarray(result.traces["time_s"]))
     p = _norm_prefix(prefix)
-    return {
-        p + path: _series_name(p, label, unit) for path, label, unit, _, _ in _signals(result, n)
-    }
+    return {p + c.path: _series_name(p, c.label, c.unit) for c in _result_channels(result, n)}
 
 
 def _series_name(prefix: str, label: str, unit: str) -> str:
@@ -586,32 +731,10 @@ def log_result(
         raise ValueError(f"time_s must be 1-D, got shape {t.shape}")
     n = len(t)
     ns = _sim_time_ns(t)
-    written: dict[str, str] = {}
-    if n:
-        tcol = _time_column(ns)
-        for path, label, unit, values, is_code in _signals(result, n):
-            ent = p + path
-            name = _series_name(p, label, unit)
-            color, width = _series_style(path, variant)
-            rec.log(
-                ent,
-                rr.SeriesLines(
-                    names=name,
-                    colors=np.array(
-                        [(color[0] << 24) | (color[1] << 16) | (color[2] << 8) | 255],
-                        dtype=np.uint32,
-                    ),  # packed RGBA: skips a slow conversion
-                    widths=width,
-                    interpolation_mode=rr.components.InterpolationMode.StepAfter
-                    if is_code
-                    else None,
-                ),
-                static=True,
-            )
-            rec.send_columns(
-                ent, indexes=[tcol], columns=rr.Scalars.columns(scalars=values), strict=True
-            )
-            written[ent] = name
+    writer = SeriesWriter(rec, p, variant, [(t, _result_channels(result, n))])
+    writer.statics()
+    writer.push(0, n, final=True)
+    written = writer.names()
     _log_3d(rec, result, p, ns, variant, rate_3d_hz)
     md = rr.MediaType.MARKDOWN
     rec.log(f"{p}info/scenario", rr.TextDocument(_scenario_md(result), media_type=md), static=True)

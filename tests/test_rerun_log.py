@@ -184,26 +184,57 @@ def rrd(tmp_path_factory, result) -> Path:
     return path
 
 
+def _latest_at(ns_stored: np.ndarray, vals: np.ndarray, ns_query: np.ndarray) -> np.ndarray:
+    """Rerun's latest-at semantics, written out: at each query time, the value logged
+    last at or before it."""
+    i = np.searchsorted(ns_stored, ns_query, side="right") - 1
+    assert np.all(i >= 0), "a query time precedes the first stored sample"
+    return vals[i]
+
+
+def assert_round_trip(path: Path, entity: str, t: np.ndarray, ref: np.ndarray) -> int:
+    """The stored samples of ``entity`` are the trace's own (time stamps exact, values
+    exact), start at its first row and end at its last, and read back with latest-at
+    give the whole trace sample by sample. Returns the number of stored samples."""
+    ns_ref = _expected_ns(t)
+    ns, vals = _read_series(path, entity)
+    assert ns[0] == ns_ref[0] and ns[-1] == ns_ref[-1], entity
+    pos = np.searchsorted(ns_ref, ns)
+    assert np.all(pos < len(ns_ref)), entity
+    np.testing.assert_array_equal(ns_ref[pos], ns, err_msg=f"{entity}: foreign time stamps")
+    assert np.all(np.diff(ns) > 0), entity
+    np.testing.assert_array_equal(vals, ref[pos], err_msg=entity)
+    np.testing.assert_array_equal(_latest_at(ns, vals, ns_ref), ref, err_msg=entity)
+    return len(ns)
+
+
 def test_signals_round_trip_sample_by_sample(rrd, result):
     t = result.traces["time_s"]
-    ns_ref = _expected_ns(t)
-    checks = {
-        "/vehicle/speed": result.traces["vehicle_speed_mps"] * 3.6,  # km/h
-        "/wheel/fl/speed": result.traces["wheel_linear_speed_mps"][:, 0] * 3.6,
-        "/wheel/rl/slip": result.traces["slip"][:, 2],
-        "/booster/pressure": result.traces["booster_pressure_pa"] / 1e5,  # bar
-        "/wheel/rr/pressure": result.traces["caliper_pressure_pa"][:, 3] / 1e5,
-        "/wheel/fr/motor_torque": result.traces["motor_torque_nm"][:, 1],  # N m, as recorded
-        "/controller/fl/mu_est": result.controller_traces["mu_est"][:, 0],
-        "/controller/rr/abs_phase": result.controller_traces["abs_phase"][:, 3].astype(float),
-        "/controller/mode": result.controller_traces["mode"].astype(float),
+    tr, ct = result.traces, result.controller_traces
+    kmh, bar, same = (lambda v: v * 3.6), (lambda v: v / 1e5), (lambda v: v)
+    checks = {  # entity -> (trace as recorded, the documented display conversion)
+        "/vehicle/speed": (tr["vehicle_speed_mps"], kmh),
+        "/wheel/fl/speed": (tr["wheel_linear_speed_mps"][:, 0], kmh),
+        "/wheel/rl/slip": (tr["slip"][:, 2], same),
+        "/booster/pressure": (tr["booster_pressure_pa"], bar),
+        "/wheel/rr/pressure": (tr["caliper_pressure_pa"][:, 3], bar),
+        "/wheel/fr/motor_torque": (tr["motor_torque_nm"][:, 1], same),  # N m, as recorded
+        "/controller/fl/mu_est": (ct["mu_est"][:, 0], same),
+        "/controller/rr/abs_phase": (ct["abs_phase"][:, 3].astype(float), same),
+        "/controller/mode": (ct["mode"].astype(float), same),
     }
-    for entity, ref in checks.items():
-        ns, vals = _read_series(rrd, entity)
-        assert len(ns) == N, entity
-        np.testing.assert_array_equal(ns, ns_ref, err_msg=entity)
-        assert np.max(np.abs(ns * 1e-9 - t)) < 1e-12
-        np.testing.assert_array_equal(vals, ref, err_msg=entity)  # exact, float64
+    assert np.max(np.abs(_expected_ns(t) * 1e-9 - t)) < 1e-12
+    for entity, (raw, shown) in checks.items():
+        raw = np.ascontiguousarray(raw, dtype=np.float64)
+        stored = assert_round_trip(rrd, entity, t, shown(raw))
+        # stored: the first row, each row that differs from the one before, the last row
+        bits = raw.view(np.int64)
+        expected = len({0, len(raw) - 1, *(np.flatnonzero(bits[1:] != bits[:-1]) + 1).tolist()})
+        assert stored == expected, entity
+        if entity == "/wheel/rl/slip":
+            assert stored == N  # noisy: every sample
+        if entity == "/controller/mode":
+            assert stored < N / 100  # held: a handful
 
 
 def test_units_in_series_names(rrd):
@@ -231,11 +262,9 @@ def test_two_prefixes_in_one_file(tmp_path):
     r_abs, r_coop = make_result(seed=1, decel=7.0), make_result(seed=2, decel=9.0)
     path = rerun_log.save_rrd({"abs": r_abs, "coop": r_coop}, tmp_path / "cmp.rrd")
     for name, r in (("abs", r_abs), ("coop", r_coop)):
-        ns, v = _read_series(path, f"/{name}/vehicle/speed")
-        np.testing.assert_array_equal(ns, _expected_ns(r.traces["time_s"]))
-        np.testing.assert_array_equal(v, r.traces["vehicle_speed_mps"] * 3.6)
-        _, s = _read_series(path, f"/{name}/wheel/fr/slip")
-        np.testing.assert_array_equal(s, r.traces["slip"][:, 1])
+        t = r.traces["time_s"]
+        assert_round_trip(path, f"/{name}/vehicle/speed", t, r.traces["vehicle_speed_mps"] * 3.6)
+        assert_round_trip(path, f"/{name}/wheel/fr/slip", t, r.traces["slip"][:, 1])
         assert _read_static(path, f"/{name}/vehicle/speed", "SeriesLines:names") == [
             f"{name}: vehicle speed [km/h]"
         ]
