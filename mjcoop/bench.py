@@ -71,7 +71,7 @@ def run_bench(controller: str = "none", bare_steps: int = 20000, rrd: bool = Fal
     if rrd:
         from .rerun_bench import rrd_overhead
 
-        out.update(rrd_overhead(sc, repeats=repeats))
+        out.update(rrd_overhead(sc, repeats=2 * repeats))
     return out
 
 
@@ -98,8 +98,14 @@ def format_bench(r: dict) -> str:
         f"booster blocks add {100 * r['blocks_overhead']:.1f} %",
     ]
     if "rrd_overhead" in r:
-        lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of the run() call's wall time "
-                     f"({r['rrd_save_s'] * 1e3:.0f} ms to save, {r['run_wall_s'] * 1e3:.0f} ms to run)")
+        q1, q3 = r["rrd_overhead_iqr"]
+        lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of a run's wall time "
+                     f"(median of {r['rrd_pairs']} pairs, quartiles {100 * q1:.1f} .. {100 * q3:.1f} %): "
+                     f"run() {r['rrd_run_plain_s'] * 1e3:.0f} ms plain, "
+                     f"{r['rrd_run_streamed_s'] * 1e3:.0f} ms writing the .rrd as it runs")
         lines.append(f"                 {100 * r['cli_rrd_overhead']:.1f} % of the `mjcoop brake` command's "
                      f"wall time ({r['cli_wall_s']:.2f} s plain, {r['cli_rrd_wall_s']:.2f} s with --rrd)")
+        lines.append(f"                 (saving a finished result in-process instead: "
+                     f"{r['rrd_save_after_s'] * 1e3:.0f} ms, "
+                     f"{100 * r['rrd_save_after_overhead']:.1f} % of the run)")
     return "\n".join(lines)

@@ -12,9 +12,10 @@ import json
 import math
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
-from .errors import InputError, SimulationDiverged
+from .errors import InputError, RrdWriteError, SimulationDiverged
 
 WHEEL_KEYS = ("fl", "fr", "rl", "rr")
 
@@ -87,8 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    sys.stderr.write(f"mjcoop: warning: {message}\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _one_line_warning  # one line each, no source excerpt
     try:
         if args.command == "brake":
             return _brake(args)
@@ -111,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationDiverged as exc:
         sys.stderr.write(f"mjcoop {args.command}: error: {exc}\n")
         return 3
+    except RrdWriteError as exc:
+        sys.stderr.write(f"mjcoop {args.command}: error: {exc}\n")
+        return 2
     except OSError as exc:  # an output that became unwritable during the run
         where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
         sys.stderr.write(f"mjcoop {args.command}: error: cannot write{where}: {exc.strerror or exc}\n")
@@ -202,13 +211,18 @@ def check_out_dir(directory: Path | None, option: str = "--out") -> None:
 
 
 def _brake(args) -> int:
-    from .loop import run
-    from .report import format_summary, write_trace_csv
-
     _check_output(args.trace, ".csv", "--trace")
     _check_output(args.rrd, ".rrd", "--rrd")
+    if args.rrd:
+        from . import rrd_stream
+
+        rrd_stream.prestart()  # rerun's import in the writer overlaps ours
+    from .loop import RunOptions, run
+    from .report import format_summary, write_trace_csv
+
     sc = scenario_from_args(args)
     cfg = hil_config(args, sc)
+    streamed = False
     if cfg is not None:
         from hil.runner import run_hil
 
@@ -216,21 +230,24 @@ def _brake(args) -> int:
             raise InputError("--model: not supported together with --hil")
         res, _report = run_hil(sc, cfg)
     else:
-        res = run(sc, model_xml=args.model)
+        # the .rrd is written while the run runs (mjcoop.rrd_stream)
+        res = run(sc, RunOptions(rrd=args.rrd), model_xml=args.model)
+        streamed = args.rrd is not None
     if args.trace:
         write_trace_csv(res, args.trace)
-    _rerun_outputs(args, {sc.controller: res})
+    _rerun_outputs(args, {sc.controller: res}, rrd_written=streamed)
     print(dumps(res.summary) if args.json else format_summary(res.summary))
     return 0
 
 
-def _rerun_outputs(args, results: dict) -> None:
-    if not (args.rrd or args.spawn or args.connect):
+def _rerun_outputs(args, results: dict, rrd_written: bool = False) -> None:
+    rrd = args.rrd and not rrd_written
+    if not (rrd or args.spawn or args.connect):
         return
     from . import rerun_log
 
     single = next(iter(results.values())) if len(results) == 1 else results
-    if args.rrd:
+    if rrd:
         rerun_log.save_rrd(single, args.rrd)
     if args.spawn or args.connect:
         rerun_log.stream(single, spawn=args.spawn, connect_url=args.connect)

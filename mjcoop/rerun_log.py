@@ -46,6 +46,7 @@ stays off when ``CI`` is set (any value). Not applied to this process."""
 
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.chunk import Chunk
 
 from .result import PLANT_CHANNELS, WHEELS
 
@@ -246,15 +247,28 @@ def _time_column(ns: np.ndarray) -> rr.TimeColumn:
 class _Channel:
     """One time series: where it goes, how it is named, and the full array it reads from."""
 
-    __slots__ = ("path", "label", "unit", "values", "display", "is_code")
+    __slots__ = ("path", "label", "unit", "values", "display", "is_code", "held")
 
-    def __init__(self, path, label, unit, values, display, is_code):
+    def __init__(self, path, label, unit, values, display, is_code, held):
         self.path = path
         self.label = label
         self.unit = unit  # as stored (after the display conversion)
         self.values = values  # 1-D float64 array as recorded (a view is fine)
         self.display = display  # None or the recorded -> stored conversion
         self.is_code = is_code
+        self.held = held  # zero-order held by construction: drawn as steps
+
+
+# Recorded but not logged as time series: the wheel spin rate is the wheel speed over
+# the rolling radius (logged), the wheel centres are drawn in the 3D view.
+_NOT_SERIES = frozenset({"wheel_speed_rad_s", "wheel_x_m", "wheel_y_m"})
+
+# Plant traces that are zero-order-held outputs (the 200 Hz blocks, the controller's
+# commands, road and driver inputs): drawn as steps, stored at their changes only.
+_HELD_PLANT = frozenset({
+    "demand_decel_mps2", "booster_pressure_cmd_pa", "booster_pressure_pa", "road_mu",
+    "motor_torque_cmd_nm", "motor_torque_nm",
+})
 
 
 def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: str, n: int,
@@ -262,7 +276,7 @@ def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: 
     """The time series of one group of traces (``n`` rows each), in trace order."""
     out: list[_Channel] = []
     for name, values in traces.items():
-        if name == "time_s":
+        if name == "time_s" or name in _NOT_SERIES:
             continue
         arr = np.asarray(values)
         if arr.shape[:1] != (n,) or arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[1] != 4):
@@ -292,7 +306,7 @@ def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: 
         wheels = WHEELS if arr.ndim == 2 else ("",)
         for w, col in zip(wheels, columns):
             out.append(_Channel(path_t.format(w=w), label_t.format(w=w), shown_unit, col, fn,
-                                is_code))
+                                is_code, is_code or root == "controller" or name in _HELD_PLANT))
     return out
 
 
@@ -343,17 +357,57 @@ class _ScalarColumn:
         return self.array
 
 
+_STATIC_CHUNKS: dict[tuple, Any] = {}
+_STEP_AFTER = int(rr.components.InterpolationMode.StepAfter.value)
+
+
+class _Static:
+    """One static component (a one-row column) for ``Chunk.from_columns``."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor, values: pa.Array):
+        self.descriptor = descriptor
+        self.array = pa.ListArray.from_arrays(pa.array([0, len(values)], type=pa.int32()),
+                                              values)
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _style_chunk(p: str, c: _Channel, variant: int):
+    color, width = _series_style(c.path, variant)
+    rgba = (color[0] << 24) | (color[1] << 16) | (color[2] << 8) | 255
+    SL = rr.SeriesLines
+    cols = [
+        _Static(SL.descriptor_names(), pa.array([_series_name(p, c.label, c.unit)])),
+        _Static(SL.descriptor_colors(), pa.array([rgba], type=pa.uint32())),
+        _Static(SL.descriptor_widths(), pa.array([width], type=pa.float32())),
+    ]
+    if c.held:
+        cols.append(_Static(SL.descriptor_interpolation_mode(),
+                            pa.array([_STEP_AFTER], type=pa.uint8())))
+    return Chunk.from_columns(p + c.path, [], cols)
+
+
 class SeriesWriter:
     """Sends time series by columns, in pieces as their rows become final.
 
-    Each channel stores a sample only where its value changes (bit for bit), plus its
-    first and last rows: under rerun's latest-at semantics (a value holds until the next
-    one) that is the whole trace, sample for sample, at a fraction of the rows for the
-    many signals that are held (controller outputs, 200 Hz blocks, road mu, modes).
+    Nothing a viewer shows is lost, but held values are not repeated:
+
+    * a zero-order-held channel (controller outputs, block outputs, road mu, codes) is
+      drawn as steps and stored at its first row, at each row where it changes (bit for
+      bit) and at its last row: under rerun's latest-at semantics (a value holds until the
+      next one) that is the whole trace, sample for sample;
+    * any other channel is drawn as lines and also keeps the row before each change, so
+      the line between stored points is the one through every sample.
 
     ``groups``: ``(time_s, channels)`` pairs, one per time base (the physics steps; a
     controller's own period). ``time_s`` and every channel's ``values`` are full-length
-    arrays; :meth:`push` sends rows up to a row count, :meth:`finish` closes each series.
+    arrays that may still be filling: :meth:`push` is told how many rows are final.
     """
 
     def __init__(self, rec: rr.RecordingStream, prefix: str, variant: int,
@@ -362,8 +416,7 @@ class SeriesWriter:
         self.prefix = prefix
         self.variant = variant
         self.groups = groups
-        self.sent = [0] * len(groups)  # rows handed on, per group
-        self.last = [np.full(len(ch), -1, dtype=np.int64) for _, ch in groups]  # row last stored
+        self.sent = [0] * len(groups)  # rows decided, per group
         cap = max((len(t) for t, _ in groups), default=0)
         self._offsets = np.arange(cap + 1, dtype=np.int32)
 
@@ -372,66 +425,71 @@ class SeriesWriter:
                 for _, chans in self.groups for c in chans}
 
     def statics(self) -> None:
-        """The series' names, colours and widths (static, before any data)."""
+        """The series' names, colours, widths and drawing (static, before any data),
+        all in one call: each entity's static chunk is built once per process and
+        reused by later recordings (a chunk takes the identity of the recording it
+        is sent to)."""
         p = self.prefix
+        chunks = []
         for _, chans in self.groups:
             for c in chans:
-                color, width = _series_style(c.path, self.variant)
-                self.rec.log(
-                    p + c.path,
-                    rr.SeriesLines(
-                        names=_series_name(p, c.label, c.unit),
-                        colors=np.array(
-                            [(color[0] << 24) | (color[1] << 16) | (color[2] << 8) | 255],
-                            dtype=np.uint32,
-                        ),  # packed RGBA: skips a slow conversion
-                        widths=width,
-                        interpolation_mode=rr.components.InterpolationMode.StepAfter
-                        if c.is_code
-                        else None,
-                    ),
-                    static=True,
-                )
+                key = (p, c.path, c.label, c.unit, c.held, self.variant)
+                chunk = _STATIC_CHUNKS.get(key)
+                if chunk is None:
+                    chunk = _STATIC_CHUNKS[key] = _style_chunk(p, c, self.variant)
+                chunks.append(chunk)
+        rr.send_chunks(chunks, recording=self.rec)
 
     def push(self, group: int, rows: int, *, final: bool = False) -> None:
-        """Send rows ``[sent, rows)`` of ``group``; ``final``: ``rows`` is the last count."""
+        """``rows`` rows of ``group`` are final (``final``: and there will be no more).
+
+        A row is decided once the row after it is known, so all but the last are sent."""
         i0 = self.sent[group]
-        if rows <= i0 and not final:
+        hi = rows if final else rows - 1
+        if hi <= i0:
             return
         t_s, chans = self.groups[group]
-        rows = max(rows, i0)
-        ns = _sim_time_ns(t_s[i0:rows])
-        last = self.last[group]
+        lo, hi2 = max(i0 - 1, 0), min(hi + 1, rows)  # one row of context each side
+        ns = _sim_time_ns(t_s[i0:hi])
+        n_out = hi - i0
+        off = i0 - lo
+        keep = np.empty(n_out, dtype=bool)
+        nxt = np.empty(n_out, dtype=bool)
         p = self.prefix
-        for k, c in enumerate(chans):
-            if rows > i0:
-                base, seg, seg_ns = i0, c.values[i0:rows], ns
-                bits = seg.view(np.int64)
-                keep = np.empty(len(seg), dtype=bool)
-                keep[0] = i0 == 0 or bits[0] != c.values[i0 - 1 : i0].view(np.int64)[0]
-                np.not_equal(bits[1:], bits[:-1], out=keep[1:])
-                if final:
-                    keep[-1] = True
-                idx = np.flatnonzero(keep)
-                if not len(idx):
-                    continue
-            elif final and rows > 0 and last[k] != rows - 1:  # close the series at the end
-                base, seg, seg_ns = rows - 1, c.values[rows - 1 : rows], _sim_time_ns(
-                    t_s[rows - 1 : rows])
-                idx = np.zeros(1, dtype=np.int64)
+        full_index = full_offsets = None  # shared by the channels that keep every row
+        for c in chans:
+            seg = c.values[i0:hi]
+            bits = c.values[lo:hi2].view(np.int64)
+            diff = bits[1:] != bits[:-1]  # diff[m]: row lo+m+1 differs from row lo+m
+            if i0 == 0:
+                keep[0] = True
+                keep[1:] = diff[: n_out - 1]
             else:
+                keep[:] = diff[:n_out]
+            if not c.held:
+                m = min(n_out, len(diff) - off)
+                nxt[:m] = diff[off : off + m]
+                nxt[m:] = False
+                keep |= nxt
+            if final:
+                keep[-1] = True
+            k = int(np.count_nonzero(keep))
+            if k == 0:
                 continue
-            vals = seg[idx]
+            if k == n_out:
+                if full_index is None:
+                    full_index = _Index(ns)
+                    full_offsets = pa.array(self._offsets[: n_out + 1])
+                index, offsets, vals = full_index, full_offsets, seg
+            else:
+                idx = np.flatnonzero(keep)
+                index, offsets, vals = _Index(ns[idx]), pa.array(self._offsets[: k + 1]), seg[idx]
             if c.display is not None:
                 vals = c.display(vals)
             self.rec.send_columns(
-                p + c.path,
-                indexes=[_Index(seg_ns[idx])],
-                columns=[_ScalarColumn(vals, pa.array(self._offsets[: len(idx) + 1]))],
-                strict=True,
+                p + c.path, indexes=[index], columns=[_ScalarColumn(vals, offsets)], strict=True
             )
-            last[k] = base + int(idx[-1])
-        self.sent[group] = rows
+        self.sent[group] = hi
 
 
 def entity_paths(result: Any, prefix: str = "") -> dict[str, str]:
@@ -736,16 +794,27 @@ def log_result(
     writer.push(0, n, final=True)
     written = writer.names()
     _log_3d(rec, result, p, ns, variant, rate_3d_hz)
+    _log_texts(rec, p, result, written)
+    return written
+
+
+def _log_summary(rec: rr.RecordingStream, p: str, result: Any) -> None:
+    md = rr.MediaType.MARKDOWN
+    rec.log(f"{p}info/summary", rr.TextDocument(_summary_md(result), media_type=md), static=True)
+
+
+def _log_texts(rec: rr.RecordingStream, p: str, result: Any, written: Mapping[str, str],
+               summary: bool = True) -> None:
     md = rr.MediaType.MARKDOWN
     rec.log(f"{p}info/scenario", rr.TextDocument(_scenario_md(result), media_type=md), static=True)
-    rec.log(f"{p}info/summary", rr.TextDocument(_summary_md(result), media_type=md), static=True)
+    if summary:
+        _log_summary(rec, p, result)
     rec.log(
         f"{p}info/road",
         rr.TextDocument(_road_md(getattr(result, "road_patches", []) or []), media_type=md),
         static=True,
     )
     rec.log(f"{p}info/channels", rr.TextDocument(_channels_md(written), media_type=md), static=True)
-    return written
 
 
 # panel name -> relative paths ({w} expands over the listed wheels)
@@ -868,9 +937,13 @@ def _new_recording(named: list[tuple[str, Any]]) -> rr.RecordingStream:
     )
 
 
-def _log_all(rec: rr.RecordingStream, named: list[tuple[str, Any]]) -> None:
-    rec.send_recording_name(" vs ".join(p[:-1] for p, _ in named) if named[0][0] else "mjcoop run")
+def _start(rec: rr.RecordingStream, prefixes: list[str]) -> None:
+    rec.send_recording_name(" vs ".join(p[:-1] for p in prefixes) if prefixes[0] else "mjcoop run")
     rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+
+def _log_all(rec: rr.RecordingStream, named: list[tuple[str, Any]]) -> None:
+    _start(rec, [p for p, _ in named])
     for i, (p, r) in enumerate(named):
         log_result(r, rec, p, variant=i)
 

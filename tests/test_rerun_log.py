@@ -24,6 +24,7 @@ from mjcoop.result import PLANT_CHANNELS, WHEELS, Result
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader
+from rrd_helpers import _chunks, _expected_ns, _read_series, _read_static, assert_round_trip
 
 N = 6000  # 6 s at 1 kHz
 DT = 1e-3
@@ -132,46 +133,6 @@ def make_result(seed: int = 0, v0: float = 27.78, decel: float = 8.0, n: int = N
 # --- reading back with rerun's own reader --------------------------------------------
 
 
-def _chunks(path: Path, entity: str) -> list:
-    return [ch for ch in RrdReader(path).stream() if ch.entity_path == entity]
-
-
-def _read_series(
-    path: Path, entity: str, component: str = "Scalars:scalars"
-) -> tuple[np.ndarray, np.ndarray]:
-    """(sim_time in ns, values) of one entity's temporal component, sorted by time."""
-    times, values = [], []
-    for ch in _chunks(path, entity):
-        if ch.is_static:
-            continue
-        rb = ch.to_record_batch()
-        if component not in rb.schema.names:
-            continue
-        col = rb.column(component)
-        lens = np.diff(np.asarray(col.offsets))
-        assert np.all(lens == 1), f"{entity}: expected one scalar per row"
-        times.append(rb.column(rerun_log.TIMELINE).cast(pa.int64()).to_numpy())
-        values.append(np.asarray(col.flatten().to_numpy(zero_copy_only=False)))
-    assert times, f"no temporal data for {entity} in {path}"
-    t = np.concatenate(times)
-    v = np.concatenate(values)
-    order = np.argsort(t, kind="stable")
-    return t[order], v[order]
-
-
-def _read_static(path: Path, entity: str, component: str):
-    for ch in _chunks(path, entity):
-        if ch.is_static:
-            rb = ch.to_record_batch()
-            if component in rb.schema.names:
-                return rb.column(component)[0].as_py()
-    raise AssertionError(f"no static {component} on {entity}")
-
-
-def _expected_ns(t: np.ndarray) -> np.ndarray:
-    return np.array([round(float(x) * 1e9) for x in t], dtype=np.int64)
-
-
 @pytest.fixture(scope="module")
 def result() -> Result:
     return make_result()
@@ -184,53 +145,44 @@ def rrd(tmp_path_factory, result) -> Path:
     return path
 
 
-def _latest_at(ns_stored: np.ndarray, vals: np.ndarray, ns_query: np.ndarray) -> np.ndarray:
-    """Rerun's latest-at semantics, written out: at each query time, the value logged
-    last at or before it."""
-    i = np.searchsorted(ns_stored, ns_query, side="right") - 1
-    assert np.all(i >= 0), "a query time precedes the first stored sample"
-    return vals[i]
-
-
-def assert_round_trip(path: Path, entity: str, t: np.ndarray, ref: np.ndarray) -> int:
-    """The stored samples of ``entity`` are the trace's own (time stamps exact, values
-    exact), start at its first row and end at its last, and read back with latest-at
-    give the whole trace sample by sample. Returns the number of stored samples."""
-    ns_ref = _expected_ns(t)
-    ns, vals = _read_series(path, entity)
-    assert ns[0] == ns_ref[0] and ns[-1] == ns_ref[-1], entity
-    pos = np.searchsorted(ns_ref, ns)
-    assert np.all(pos < len(ns_ref)), entity
-    np.testing.assert_array_equal(ns_ref[pos], ns, err_msg=f"{entity}: foreign time stamps")
-    assert np.all(np.diff(ns) > 0), entity
-    np.testing.assert_array_equal(vals, ref[pos], err_msg=entity)
-    np.testing.assert_array_equal(_latest_at(ns, vals, ns_ref), ref, err_msg=entity)
-    return len(ns)
-
-
 def test_signals_round_trip_sample_by_sample(rrd, result):
     t = result.traces["time_s"]
     tr, ct = result.traces, result.controller_traces
     kmh, bar, same = (lambda v: v * 3.6), (lambda v: v / 1e5), (lambda v: v)
-    checks = {  # entity -> (trace as recorded, the documented display conversion)
-        "/vehicle/speed": (tr["vehicle_speed_mps"], kmh),
-        "/wheel/fl/speed": (tr["wheel_linear_speed_mps"][:, 0], kmh),
-        "/wheel/rl/slip": (tr["slip"][:, 2], same),
-        "/booster/pressure": (tr["booster_pressure_pa"], bar),
-        "/wheel/rr/pressure": (tr["caliper_pressure_pa"][:, 3], bar),
-        "/wheel/fr/motor_torque": (tr["motor_torque_nm"][:, 1], same),  # N m, as recorded
-        "/controller/fl/mu_est": (ct["mu_est"][:, 0], same),
-        "/controller/rr/abs_phase": (ct["abs_phase"][:, 3].astype(float), same),
-        "/controller/mode": (ct["mode"].astype(float), same),
+    # entity -> (trace as recorded, the documented display conversion, drawn as steps)
+    checks = {
+        "/vehicle/speed": (tr["vehicle_speed_mps"], kmh, False),
+        "/wheel/fl/speed": (tr["wheel_linear_speed_mps"][:, 0], kmh, False),
+        "/wheel/rl/slip": (tr["slip"][:, 2], same, False),
+        "/booster/pressure": (tr["booster_pressure_pa"], bar, True),  # a 200 Hz block output
+        "/wheel/rr/pressure": (tr["caliper_pressure_pa"][:, 3], bar, False),
+        "/wheel/fr/motor_torque": (tr["motor_torque_nm"][:, 1], same, True),  # N m, as recorded
+        "/controller/fl/mu_est": (ct["mu_est"][:, 0], same, True),
+        "/controller/rr/abs_phase": (ct["abs_phase"][:, 3].astype(float), same, True),
+        "/controller/mode": (ct["mode"].astype(float), same, True),
     }
     assert np.max(np.abs(_expected_ns(t) * 1e-9 - t)) < 1e-12
-    for entity, (raw, shown) in checks.items():
+    ns_ref = _expected_ns(t)
+    for entity, (raw, shown, steps) in checks.items():
         raw = np.ascontiguousarray(raw, dtype=np.float64)
-        stored = assert_round_trip(rrd, entity, t, shown(raw))
-        # stored: the first row, each row that differs from the one before, the last row
+        ref = shown(raw)
+        stored = assert_round_trip(rrd, entity, t, ref)
+        try:
+            mode = _read_static(rrd, entity, "SeriesLines:interpolation_mode")
+        except AssertionError:
+            mode = None  # not logged: the viewer's default, linear
+        assert (mode == [2]) if steps else (mode is None), (entity, mode)  # 2: StepAfter
+        # stored: the first and last rows, each row that differs from the one before,
+        # and for lines also the row before it
         bits = raw.view(np.int64)
-        expected = len({0, len(raw) - 1, *(np.flatnonzero(bits[1:] != bits[:-1]) + 1).tolist()})
-        assert stored == expected, entity
+        change = np.flatnonzero(bits[1:] != bits[:-1]) + 1
+        rows = {0, len(raw) - 1, *change.tolist()}
+        if not steps:
+            rows |= set((change - 1).tolist())
+            ns, vals = _read_series(rrd, entity)
+            # the line through the stored points is the line through every sample
+            np.testing.assert_array_equal(np.interp(ns_ref, ns, vals), ref, err_msg=entity)
+        assert stored == len(rows), entity
         if entity == "/wheel/rl/slip":
             assert stored == N  # noisy: every sample
         if entity == "/controller/mode":
@@ -489,3 +441,30 @@ def test_open_ended_road_patch_is_drawn_over_the_driven_range(tmp_path):
     (color,) = _read_static(path, "/world/road", "Boxes3D:colors")
     rgb = [(color >> 24) & 255, (color >> 16) & 255, (color >> 8) & 255]
     assert all(min(a, b) <= c <= max(a, b) for a, b, c in zip(ice, asphalt, rgb))
+
+
+def test_pieces_give_the_same_file_content_as_one_push(tmp_path, result):
+    """Rows handed on in pieces of any size (as a run produces them) are stored exactly
+    as when all are handed on at once: the change rule looks one row across each cut."""
+    n = len(result.traces["time_s"])
+    rng = np.random.default_rng(7)
+    cuts = np.unique(np.concatenate([[1, 2, 3], rng.integers(1, n, 40)]))
+    paths = {}
+    for kind, pieces in (("whole", [n]), ("pieces", [*cuts.tolist(), n])):
+        rec = rerun_log._new_recording([("", result)])
+        paths[kind] = tmp_path / f"{kind}.rrd"
+        rec.save(paths[kind])
+        w = rerun_log.SeriesWriter(rec, "", 0, [(result.traces["time_s"],
+                                               rerun_log._result_channels(result, n))])
+        w.statics()
+        for rows in pieces[:-1]:
+            w.push(0, int(rows))
+        w.push(0, n, final=True)
+        rec.flush()
+        rec.disconnect()
+    for entity in rerun_log.entity_paths(result):
+        a = _read_series(paths["whole"], "/" + entity)
+        b = _read_series(paths["pieces"], "/" + entity)
+        np.testing.assert_array_equal(a[0], b[0], err_msg=entity)
+        np.testing.assert_array_equal(a[1], b[1], err_msg=entity)
+    assert len([c for c in _chunks(paths["pieces"], "/vehicle/speed") if not c.is_static]) > 10

@@ -1,0 +1,86 @@
+"""Reading .rrd files back with rerun's own reader, for the tests.
+
+References are independent of mjcoop.rerun_log: time stamps are computed from
+``time_s`` here, and latest-at (a logged value holds until the next one) is written
+out with numpy.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+from rerun.chunk import RrdReader
+
+TIMELINE = "sim_time"
+
+
+def _chunks(path: Path, entity: str) -> list:
+    return [ch for ch in RrdReader(path).stream() if ch.entity_path == entity]
+
+
+def _read_series(
+    path: Path, entity: str, component: str = "Scalars:scalars"
+) -> tuple[np.ndarray, np.ndarray]:
+    """(sim_time in ns, values) of one entity's temporal component, sorted by time."""
+    times, values = [], []
+    for ch in _chunks(path, entity):
+        if ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        if component not in rb.schema.names:
+            continue
+        col = rb.column(component)
+        lens = np.diff(np.asarray(col.offsets))
+        assert np.all(lens == 1), f"{entity}: expected one scalar per row"
+        times.append(rb.column(TIMELINE).cast(pa.int64()).to_numpy())
+        values.append(np.asarray(col.flatten().to_numpy(zero_copy_only=False)))
+    assert times, f"no temporal data for {entity} in {path}"
+    t = np.concatenate(times)
+    v = np.concatenate(values)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
+
+
+def _read_static(path: Path, entity: str, component: str):
+    for ch in _chunks(path, entity):
+        if ch.is_static:
+            rb = ch.to_record_batch()
+            if component in rb.schema.names:
+                return rb.column(component)[0].as_py()
+    raise AssertionError(f"no static {component} on {entity}")
+
+
+def _expected_ns(t: np.ndarray) -> np.ndarray:
+    return np.array([round(float(x) * 1e9) for x in t], dtype=np.int64)
+
+
+def _latest_at(ns_stored: np.ndarray, vals: np.ndarray, ns_query: np.ndarray) -> np.ndarray:
+    """Rerun's latest-at semantics, written out: at each query time, the value logged
+    last at or before it."""
+    i = np.searchsorted(ns_stored, ns_query, side="right") - 1
+    assert np.all(i >= 0), "a query time precedes the first stored sample"
+    return vals[i]
+
+
+def assert_round_trip(path: Path, entity: str, t: np.ndarray, ref: np.ndarray,
+                      *, ends_at_last: bool = True) -> int:
+    """The stored samples of ``entity`` are the trace's own (time stamps exact, values
+    exact), start at its first row and end at its last (``ends_at_last=False``: a
+    controller's signal, logged at its own period, ends at its last period), and read
+    back with latest-at give the whole trace sample by sample. Returns the number of
+    stored samples."""
+    ns_ref = _expected_ns(t)
+    ns, vals = _read_series(path, entity)
+    assert ns[0] == ns_ref[0], entity
+    assert ns[-1] == ns_ref[-1] if ends_at_last else ns[-1] <= ns_ref[-1], entity
+    pos = np.searchsorted(ns_ref, ns)
+    assert np.all(pos < len(ns_ref)), entity
+    np.testing.assert_array_equal(ns_ref[pos], ns, err_msg=f"{entity}: foreign time stamps")
+    assert np.all(np.diff(ns) > 0), entity
+    np.testing.assert_array_equal(vals, ref[pos], err_msg=entity)
+    np.testing.assert_array_equal(_latest_at(ns, vals, ns_ref), ref, err_msg=entity)
+    return len(ns)
+
+

@@ -1,0 +1,167 @@
+"""Writing the .rrd while the run runs (mjcoop.rrd_stream and its writer process).
+
+The reference for every signal is the run's own in-memory trace (Result), read back from
+the file with rerun's reader and rerun's latest-at semantics written out in numpy
+(rrd_helpers): the file must give it sample by sample, time stamps included.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import subprocess
+import sys
+import tempfile
+import warnings
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rerun")
+
+from rrd_helpers import _chunks, _latest_at, _read_series, assert_round_trip
+
+from mjcoop import rerun_log, rrd_stream
+from mjcoop.errors import SimulationDiverged
+from mjcoop.loop import RunOptions, run
+from mjcoop.scenario import Scenario
+
+
+def _shared_files() -> set[str]:
+    dirs = ["/dev/shm", tempfile.gettempdir()]
+    return {f for d in dirs for f in glob.glob(os.path.join(d, "mjcoop-rec-*"))}
+
+
+def _verify(path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True,
+        text=True, timeout=60,
+        env={**os.environ, **rerun_log.TELEMETRY_ENV, **rerun_log.CLI_NO_ANALYTICS_ENV})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module")
+def coop_stream(tmp_path_factory):
+    """A coop stop written while it runs, in small pieces (a fresh writer process reads
+    the piece size), so that piece boundaries fall inside the traces."""
+    rrd_stream._close_writer()
+    os.environ["MJCOOP_RRD_PIECE_ROWS"] = "700"
+    try:
+        before = _shared_files()
+        path = tmp_path_factory.mktemp("stream") / "coop.rrd"
+        sc = Scenario(speed_kmh=50.0, road="mu=0.5", controller="coop", name="stream")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no fallback: the writer process did it
+            res = run(sc, RunOptions(rrd=path))
+        rrd_stream.sync()
+        left = _shared_files() - before
+    finally:
+        del os.environ["MJCOOP_RRD_PIECE_ROWS"]
+        rrd_stream._close_writer()
+    return path, res, left
+
+
+def test_streamed_signals_round_trip_sample_by_sample(coop_stream):
+    path, res, _ = coop_stream
+    tr, ct, t = res.traces, res.controller_traces, res.traces["time_s"]
+    assert len(t) > 2500  # several pieces of 700 rows
+    plant = {
+        "/vehicle/speed": tr["vehicle_speed_mps"] * 3.6,
+        "/wheel/fl/speed": tr["wheel_linear_speed_mps"][:, 0] * 3.6,
+        "/wheel/rr/slip": tr["slip"][:, 3],
+        "/wheel/fr/fx": tr["fx_n"][:, 1],
+        "/booster/pressure": tr["booster_pressure_pa"] / 1e5,
+        "/wheel/rl/pressure": tr["caliper_pressure_pa"][:, 2] / 1e5,
+        "/wheel/fl/motor_torque": tr["motor_torque_nm"][:, 0],
+        "/wheel/rr/motor_torque_cmd": tr["motor_torque_cmd_nm"][:, 3],
+    }
+    for entity, ref in plant.items():
+        assert_round_trip(path, entity, t, ref)
+    controller = {
+        "/controller/fl/mu_est": ct["mu_est"][:, 0],
+        "/controller/rr/t_limit": ct["t_limit_nm"][:, 3],
+    }
+    for entity, ref in controller.items():
+        # logged at the controller's 2 ms period; latest-at gives the 1 kHz trace
+        n = assert_round_trip(path, entity, t, ref, ends_at_last=False)
+        assert n <= len(t) // 2 + 2, entity
+
+
+def test_same_entities_as_the_after_the_fact_file(coop_stream, tmp_path):
+    path, res, _ = coop_stream
+    after = rerun_log.save_rrd(res, tmp_path / "after.rrd")
+    for entity in rerun_log.entity_paths(res):
+        ns_a, v_a = _read_series(after, "/" + entity)
+        ns_s, v_s = _read_series(path, "/" + entity)
+        # the same trace; the stream logs controller signals at their own period
+        grid = np.union1d(ns_a, ns_s)
+        grid = grid[grid >= max(ns_a[0], ns_s[0])]
+        np.testing.assert_array_equal(_latest_at(ns_a, v_a, grid), _latest_at(ns_s, v_s, grid),
+                                      err_msg=entity)
+
+
+def test_streamed_file_verifies_and_leaves_nothing_behind(coop_stream):
+    path, _, left = coop_stream
+    _verify(path)
+    assert left == set()
+    assert [p.name for p in path.parent.iterdir()] == [path.name]
+
+
+def test_divergence_leaves_no_file(tmp_path):
+    f = tmp_path / "stiff.toml"
+    f.write_text("[vehicle.sim]\ntimestep_s = 0.005\n[vehicle.tire]\nvertical_stiffness_npm = 1e8\n")
+    from mjcoop.scenario import load_toml
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with pytest.raises(SimulationDiverged):
+        run(load_toml(f), RunOptions(rrd=out / "x.rrd"))
+    rrd_stream.sync()
+    assert list(out.iterdir()) == []
+
+
+class _KillWriter:
+    """A pacer that kills the writer process part-way through the run."""
+
+    def wait(self, k: int) -> None:
+        if k == 1500:
+            rrd_stream._writer.proc.kill()
+            rrd_stream._writer.proc.wait()
+
+
+def test_writer_killed_mid_run_falls_back_to_writing_here(tmp_path):
+    sc = Scenario(speed_kmh=40.0, road="snow", controller="abs", name="killed")
+    path = tmp_path / "k.rrd"
+    with pytest.warns(UserWarning, match="writing .* in this process"):
+        res = run(sc, RunOptions(rrd=path, pacer=_KillWriter()))
+    assert len(res.traces["time_s"]) > 1500
+    assert_round_trip(path, "/vehicle/speed", res.traces["time_s"],
+                      res.traces["vehicle_speed_mps"] * 3.6)
+    _verify(path)
+    assert [p.name for p in tmp_path.iterdir()] == ["k.rrd"]
+
+
+def test_no_writer_process_falls_back_to_writing_here(tmp_path, monkeypatch):
+    def no_process(*a, **k):
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(rrd_stream, "_get_writer", no_process)
+    sc = Scenario(speed_kmh=30.0, road="mu=0.5", controller="none", name="nowriter")
+    with pytest.warns(UserWarning, match="Cannot allocate memory"):
+        res = run(sc, RunOptions(rrd=tmp_path / "n.rrd"))
+    assert_round_trip(tmp_path / "n.rrd", "/wheel/fl/slip", res.traces["time_s"],
+                      res.traces["slip"][:, 0])
+
+
+def test_several_runs_in_one_stream(tmp_path):
+    runs = {}
+    with rrd_stream.RrdStream(tmp_path / "two.rrd", prefixes=("abs", "coop")) as s:
+        for name in ("abs", "coop"):
+            sc = Scenario(speed_kmh=40.0, road="mu=0.5", controller=name, name=name)
+            runs[name] = run(sc, RunOptions(rrd=s.sink(name)))
+    for name, res in runs.items():
+        t = res.traces["time_s"]
+        assert_round_trip(tmp_path / "two.rrd", f"/{name}/vehicle/speed", t,
+                          res.traces["vehicle_speed_mps"] * 3.6)
+    assert not _chunks(tmp_path / "two.rrd", "/vehicle/speed")
+    _verify(tmp_path / "two.rrd")
