@@ -222,20 +222,18 @@ def _brake(args) -> int:
 
     sc = scenario_from_args(args)
     cfg = hil_config(args, sc)
-    streamed = False
+    opts = RunOptions(rrd=args.rrd)  # the .rrd is written while the run runs
     if cfg is not None:
         from hil.runner import run_hil
 
         if args.model is not None:
             raise InputError("--model: not supported together with --hil")
-        res, _report = run_hil(sc, cfg)
+        res, _report = run_hil(sc, cfg, opts)
     else:
-        # the .rrd is written while the run runs (mjcoop.rrd_stream)
-        res = run(sc, RunOptions(rrd=args.rrd), model_xml=args.model)
-        streamed = args.rrd is not None
+        res = run(sc, opts, model_xml=args.model)
     if args.trace:
         write_trace_csv(res, args.trace)
-    _rerun_outputs(args, {sc.controller: res}, rrd_written=streamed)
+    _rerun_outputs(args, {sc.controller: res}, rrd_written=True)
     print(dumps(res.summary) if args.json else format_summary(res.summary))
     return 0
 

@@ -303,6 +303,7 @@ class RunSink:
         self.owns_stream = owns_stream
         self._file: str | None = None
         self._map: mmap.mmap | None = None
+        self._begun = False
 
     def allocate(self, n_rows: int, n_cols: int, n_ctrl: int, n_sig: int):
         """The recorder's arrays (zeroed): rows x columns, controller times, controller
@@ -335,6 +336,7 @@ class RunSink:
             return
         layout = {**layout, "scenario": _plain(scenario),
                   "road_patches": list(scenario.road.to_dicts())}
+        self._begun = True
         self.stream._send(("run", self.prefix, self.variant, self._file, self._shape, layout))
 
     def publish(self, rows: int, ctrl_rows: int) -> None:
@@ -352,8 +354,11 @@ class RunSink:
             self.stream.close()
 
     def abort(self) -> None:
-        """The run failed: the stream's file is discarded (no half-written output)."""
-        self.stream.abort()
+        """The run failed. Once it has logged anything, the stream's file is discarded
+        (no half-written output); a run that failed before it began leaves a shared
+        stream to the other runs."""
+        if self.owns_stream or self._begun:
+            self.stream.abort()
 
 
 def _shared_dir(size: int) -> str | None:
