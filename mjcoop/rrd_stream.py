@@ -67,6 +67,7 @@ class _Writer:
         self.fd_out = self.proc.stdin.fileno()
         self.fd_in = self.proc.stdout.fileno()
         self.busy = False
+        self.owner_pid = os.getpid()  # a forked child must not share this process's pipes
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -136,26 +137,43 @@ def sync() -> None:
     (benchmarks call this between timed runs, so one run's writing cannot slow the
     next one's measurement)."""
     w = _writer
-    if w is None or not w.alive() or w.busy:
+    if w is None or w.owner_pid != os.getpid() or not w.alive() or w.busy:
         return
-    w.send(_frame(("ping",)))
-    w.reply()
+    try:
+        w.send(_frame(("ping",)))
+        if w.reply()[0] != "pong":
+            _discard_writer(w)
+    except (OSError, RrdWriteError):
+        _discard_writer(w)
 
 
 def _get_writer() -> _Writer:
     global _writer
     with _writer_lock:
-        if _writer is None or not _writer.alive():
+        if _writer is None or _writer.owner_pid != os.getpid() or not _writer.alive():
             _writer = _Writer()
         return _writer
+
+
+def _discard_writer(w: _Writer) -> None:
+    """A writer that broke the protocol (no answer in time, a stray answer) is not
+    reused: a late answer must never be read as the next file's."""
+    global _writer
+    with _writer_lock:
+        if _writer is w:
+            _writer = None
+    try:
+        w.proc.kill()
+    except OSError:
+        pass
 
 
 @atexit.register
 def _close_writer() -> None:
     global _writer
-    if _writer is not None:
+    if _writer is not None and _writer.owner_pid == os.getpid():
         _writer.close()
-        _writer = None
+    _writer = None
 
 
 class RrdStream:
@@ -242,12 +260,16 @@ class RrdStream:
                     ans = self._w.reply()
                 except RrdWriteError as exc:
                     self._fail(str(exc))
+                    _discard_writer(self._w)
                     ans = None
                 if ans is not None and ans[0] == "ok":
                     self._release(ok=True)
                     return self.path
-                if ans is not None:
+                if ans is not None and ans[0] == "error":
                     self._fail(str(ans[1]))
+                elif ans is not None:
+                    self._fail(f"rrd writer process: unexpected answer {ans[0]!r}")
+                    _discard_writer(self._w)
         finally:
             self._release()
         return self._fallback()
@@ -262,9 +284,10 @@ class RrdStream:
                 self._send(("abort",))
                 if self._failed is None:
                     try:
-                        self._w.reply()
+                        if self._w.reply()[0] != "aborted":
+                            _discard_writer(self._w)
                     except RrdWriteError:
-                        pass
+                        _discard_writer(self._w)
         finally:
             self._release()
 
@@ -304,10 +327,14 @@ class RunSink:
         self._file: str | None = None
         self._map: mmap.mmap | None = None
         self._begun = False
+        self._used = False
 
     def allocate(self, n_rows: int, n_cols: int, n_ctrl: int, n_sig: int):
         """The recorder's arrays (zeroed): rows x columns, controller times, controller
         signals. Shared with the writer when it runs; plain arrays otherwise."""
+        if self._used:
+            raise RrdWriteError("a RunSink serves one run: take another from RrdStream.sink()")
+        self._used = True
         sizes = (n_rows * n_cols, n_ctrl, n_ctrl * n_sig)
         if self.stream._failed is None:
             try:
