@@ -18,3 +18,21 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 @pytest.fixture(scope="session")
 def root() -> Path:
     return ROOT
+
+
+@pytest.fixture(scope="session", autouse=True)
+def every_rrd_file_verifies(tmp_path_factory):
+    """After the session: `rerun rrd verify` (the CLI bundled with rerun-sdk) accepts every
+    .rrd file any test wrote under pytest's temporary directory."""
+    yield
+    import subprocess
+
+    files = sorted(str(p) for p in tmp_path_factory.getbasetemp().rglob("*.rrd"))
+    if not files:
+        return
+    env = {**os.environ, "TELEMETRY_ENABLED": "false", "CI": "true"}
+    proc = subprocess.run([sys.executable, "-m", "rerun", "rrd", "verify", *files],
+                          capture_output=True, text=True, timeout=300, env=env)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-3000:]
+    assert f"{len(files)} files verified without error" in out or len(files) == 1, out[-3000:]

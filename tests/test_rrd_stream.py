@@ -165,3 +165,13 @@ def test_several_runs_in_one_stream(tmp_path):
                           res.traces["vehicle_speed_mps"] * 3.6)
     assert not _chunks(tmp_path / "two.rrd", "/vehicle/speed")
     _verify(tmp_path / "two.rrd")
+
+
+def test_a_sink_serves_one_run(tmp_path):
+    sc = Scenario(speed_kmh=20.0, road="mu=0.5", controller="none", name="once")
+    with pytest.raises(rrd_stream.RrdWriteError, match="serves one run"):
+        with rrd_stream.RrdStream(tmp_path / "once.rrd") as s:
+            sink = s.sink()
+            run(sc, RunOptions(rrd=sink))
+            run(sc, RunOptions(rrd=sink))
+    assert list(tmp_path.iterdir()) == []  # the failed stream leaves nothing
