@@ -213,6 +213,8 @@ def check_out_dir(directory: Path | None, option: str = "--out") -> None:
 def _brake(args) -> int:
     _check_output(args.trace, ".csv", "--trace")
     _check_output(args.rrd, ".rrd", "--rrd")
+    sc = scenario_from_args(args)
+    cfg = hil_config(args, sc)
     if args.rrd:
         from . import rrd_stream
 
@@ -220,8 +222,6 @@ def _brake(args) -> int:
     from .loop import RunOptions, run
     from .report import format_summary, write_trace_csv
 
-    sc = scenario_from_args(args)
-    cfg = hil_config(args, sc)
     opts = RunOptions(rrd=args.rrd)  # the .rrd is written while the run runs
     if cfg is not None:
         from hil.runner import run_hil

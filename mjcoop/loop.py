@@ -113,7 +113,7 @@ def run(scenario: Scenario, options: RunOptions | None = None, model_xml=None) -
             sink = opts.rrd
         else:
             stream = RrdStream(opts.rrd)
-            sink = RunSink(stream, "", 0, owns_stream=True)
+            sink = RunSink(stream, "", owns_stream=True)
     try:
         with exclusive():
             car = model_mod.build(scenario.vehicle, model_xml)
@@ -241,6 +241,9 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions, sink=None) -> 
     if sink is not None:
         sink.last(tire.rows, j)  # the writer finishes while the summary is computed
     res = _result(sc, car, ctrl, tire, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
+    booster_keys = getattr(chain.booster, "summary_keys", None)  # e.g. hil's CAN counters
+    if callable(booster_keys):
+        res.summary.update(booster_keys())
     if sink is not None:
         sink.end(res)
     return res

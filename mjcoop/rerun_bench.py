@@ -17,6 +17,7 @@ from __future__ import annotations
 import statistics
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 from .loop import RunOptions, run
@@ -40,9 +41,13 @@ def rrd_overhead(scenario, repeats: int = 10) -> dict:
             order = ("plain", "rrd") if i % 2 == 0 else ("rrd", "plain")
             for kind in order:  # alternate, so drift of the machine's speed cancels
                 rrd_stream.sync()  # the writer idle: nothing of one run spills into the next
-                t0 = time.perf_counter()
-                res = run(scenario, RunOptions(rrd=d / f"run{i}.rrd") if kind == "rrd" else None)
-                pair[kind] = time.perf_counter() - t0
+                with warnings.catch_warnings():
+                    # a fallback would time the in-process path under the streamed name
+                    warnings.simplefilter("error", rrd_stream.RrdFallbackWarning)
+                    t0 = time.perf_counter()
+                    res = run(scenario,
+                              RunOptions(rrd=d / f"run{i}.rrd") if kind == "rrd" else None)
+                    pair[kind] = time.perf_counter() - t0
                 if kind == "plain":
                     t1 = time.perf_counter()
                     rerun_log.save_rrd(res, d / f"after{i}.rrd")

@@ -908,6 +908,15 @@ def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
 
 _make_blueprint = blueprint  # save_rrd's `blueprint` flag shadows the function
 
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+
 _NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
@@ -960,6 +969,7 @@ def save_rrd(results: Any, path: str | os.PathLike[str], *, blueprint: bool = Tr
     # written whole or not at all: a temporary file beside the target, renamed at the end
     fd, tmp_name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
     os.close(fd)
+    os.chmod(tmp_name, _FILE_MODE)  # as open() would create it (mkstemp gives 0600)
     tmp = Path(tmp_name)
     try:
         rec = _new_recording(named)

@@ -27,6 +27,7 @@ import atexit
 import mmap
 import os
 import pickle
+import re
 import select
 import struct
 import subprocess
@@ -35,6 +36,7 @@ import tempfile
 import threading
 import time
 import warnings
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -42,10 +44,20 @@ import numpy as np
 
 from .errors import RrdWriteError
 
-__all__ = ["RrdStream", "RunSink", "RrdWriteError", "prestart", "sync"]
+__all__ = ["RrdFallbackWarning", "RrdStream", "RunSink", "RrdWriteError", "prestart", "sync"]
 
 _HDR = struct.Struct("<I")
 _REPLY_TIMEOUT_S = 120.0
+_SEND_TIMEOUT_S = 2.0
+_NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")  # as mjcoop.rerun_log cleans result names
+_ROOT = str(Path(__file__).resolve().parents[1])
+# the writer imports this very package, whatever its own sys.path would find first
+_LAUNCH = ("import sys; sys.path.insert(0, sys.argv[1]); "
+           "from mjcoop.rrd_writer import main; sys.exit(main())")
+
+
+class RrdFallbackWarning(UserWarning):
+    """The writer process failed; the file was written in the simulating process."""
 
 
 def _frame(msg: tuple) -> bytes:
@@ -53,52 +65,74 @@ def _frame(msg: tuple) -> bytes:
     return _HDR.pack(len(body)) + body
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()  # what open() would give; mkstemp's files are 0600
+
+
 class _Writer:
-    """The writer process and its two pipes."""
+    """The writer process and its two pipes. Requests that expect an answer carry an
+    id, echoed in the answer: an answer to an earlier, abandoned request is skipped."""
 
     def __init__(self) -> None:
         self.err = tempfile.TemporaryFile()
         env = {**os.environ, "TELEMETRY_ENABLED": "false"}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "mjcoop.rrd_writer"],
+            [sys.executable, "-c", _LAUNCH, _ROOT],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.err, env=env,
             close_fds=True,
         )
         self.fd_out = self.proc.stdin.fileno()
         self.fd_in = self.proc.stdout.fileno()
+        os.set_blocking(self.fd_out, False)  # a hung writer must not hang the step loop
         self.busy = False
         self.owner_pid = os.getpid()  # a forked child must not share this process's pipes
+        self._ids = 0
+        self._buf = bytearray()
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
     def send(self, data: bytes) -> None:
         view = memoryview(data)
+        deadline = None
         while view:
-            n = os.write(self.fd_out, view)
-            view = view[n:]
+            try:
+                view = view[os.write(self.fd_out, view):]
+            except BlockingIOError:  # the pipe is full: the writer is not reading
+                deadline = deadline or time.monotonic() + _SEND_TIMEOUT_S
+                left = deadline - time.monotonic()
+                if left <= 0 or not select.select([], [self.fd_out], [], left)[1]:
+                    raise RrdWriteError("rrd writer process: not reading its input") from None
 
-    def reply(self, timeout_s: float = _REPLY_TIMEOUT_S) -> tuple:
-        buf = b""
+    def request(self, kind: str) -> int:
+        self._ids += 1
+        self.send(_frame((kind, self._ids)))
+        return self._ids
+
+    def reply(self, want: int, timeout_s: float = _REPLY_TIMEOUT_S) -> tuple:
         deadline = time.monotonic() + timeout_s
-        need = _HDR.size
-        size = None
         while True:
-            while len(buf) >= need:
-                if size is None:
-                    (size,) = _HDR.unpack(buf[: _HDR.size])
-                    need = _HDR.size + size
-                    continue
-                return pickle.loads(buf[_HDR.size: need])
+            while len(self._buf) >= _HDR.size:
+                (size,) = _HDR.unpack_from(self._buf)
+                if len(self._buf) < _HDR.size + size:
+                    break
+                msg = pickle.loads(bytes(self._buf[_HDR.size:_HDR.size + size]))
+                del self._buf[:_HDR.size + size]
+                if msg[1] == want:
+                    return msg
             left = deadline - time.monotonic()
             if left <= 0:
                 raise RrdWriteError(f"rrd writer process: no answer within {timeout_s:g} s")
-            ready, _, _ = select.select([self.fd_in], [], [], left)
-            if ready:
+            if select.select([self.fd_in], [], [], left)[0]:
                 chunk = os.read(self.fd_in, 1 << 16)
                 if not chunk:
                     raise RrdWriteError(f"rrd writer process exited ({self._why()})")
-                buf += chunk
+                self._buf += chunk
 
     def _why(self) -> str:
         try:
@@ -111,11 +145,13 @@ class _Writer:
         return f"status {code}: {last}"
 
     def close(self) -> None:
+        """End of input: the writer leaves at once (its files are complete). Not waited
+        for beyond a moment: one still importing rerun leaves when it reads the end."""
         try:
             self.proc.stdin.close()
-            self.proc.wait(timeout=10)
-        except Exception:  # noqa: BLE001 - best effort at exit
-            self.proc.kill()
+            self.proc.wait(timeout=0.2)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
         self.err.close()
 
 
@@ -140,11 +176,10 @@ def sync() -> None:
     if w is None or w.owner_pid != os.getpid() or not w.alive() or w.busy:
         return
     try:
-        w.send(_frame(("ping",)))
-        if w.reply()[0] != "pong":
-            _discard_writer(w)
-    except (OSError, RrdWriteError):
+        w.reply(w.request("ping"))
+    except BaseException:
         _discard_writer(w)
+        raise
 
 
 def _get_writer() -> _Writer:
@@ -155,10 +190,12 @@ def _get_writer() -> _Writer:
         return _writer
 
 
-def _discard_writer(w: _Writer) -> None:
-    """A writer that broke the protocol (no answer in time, a stray answer) is not
-    reused: a late answer must never be read as the next file's."""
+def _discard_writer(w: _Writer | None) -> None:
+    """A writer whose conversation broke (no answer in time, a send that failed, an
+    interrupted wait) is not reused: the next stream gets a fresh process."""
     global _writer
+    if w is None:
+        return
     with _writer_lock:
         if _writer is w:
             _writer = None
@@ -176,29 +213,59 @@ def _close_writer() -> None:
     _writer = None
 
 
+def _clean(prefix: str) -> str:
+    return _NAME_RE.sub("_", str(prefix).strip("/")).strip("_")
+
+
+def _unlink(names) -> None:
+    for name in names:
+        try:
+            os.unlink(name)
+        except OSError:
+            pass
+
+
+def _abandoned(w: _Writer | None, names: list) -> None:
+    """A stream dropped without close/abort: free the writer, remove its files."""
+    if w is not None:
+        w.busy = False
+    _unlink(names)
+
+
 class RrdStream:
     """One ``.rrd`` file, written by the writer process while runs happen.
 
-    ``prefixes``: one entity-path prefix per run that will be logged (``""`` for a single
-    run at the root), for the blueprint. :meth:`close` waits until the file is complete and
-    returns its path; :meth:`abort` discards it. As a context manager: close on success,
-    abort on an exception.
+    ``prefixes``: the runs that will be logged, by name (entity-path prefix ``name/``),
+    for the blueprint; the default ``("",)`` is one run at the root. Names are cleaned as
+    :func:`mjcoop.rerun_log.save_rrd` cleans them. :meth:`close` waits until the file is
+    complete and returns its path; :meth:`abort` discards it. As a context manager: close
+    on success, abort on an exception.
     """
 
     def __init__(self, path: str | os.PathLike[str], prefixes=("",), *, blueprint: bool = True):
         self.path = Path(path)
-        self.prefixes = tuple(str(p) for p in prefixes) or ("",)
+        names = [_clean(p) for p in prefixes] or [""]
+        if len(set(names)) != len(names):
+            raise ValueError(f"prefixes collide after cleaning: {list(prefixes)}")
+        if "" in names and len(names) > 1:
+            raise ValueError("prefixes: the root run ('') cannot share a file with named runs")
+        self.prefixes = tuple(names)
         self.blueprint = blueprint
         self.results: dict[str, Any] = {}
         self._w: _Writer | None = None
         self._failed: str | None = None
+        self._aborted = False
         self._closed = False
-        self._files: list[str] = []  # shared recorder files, removed at the end
+        self._used: set[str] = set()
+        self._runs_begun = 0
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # the writer fills a temporary file beside the target and renames it at the end
         fd, self._tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
                                          suffix=".tmp")
         os.close(fd)
+        os.chmod(self._tmp, _FILE_MODE)
+        self._files: list[str] = [self._tmp]  # removed at the end, whatever happens
+        self._finalizer = weakref.finalize(self, _abandoned, None, self._files)
         try:
             w = _get_writer()
             with _writer_lock:
@@ -206,6 +273,8 @@ class RrdStream:
                     raise RrdWriteError("the rrd writer is in use by another open RrdStream")
                 w.busy = True
             self._w = w
+            self._finalizer.detach()
+            self._finalizer = weakref.finalize(self, _abandoned, w, self._files)
             self._send(("open", self._tmp, str(self.path), self.prefixes, blueprint))
         except (OSError, RrdWriteError) as exc:
             self._fail(f"{exc}")
@@ -213,93 +282,114 @@ class RrdStream:
     # -- plumbing --------------------------------------------------------------------
 
     def _send(self, msg: tuple) -> None:
-        self._send_bytes(_frame(msg))
+        if self._failed is not None or self._w is None:
+            return
+        try:
+            data = _frame(msg)
+        except Exception as exc:  # noqa: BLE001 - unpicklable scenario data
+            self._fail(f"rrd writer process: cannot send {msg[0]!r}: {exc}")
+            self._break()
+            return
+        self._send_bytes(data)
 
     def _send_bytes(self, data: bytes) -> None:
         if self._failed is not None or self._w is None:
             return
         try:
             self._w.send(data)
-        except OSError as exc:  # the writer died: its stdin is a broken pipe
-            self._fail(f"rrd writer process stopped ({exc.strerror or exc})")
+        except (OSError, RrdWriteError) as exc:  # dead (broken pipe) or not reading
+            self._fail(str(exc) if isinstance(exc, RrdWriteError)
+                       else f"rrd writer process stopped ({exc.strerror or exc})")
+            self._break()
 
     def _fail(self, why: str) -> None:
         if self._failed is None:
             self._failed = why
 
-    def _release(self, ok: bool = False) -> None:
+    def _break(self) -> None:
+        """The conversation with the writer is over: it is killed, never reused."""
+        _discard_writer(self._w)
+        self._release()
+
+    def _release(self) -> None:
         if self._w is not None:
             self._w.busy = False
             self._w = None
-        # after success the writer removes the shared files itself, once idle
-        for name in ([] if ok else self._files) + [self._tmp]:
-            try:
-                os.unlink(name)  # the temporary file is normally gone already (renamed)
-            except OSError:
-                pass
+        self._finalizer.detach()
+        _unlink(self._files)  # the shared files and the temporary .rrd (if not renamed)
         self._files.clear()
+
+    def _ask(self, kind: str) -> tuple | None:
+        """Send ``kind`` and wait for its answer; None (and the writer discarded) if the
+        conversation broke. An interrupted wait kills the writer before anything else."""
+        w = self._w
+        try:
+            return w.reply(w.request(kind))
+        except RrdWriteError as exc:
+            self._fail(str(exc))
+        except BaseException:
+            self._fail("interrupted")
+            self._break()
+            raise
+        self._break()
+        return None
 
     # -- API -------------------------------------------------------------------------
 
     def sink(self, prefix: str = "") -> RunSink:
         """The hook for one run, to pass as ``RunOptions(rrd=...)``."""
         if self._closed:
-            raise RrdWriteError("RrdStream is closed")
-        return RunSink(self, str(prefix), variant=len(self.results))
+            raise RrdWriteError(f"{self.path}: the stream is closed")
+        name = _clean(prefix)
+        if name not in self.prefixes:
+            raise ValueError(f"prefix {prefix!r} is not one of this stream's {self.prefixes}")
+        if name in self._used:
+            raise ValueError(f"prefix {prefix!r}: a run has already been logged under it")
+        self._used.add(name)
+        return RunSink(self, name)
 
     def close(self) -> Path:
         """Wait for the file to be complete; returns its path. Raises RrdWriteError."""
+        if self._aborted:
+            raise RrdWriteError(f"{self.path}: not written (a run failed)")
         if self._closed:
             return self.path
         self._closed = True
-        try:
-            if self._failed is None:
-                self._send(("close",))
-            if self._failed is None:
-                try:
-                    ans = self._w.reply()
-                except RrdWriteError as exc:
-                    self._fail(str(exc))
-                    _discard_writer(self._w)
-                    ans = None
-                if ans is not None and ans[0] == "ok":
-                    self._release(ok=True)
-                    return self.path
-                if ans is not None and ans[0] == "error":
-                    self._fail(str(ans[1]))
-                elif ans is not None:
-                    self._fail(f"rrd writer process: unexpected answer {ans[0]!r}")
-                    _discard_writer(self._w)
-        finally:
-            self._release()
+        ans = None
+        if self._failed is None and self._w is not None:
+            ans = self._ask("close")
+            if ans is not None and ans[0] == "ok":
+                self._release()
+                return self.path
+            if ans is not None:
+                self._fail(str(ans[2]) if ans[0] == "error" else f"answer {ans[0]!r}")
+        self._release()
         return self._fallback()
 
     def abort(self) -> None:
-        """Discard the file (nothing is left at ``path``)."""
+        """Discard the file (nothing is left at ``path``); later runs are refused."""
         if self._closed:
             return
-        self._closed = True
-        try:
-            if self._failed is None:
-                self._send(("abort",))
-                if self._failed is None:
-                    try:
-                        if self._w.reply()[0] != "aborted":
-                            _discard_writer(self._w)
-                    except RrdWriteError:
-                        _discard_writer(self._w)
-        finally:
-            self._release()
+        self._closed = self._aborted = True
+        if self._failed is None and self._w is not None:
+            ans = self._ask("abort")
+            if ans is not None and ans[0] != "aborted":
+                self._break()
+        self._fail("aborted")
+        self._release()
 
     def _fallback(self) -> Path:
         if not self.results:
             raise RrdWriteError(f"{self.path}: {self._failed}")
-        warnings.warn(f"{self._failed}; writing {self.path} in this process", stacklevel=3)
-        from . import rerun_log
-
-        single = list(self.results.values())
-        keyed = {p: r for p, r in self.results.items()}
-        return rerun_log.save_rrd(single[0] if list(keyed) == [""] else keyed, self.path,
+        warnings.warn(f"{self._failed}; writing {self.path} in this process",
+                      RrdFallbackWarning, stacklevel=3)
+        try:
+            from . import rerun_log
+        except ImportError as exc:
+            raise RrdWriteError(f"{self.path}: {self._failed}; and rerun cannot be imported "
+                                f"here ({exc})") from None
+        keyed = dict(self.results)
+        return rerun_log.save_rrd(keyed[""] if list(keyed) == [""] else keyed, self.path,
                                   blueprint=self.blueprint)
 
     def __enter__(self) -> RrdStream:
@@ -319,10 +409,9 @@ class RunSink:
     """Steps between two row-count messages (at 1 ms, 0.5 s of simulated time; the
     writer sends pieces of thousands of rows, see mjcoop.rrd_writer.PIECE_ROWS)."""
 
-    def __init__(self, stream: RrdStream, prefix: str, variant: int, *, owns_stream=False):
+    def __init__(self, stream: RrdStream, prefix: str, *, owns_stream: bool = False):
         self.stream = stream
         self.prefix = prefix
-        self.variant = variant
         self.owns_stream = owns_stream
         self._file: str | None = None
         self._map: mmap.mmap | None = None
@@ -334,24 +423,33 @@ class RunSink:
         signals. Shared with the writer when it runs; plain arrays otherwise."""
         if self._used:
             raise RrdWriteError("a RunSink serves one run: take another from RrdStream.sink()")
+        if self.stream._aborted:
+            raise RrdWriteError(f"{self.stream.path}: the stream was aborted")
         self._used = True
         sizes = (n_rows * n_cols, n_ctrl, n_ctrl * n_sig)
+        nbytes = 8 * max(sum(sizes), 1)
         if self.stream._failed is None:
+            name = None
             try:
-                fd, name = tempfile.mkstemp(prefix="mjcoop-rec-", suffix=".bin",
-                                            dir=_shared_dir(8 * max(sum(sizes), 1)))
+                fd, name = tempfile.mkstemp(prefix="mjcoop-rec-", suffix=".bin")
+                self.stream._files.append(name)
                 try:
-                    os.ftruncate(fd, 8 * max(sum(sizes), 1))
-                    self._map = mmap.mmap(fd, 8 * max(sum(sizes), 1))
+                    # reserve the blocks: a full disk is an OSError here, never a SIGBUS
+                    # in the step loop
+                    if hasattr(os, "posix_fallocate"):
+                        os.posix_fallocate(fd, 0, nbytes)
+                    else:
+                        os.ftruncate(fd, nbytes)
+                    self._map = mmap.mmap(fd, nbytes)
                 finally:
                     os.close(fd)
                 self._file = name
-                self.stream._files.append(name)
-                flat = np.frombuffer(self._map, dtype=np.float64)
             except OSError as exc:
+                self._map = None
                 self.stream._fail(f"shared recorder memory: {exc}")
-        if self._map is None:
-            flat = np.zeros(max(sum(sizes), 1))
+                self.stream._break()
+        flat = (np.frombuffer(self._map, dtype=np.float64) if self._map is not None
+                else np.zeros(max(sum(sizes), 1)))
         a, b = sizes[0], sizes[0] + sizes[1]
         self._shape = (n_rows, n_cols, n_ctrl, n_sig)
         return (flat[:a].reshape(n_rows, n_cols), flat[a:b],
@@ -359,12 +457,14 @@ class RunSink:
 
     def begin(self, layout: dict, scenario) -> None:
         """``layout``: column names, controller signal slices, units (see the loop)."""
+        self._begun = True
+        variant = self.stream._runs_begun  # colours: the order in which runs are logged
+        self.stream._runs_begun += 1
         if self._file is None:
             return
         layout = {**layout, "scenario": _plain(scenario),
                   "road_patches": list(scenario.road.to_dicts())}
-        self._begun = True
-        self.stream._send(("run", self.prefix, self.variant, self._file, self._shape, layout))
+        self.stream._send(("run", self.prefix, variant, self._file, self._shape, layout))
 
     def publish(self, rows: int, ctrl_rows: int) -> None:
         self.stream._send_bytes(_frame(("rows", rows, ctrl_rows)))
@@ -381,24 +481,11 @@ class RunSink:
             self.stream.close()
 
     def abort(self) -> None:
-        """The run failed. Once it has logged anything, the stream's file is discarded
-        (no half-written output); a run that failed before it began leaves a shared
-        stream to the other runs."""
+        """The run failed. Once it has begun, the stream's file is discarded (no
+        half-written output); a run that failed before it began leaves a shared stream
+        to the other runs."""
         if self.owns_stream or self._begun:
             self.stream.abort()
-
-
-def _shared_dir(size: int) -> str | None:
-    """/dev/shm (memory, no page-cache bookkeeping: page faults cost half) when it has
-    room for the whole mapping, so a long run can never hit its limit; else the
-    temporary directory."""
-    try:
-        st = os.statvfs("/dev/shm")
-        if st.f_bavail * st.f_frsize > 2 * size:
-            return "/dev/shm"
-    except OSError:
-        pass
-    return None
 
 
 def _plain(scenario) -> Any:

@@ -5,15 +5,15 @@ Reads length-prefixed pickled messages on stdin, answers on stdout. One file at 
 * ``("open", tmp_path, final_path, prefixes, blueprint)``: start a recording into
   ``tmp_path`` (with the default blueprint for ``prefixes``);
 * ``("run", prefix, variant, shared_file, shape, layout)``: map the loop's recorder
-  arrays (the file is removed once idle: the mapping keeps them) and log the series'
-  styles;
+  arrays and log the series' styles;
 * ``("rows", rows, ctrl_rows)``: that many rows are final; send what is new;
 * ``("last", rows, ctrl_rows)``: the loop has ended: the last rows, the 3D scene, the
   texts but the summary (which the parent computes meanwhile);
 * ``("end", summary)``: the summary text;
-* ``("ping",)``: answer ``("pong",)`` once everything before it is done (benchmarks);
-* ``("close",)``: finish the file, rename it to ``final_path``, answer ``("ok", path)``
-  or ``("error", message)``; ``("abort",)``: discard it, answer ``("aborted",)``.
+* ``("ping", id)``: answer ``("pong", id)`` once everything before it is done;
+* ``("close", id)``: finish the file, rename it to ``final_path``, answer
+  ``("ok", id, path)`` or ``("error", id, message)``; ``("abort", id)``: discard it,
+  answer ``("aborted", id)``. The parent skips answers whose id it no longer waits for.
 
 Rows go to rerun in pieces of at least ``PIECE_ROWS`` (environment
 ``MJCOOP_RRD_PIECE_ROWS``, default 5000): rerun's cost per piece and entity is fixed,
@@ -61,7 +61,7 @@ class _Run:
         size = 8 * max(n_rows * n_cols + n_ctrl + n_ctrl * n_sig, 1)
         with open(shared, "rb") as fh:
             self.map = mmap.mmap(fh.fileno(), size, access=mmap.ACCESS_READ)
-        self.shared = shared  # unlinked when idle (the mapping keeps the data)
+        self.shared = shared  # the parent unlinks it after the run (the mapping stays)
         flat = np.frombuffer(self.map, dtype=np.float64)
         a, b = n_rows * n_cols, n_rows * n_cols + n_ctrl
         table = flat[:a].reshape(n_rows, n_cols)
@@ -178,7 +178,12 @@ def _replace(tmp: str, final: str, state: dict) -> None:
             os.link(final, old)
         except OSError:
             old = None
-    os.replace(tmp, final)
+    try:
+        os.replace(tmp, final)
+    except OSError:
+        if old is not None:
+            os.unlink(old)
+        raise
     if old is not None:
         state.setdefault("trash", []).append(old)
 
@@ -191,11 +196,37 @@ def _empty_trash(state: dict) -> None:
             pass
 
 
+def _finish(f: _File, keep: bool, state: dict) -> str | None:
+    """Close ``f``'s recording; keep: rename it into place. Returns an error or None."""
+    err = None
+    f.run = None
+    try:
+        f.rec.flush()
+        f.rec.disconnect()  # closes the file sink and writes the footer
+    except Exception as exc:  # noqa: BLE001
+        err = f"finishing the file: {exc}"
+    if keep and err is None:
+        try:
+            _replace(f.tmp, f.final, state)
+            return None
+        except OSError as exc:
+            err = f"{f.final}: {exc.strerror}"
+    try:
+        os.unlink(f.tmp)
+    except OSError:
+        pass
+    return err
+
+
 def _handle(state: dict, msg: tuple):
     """Apply one message; returns the answer to send, if any."""
     kind = msg[0]
     f: _File | None = state.get("file")
+    if kind == "ping":
+        return ("pong", msg[1])
     if kind == "open":
+        if f is not None:  # a stream its parent dropped unclosed
+            _finish(f, False, state)
         state["error"] = None
         state["file"] = None
         try:
@@ -203,33 +234,16 @@ def _handle(state: dict, msg: tuple):
         except Exception as exc:  # noqa: BLE001 - answered at close
             state["error"] = f"cannot start the recording: {exc}"
         return None
-    if kind == "ping":
-        return ("pong",)
     if kind in ("close", "abort"):
         err = state.get("error")
         state["file"] = None
         if f is not None:
-            if f.run is not None:
-                state.setdefault("trash", []).append(f.run.shared)
-            f.run = None
-            try:
-                f.rec.flush()
-                f.rec.disconnect()  # closes the file sink and writes the footer
-            except Exception as exc:  # noqa: BLE001
-                err = err or f"finishing the file: {exc}"
-            if kind == "close" and err is None:
-                try:
-                    _replace(f.tmp, f.final, state)
-                    return ("ok", f.final)
-                except OSError as exc:
-                    err = f"{f.final}: {exc.strerror}"
-            try:
-                os.unlink(f.tmp)
-            except OSError:
-                pass
+            err = _finish(f, kind == "close" and err is None, state) or err
         if kind == "abort":
-            return ("aborted",)
-        return ("error", err or "no recording was open")
+            return ("aborted", msg[1])
+        if err is None and f is not None:
+            return ("ok", msg[1], f.final)
+        return ("error", msg[1], err or "no recording was open")
     if f is None or state.get("error"):
         return None
     try:
@@ -241,7 +255,6 @@ def _handle(state: dict, msg: tuple):
             f.run.last(f.rec, *msg[1:])
         elif kind == "end" and f.run is not None:
             f.run.end(f.rec, *msg[1:])
-            state.setdefault("trash", []).append(f.run.shared)
             f.run = None
     except Exception as exc:  # noqa: BLE001 - answered at close
         state["error"] = f"{type(exc).__name__}: {exc}"
@@ -269,10 +282,12 @@ def main() -> int:
         if not chunk:  # the parent has gone: drop an unfinished file, leave at once
             f = state.get("file")
             if f is not None:
-                try:
-                    os.unlink(f.tmp)
-                except OSError:
-                    pass
+                for name in (f.tmp, f.run.shared if f.run is not None else None):
+                    try:
+                        os.unlink(name) if name else None
+                    except OSError:
+                        pass
+            _empty_trash(state)
             # every finished file is complete on disk; skip rerun's slow teardown
             os._exit(0)
         buf += chunk

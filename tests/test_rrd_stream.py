@@ -175,3 +175,99 @@ def test_a_sink_serves_one_run(tmp_path):
             run(sc, RunOptions(rrd=sink))
             run(sc, RunOptions(rrd=sink))
     assert list(tmp_path.iterdir()) == []  # the failed stream leaves nothing
+
+
+def _summary_text(path) -> str:
+    for ch in _chunks(path, "/info/summary"):
+        rb = ch.to_record_batch()
+        if "TextDocument:text" in rb.schema.names:
+            return rb.column("TextDocument:text")[0].as_py()[0]
+    raise AssertionError("no summary text")
+
+
+def test_hil_counters_reach_the_file_summary(tmp_path):
+    from hil.runner import HilConfig, run_hil
+
+    sc = Scenario(speed_kmh=30.0, road="mu=0.5", controller="none", name="hil")
+    res, _ = run_hil(sc, HilConfig(), RunOptions(rrd=tmp_path / "hil.rrd"))
+    text = _summary_text(tmp_path / "hil.rrd")
+    assert "hil_cycles" in text and f"| {res.summary['hil_cycles']} |" in text
+
+
+def test_runs_are_coloured_in_the_order_they_are_logged(tmp_path):
+    with rrd_stream.RrdStream(tmp_path / "c.rrd", prefixes=("abs", "coop")) as s:
+        sinks = {name: s.sink(name) for name in ("coop", "abs")}  # taken up front
+        for name in ("abs", "coop"):
+            run(Scenario(speed_kmh=20.0, road="mu=0.5", controller=name),
+                RunOptions(rrd=sinks[name]))
+    from rrd_helpers import _read_static
+
+    first = _read_static(tmp_path / "c.rrd", "/abs/vehicle/speed", "SeriesLines:widths")
+    second = _read_static(tmp_path / "c.rrd", "/coop/vehicle/speed", "SeriesLines:widths")
+    assert first[0] > second[0]  # the second run is drawn thinner (and lighter)
+
+
+def test_a_failed_run_in_a_shared_stream_discards_the_file(tmp_path):
+    before = _shared_files()
+    stiff = tmp_path / "stiff.toml"
+    stiff.write_text("[vehicle.sim]\ntimestep_s = 0.005\n[vehicle.tire]\n"
+                     "vertical_stiffness_npm = 1e8\n")
+    from mjcoop.scenario import load_toml
+
+    out = tmp_path / "out"
+    s = rrd_stream.RrdStream(out / "two.rrd", prefixes=("ok", "bad"))
+    run(Scenario(speed_kmh=20.0, road="mu=0.5"), RunOptions(rrd=s.sink("ok")))
+    with pytest.raises(SimulationDiverged):
+        run(load_toml(stiff), RunOptions(rrd=s.sink("bad")))
+    with pytest.raises(rrd_stream.RrdWriteError, match="not written"):
+        s.close()
+    assert list(out.iterdir()) == []
+    assert _shared_files() - before == set()
+
+
+def test_a_writer_that_does_not_answer_is_replaced(tmp_path, monkeypatch):
+    import signal
+
+    rrd_stream.sync()
+    w = rrd_stream._get_writer()
+    monkeypatch.setattr(rrd_stream, "_REPLY_TIMEOUT_S", 1.0)
+    monkeypatch.setattr(rrd_stream._Writer.reply, "__defaults__", (1.0,))
+    sc = Scenario(speed_kmh=20.0, road="mu=0.5", controller="none")
+    os.kill(w.proc.pid, signal.SIGSTOP)
+    try:
+        with pytest.warns(rrd_stream.RrdFallbackWarning, match="no answer"):
+            res = run(sc, RunOptions(rrd=tmp_path / "a.rrd"))
+    finally:
+        os.kill(w.proc.pid, signal.SIGCONT)
+    assert_round_trip(tmp_path / "a.rrd", "/vehicle/speed", res.traces["time_s"],
+                      res.traces["vehicle_speed_mps"] * 3.6)
+    monkeypatch.undo()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a fresh writer, no stale answer read as its own
+        res = run(sc, RunOptions(rrd=tmp_path / "b.rrd"))
+    assert rrd_stream._writer is not w
+    assert_round_trip(tmp_path / "b.rrd", "/vehicle/speed", res.traces["time_s"],
+                      res.traces["vehicle_speed_mps"] * 3.6)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.rrd", "b.rrd"]
+
+
+def test_a_killed_parent_leaves_no_shared_file(tmp_path):
+    before = _shared_files()
+    code = (
+        "import os, signal\n"
+        "from mjcoop.scenario import Scenario\n"
+        "from mjcoop.loop import run, RunOptions\n"
+        "class P:\n"
+        "    def wait(self, k):\n"
+        "        if k == 1000: os.kill(os.getpid(), signal.SIGKILL)\n"
+        f"run(Scenario(speed_kmh=60.0, road='mu=0.5'), RunOptions(rrd={str(tmp_path / 'k.rrd')!r}, pacer=P()))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], timeout=120, capture_output=True)
+    assert proc.returncode == -9, proc.stderr
+    import time
+
+    deadline = time.monotonic() + 20
+    while (_shared_files() - before or list(tmp_path.iterdir())) and time.monotonic() < deadline:
+        time.sleep(0.2)  # the orphaned writer reads the end of its input and cleans up
+    assert _shared_files() - before == set()
+    assert list(tmp_path.iterdir()) == []  # no k.rrd, no temporary file
