@@ -71,7 +71,8 @@ def run_bench(controller: str = "none", bare_steps: int = 20000, rrd: bool = Fal
     if rrd:
         from .rerun_bench import rrd_overhead
 
-        out.update(rrd_overhead(sc, repeats=2 * repeats))
+        # the shared machine's noise is large next to the effect: many pairs
+        out.update(rrd_overhead(sc, repeats=6 * repeats))
     return out
 
 
@@ -102,7 +103,8 @@ def format_bench(r: dict) -> str:
         lines.append(f"rrd overhead     {100 * r['rrd_overhead']:.1f} % of a run's wall time "
                      f"(median of {r['rrd_pairs']} pairs, quartiles {100 * q1:.1f} .. {100 * q3:.1f} %): "
                      f"run() {r['rrd_run_plain_s'] * 1e3:.0f} ms plain, "
-                     f"{r['rrd_run_streamed_s'] * 1e3:.0f} ms writing the .rrd as it runs")
+                     f"{r['rrd_run_streamed_s'] * 1e3:.0f} ms writing the .rrd as it runs "
+                     f"(medians); fastest of each: {100 * r['rrd_overhead_of_minima']:.1f} %")
         lines.append(f"                 {100 * r['cli_rrd_overhead']:.1f} % of the `mjcoop brake` command's "
                      f"wall time ({r['cli_wall_s']:.2f} s plain, {r['cli_rrd_wall_s']:.2f} s with --rrd)")
         lines.append(f"                 (saving a finished result in-process instead: "

@@ -56,10 +56,11 @@ def rrd_overhead(scenario, repeats: int = 10) -> dict:
             streamed.append(pair["rrd"])
             ratios.append(pair["rrd"] / pair["plain"] - 1.0)
             after_ratios.append(after[-1] / pair["plain"])
-        cli = _cli_overhead(scenario, d, repeats=max(3, repeats // 2))
+        cli = _cli_overhead(scenario, d, repeats=max(3, repeats // 5))
     q1, q3 = _quartiles(ratios)
     return {
         "rrd_overhead": statistics.median(ratios),
+        "rrd_overhead_of_minima": min(streamed) / min(plain) - 1.0,
         "rrd_overhead_iqr": [q1, q3],
         "rrd_pairs": repeats,
         "rrd_run_plain_s": statistics.median(plain),
