@@ -49,6 +49,7 @@ import rerun.blueprint as rrb
 from rerun.chunk import Chunk
 
 from .result import PLANT_CHANNELS, WHEELS
+from .rrd_stream import _FILE_MODE
 
 __all__ = [
     "APPLICATION_ID",
@@ -908,14 +909,6 @@ def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
 
 _make_blueprint = blueprint  # save_rrd's `blueprint` flag shadows the function
 
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
 
 _NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
 
