@@ -128,8 +128,12 @@ class _Writer:
             left = deadline - time.monotonic()
             if left <= 0:
                 raise RrdWriteError(f"rrd writer process: no answer within {timeout_s:g} s")
-            if select.select([self.fd_in], [], [], left)[0]:
-                chunk = os.read(self.fd_in, 1 << 16)
+            try:
+                ready = select.select([self.fd_in], [], [], left)[0]
+                chunk = os.read(self.fd_in, 1 << 16) if ready else None
+            except OSError as exc:  # e.g. a platform whose select() takes no pipes
+                raise RrdWriteError(f"rrd writer process: {exc}") from None
+            if chunk is not None:
                 if not chunk:
                     raise RrdWriteError(f"rrd writer process exited ({self._why()})")
                 self._buf += chunk
