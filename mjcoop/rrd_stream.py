@@ -2,8 +2,8 @@
 
 rerun's encoder needs the interpreter lock, and the step loop holds it: written from the
 simulating process, a recording costs a sizeable fraction of the run (see the README's
-benchmarks). So a *writer process* (``python -m mjcoop.rrd_writer``, where rerun is
-imported) does the rerun work. The loop records into arrays that live in a shared file
+benchmarks). So a *writer process* (:mod:`mjcoop.rrd_writer` in a child Python that
+imports this very package, and rerun) does the rerun work. The loop records into arrays that live in a shared file
 mapping; every :attr:`RunSink.every_steps` steps it tells the writer, through a pipe, how
 many rows are final, and the writer sends those rows to rerun while the loop goes on.
 When the run ends the writer logs the rest (3D, texts) and closes the file, and the run

@@ -1,4 +1,4 @@
-"""The writer process of :mod:`mjcoop.rrd_stream`: ``python -m mjcoop.rrd_writer``.
+"""The writer process of :mod:`mjcoop.rrd_stream` (its :func:`main` runs in a child Python).
 
 Reads length-prefixed pickled messages on stdin, answers on stdout. One file at a time:
 
