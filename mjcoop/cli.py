@@ -233,22 +233,20 @@ def _brake(args) -> int:
         res = run(sc, opts, model_xml=args.model)
     if args.trace:
         write_trace_csv(res, args.trace)
-    _rerun_outputs(args, {sc.controller: res}, rrd_written=True)
+    _rerun_outputs(args, {sc.controller: res})
     print(dumps(res.summary) if args.json else format_summary(res.summary))
     return 0
 
 
-def _rerun_outputs(args, results: dict, rrd_written: bool = False) -> None:
-    rrd = args.rrd and not rrd_written
-    if not (rrd or args.spawn or args.connect):
+def _rerun_outputs(args, results: dict) -> None:
+    """--spawn / --connect: send the finished runs to a viewer (--rrd files are written
+    by the runs themselves)."""
+    if not (args.spawn or args.connect):
         return
     from . import rerun_log
 
     single = next(iter(results.values())) if len(results) == 1 else results
-    if rrd:
-        rerun_log.save_rrd(single, args.rrd)
-    if args.spawn or args.connect:
-        rerun_log.stream(single, spawn=args.spawn, connect_url=args.connect)
+    rerun_log.stream(single, spawn=args.spawn, connect_url=args.connect)
 
 
 def _compare(args) -> int:

@@ -402,7 +402,7 @@ def run_compare(args) -> int:
     metrics = {k: (compare_metrics(v) if v is not None else None) for k, v in results.items()}
     if out is not None:
         figures(present, out)
-    cli._rerun_outputs(args, present, rrd_written=stream is not None)
+    cli._rerun_outputs(args, present)
     sc = next(iter(present.values())).scenario
     print(cli.dumps(metrics) if args.json else format_table(metrics, sc))
     return 0

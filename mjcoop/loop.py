@@ -145,13 +145,13 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions, sink=None) -> 
 
     n_steps = int(math.ceil(sc.max_time_s / dt)) + 1
     n_ctrl = n_steps // ctrl_every + 2
+    publish_every = next_publish = -1  # k never equals -1: no publication
     if sink is None:
         rec_buf, sig_t, sig_buf = None, np.zeros(n_ctrl), np.zeros((n_ctrl, ctrl.signals.size))
-        publish_every = 0
     else:  # recorder arrays the rrd writer process reads while the loop fills them
         rec_buf, sig_t, sig_buf = sink.allocate(n_steps + 2, N_COLUMNS, n_ctrl, ctrl.signals.size)
         sink.begin(_layout(ctrl), sc)
-        publish_every = sink.every_steps
+        publish_every = next_publish = sink.every_steps
     tire = TireForces(car, d, sc.road, n_rows=n_steps + 2, rec=rec_buf)
 
     sensors = Sensors()
@@ -189,7 +189,6 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions, sink=None) -> 
         k = 0
         stopped_step = -1
         pacer = opts.pacer
-        next_publish = publish_every if sink is not None else -1
         for k in range(n_steps):
             if pacer is not None:
                 pacer.wait(k)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import tempfile
 import uuid
 import warnings
@@ -49,7 +48,7 @@ import rerun.blueprint as rrb
 from rerun.chunk import Chunk
 
 from .result import PLANT_CHANNELS, WHEELS
-from .rrd_stream import _FILE_MODE
+from .rrd_stream import _FILE_MODE, _clean
 
 __all__ = [
     "APPLICATION_ID",
@@ -316,12 +315,6 @@ def _result_channels(result: Any, n: int) -> list[_Channel]:
     return _channels(result.traces, units, PLANT_CHANNELS, "other", n, _PLANT_PATHS) + _channels(
         getattr(result, "controller_traces", {}) or {}, units, None, "controller", n,
         _CONTROLLER_PATHS)
-
-
-def _signals(result: Any, n: int) -> list[tuple[str, str, str, np.ndarray, bool]]:
-    """(relative path, label, unit as stored, 1-D float64 values as stored, is_code)."""
-    return [(c.path, c.label, c.unit, c.display(c.values) if c.display else c.values, c.is_code)
-            for c in _result_channels(result, n)]
 
 
 # --- fast columns --------------------------------------------------------------------
@@ -910,9 +903,6 @@ def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
 _make_blueprint = blueprint  # save_rrd's `blueprint` flag shadows the function
 
 
-_NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
-
-
 def _as_named(results: Any) -> list[tuple[str, Any]]:
     """A Result -> [("", r)]; a mapping name -> Result -> [("name/", r), ...]."""
     if isinstance(results, Mapping):
@@ -920,7 +910,7 @@ def _as_named(results: Any) -> list[tuple[str, Any]]:
             raise ValueError("no results to log")
         out = []
         for name, r in results.items():
-            clean = _NAME_RE.sub("_", str(name)).strip("_")
+            clean = _clean(name)
             if not clean:
                 raise ValueError(f"result name {name!r} gives an empty entity path prefix")
             out.append((clean + "/", r))

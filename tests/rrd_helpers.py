@@ -7,6 +7,9 @@ out with numpy.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +17,16 @@ import pyarrow as pa
 from rerun.chunk import RrdReader
 
 TIMELINE = "sim_time"
+
+
+def assert_rrd_verifies(path: Path) -> None:
+    """`rerun rrd verify` (the CLI bundled with rerun-sdk; `python -m rerun` runs that
+    binary) accepts the file. Telemetry and the CLI's analytics stay off."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True,
+        text=True, timeout=60, env={**os.environ, "TELEMETRY_ENABLED": "false", "CI": "true"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "verified without error" in proc.stdout + proc.stderr
 
 
 def _chunks(path: Path, entity: str) -> list:

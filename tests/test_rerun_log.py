@@ -24,7 +24,14 @@ from mjcoop.result import PLANT_CHANNELS, WHEELS, Result
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader
-from rrd_helpers import _chunks, _expected_ns, _read_series, _read_static, assert_round_trip
+from rrd_helpers import (
+    _chunks,
+    _expected_ns,
+    _read_series,
+    _read_static,
+    assert_round_trip,
+    assert_rrd_verifies,
+)
 
 N = 6000  # 6 s at 1 kHz
 DT = 1e-3
@@ -197,17 +204,7 @@ def test_units_in_series_names(rrd):
 
 
 def test_rrd_verify_cli(rrd):
-    # `rerun rrd verify` of the CLI bundled with rerun-sdk; `python -m rerun` runs that binary.
-    proc = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "verify", str(rrd)],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, **rerun_log.TELEMETRY_ENV, **rerun_log.CLI_NO_ANALYTICS_ENV},
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "verified without error" in proc.stdout + proc.stderr
+    assert_rrd_verifies(rrd)
 
 
 def test_two_prefixes_in_one_file(tmp_path):
@@ -221,13 +218,7 @@ def test_two_prefixes_in_one_file(tmp_path):
             f"{name}: vehicle speed [km/h]"
         ]
     assert not _chunks(path, "/vehicle/speed")  # nothing outside the prefixes
-    proc = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)],
-        check=False,
-        capture_output=True,
-        env={**os.environ, **rerun_log.CLI_NO_ANALYTICS_ENV},
-    )
-    assert proc.returncode == 0
+    assert_rrd_verifies(path)
 
 
 def _views(node):

@@ -19,9 +19,10 @@ import pytest
 
 pytest.importorskip("rerun")
 
-from rrd_helpers import _chunks, _latest_at, _read_series, assert_round_trip
+from rerun.chunk import RrdReader
+from rrd_helpers import _chunks, assert_round_trip, assert_rrd_verifies
 
-from mjcoop import rerun_log, rrd_stream
+from mjcoop import rrd_stream
 from mjcoop.errors import SimulationDiverged
 from mjcoop.loop import RunOptions, run
 from mjcoop.scenario import Scenario
@@ -30,14 +31,6 @@ from mjcoop.scenario import Scenario
 def _shared_files() -> set[str]:
     dirs = ["/dev/shm", tempfile.gettempdir()]
     return {f for d in dirs for f in glob.glob(os.path.join(d, "mjcoop-rec-*"))}
-
-
-def _verify(path) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "rerun", "rrd", "verify", str(path)], capture_output=True,
-        text=True, timeout=60,
-        env={**os.environ, **rerun_log.TELEMETRY_ENV, **rerun_log.CLI_NO_ANALYTICS_ENV})
-    assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 @pytest.fixture(scope="module")
@@ -87,22 +80,61 @@ def test_streamed_signals_round_trip_sample_by_sample(coop_stream):
         assert n <= len(t) // 2 + 2, entity
 
 
-def test_same_entities_as_the_after_the_fact_file(coop_stream, tmp_path):
+# docs/rerun.md's entity table: plant trace -> (entity, per wheel)
+_DOC_PATHS = {
+    "vehicle_speed_mps": ("vehicle/speed", False), "vehicle_accel_mps2": ("vehicle/accel", False),
+    "demand_decel_mps2": ("vehicle/demand_decel", False),
+    "yaw_rate_rad_s": ("vehicle/yaw_rate", False), "x_m": ("vehicle/x", False),
+    "y_m": ("vehicle/y", False), "z_m": ("vehicle/z", False), "yaw_rad": ("vehicle/yaw", False),
+    "pitch_rad": ("vehicle/pitch", False),
+    "booster_pressure_cmd_pa": ("booster/pressure_cmd", False),
+    "booster_pressure_pa": ("booster/pressure", False),
+    "wheel_linear_speed_mps": ("speed", True), "slip": ("slip", True),
+    "slip_angle_rad": ("slip_angle", True), "fz_n": ("fz", True), "fx_n": ("fx", True),
+    "fy_n": ("fy", True), "road_mu": ("road_mu", True), "caliper_pressure_pa": ("pressure", True),
+    "brake_torque_nm": ("brake_torque", True), "motor_torque_cmd_nm": ("motor_torque_cmd", True),
+    "motor_torque_nm": ("motor_torque", True),
+}
+_DOC_SUFFIXES = ("_mps2", "_mps", "_pa", "_nm", "_n")  # dropped from controller paths
+
+
+def _shown(values: np.ndarray, unit: str) -> np.ndarray:
+    """The documented display conversions: m/s in km/h, Pa in bar, the rest as recorded."""
+    v = np.asarray(values, dtype=np.float64)
+    return v * 3.6 if unit == "m/s" else v / 1e5 if unit == "Pa" else v
+
+
+def test_every_streamed_series_is_the_run_s_own_trace(coop_stream):
+    """Every time series in the file, by the documented paths and conversions, read back
+    with latest-at, is the run's trace sample by sample; and the file has no others."""
     path, res, _ = coop_stream
-    after = rerun_log.save_rrd(res, tmp_path / "after.rrd")
-    for entity in rerun_log.entity_paths(res):
-        ns_a, v_a = _read_series(after, "/" + entity)
-        ns_s, v_s = _read_series(path, "/" + entity)
-        # the same trace; the stream logs controller signals at their own period
-        grid = np.union1d(ns_a, ns_s)
-        grid = grid[grid >= max(ns_a[0], ns_s[0])]
-        np.testing.assert_array_equal(_latest_at(ns_a, v_a, grid), _latest_at(ns_s, v_s, grid),
-                                      err_msg=entity)
+    t = res.traces["time_s"]
+    expected = {}  # entity -> (reference, ends at the last row)
+    for name, (rel, per_wheel) in _DOC_PATHS.items():
+        ref = _shown(res.traces[name], res.units[name])
+        if per_wheel:
+            for i, w in enumerate(("fl", "fr", "rl", "rr")):
+                expected[f"/wheel/{w}/{rel}"] = (ref[:, i], True)
+        else:
+            expected[f"/{rel}"] = (ref, True)
+    for name, values in res.controller_traces.items():
+        stem = next((name[: -len(s)] for s in _DOC_SUFFIXES if name.endswith(s)), name)
+        ref = _shown(values, res.units[f"controller_{name}"])
+        if ref.ndim == 2:
+            for i, w in enumerate(("fl", "fr", "rl", "rr")):
+                expected[f"/controller/{w}/{stem}"] = (ref[:, i], False)
+        else:
+            expected[f"/controller/{stem}"] = (ref, False)
+    in_file = {ch.entity_path for ch in RrdReader(path).stream()
+               if not ch.is_static and "Scalars:scalars" in ch.to_record_batch().schema.names}
+    assert in_file == set(expected)
+    for entity, (ref, ends_at_last) in expected.items():
+        assert_round_trip(path, entity, t, ref, ends_at_last=ends_at_last)
 
 
 def test_streamed_file_verifies_and_leaves_nothing_behind(coop_stream):
     path, _, left = coop_stream
-    _verify(path)
+    assert_rrd_verifies(path)
     assert left == set()
     assert [p.name for p in path.parent.iterdir()] == [path.name]
 
@@ -137,7 +169,7 @@ def test_writer_killed_mid_run_falls_back_to_writing_here(tmp_path):
     assert len(res.traces["time_s"]) > 1500
     assert_round_trip(path, "/vehicle/speed", res.traces["time_s"],
                       res.traces["vehicle_speed_mps"] * 3.6)
-    _verify(path)
+    assert_rrd_verifies(path)
     assert [p.name for p in tmp_path.iterdir()] == ["k.rrd"]
 
 
@@ -164,7 +196,7 @@ def test_several_runs_in_one_stream(tmp_path):
         assert_round_trip(tmp_path / "two.rrd", f"/{name}/vehicle/speed", t,
                           res.traces["vehicle_speed_mps"] * 3.6)
     assert not _chunks(tmp_path / "two.rrd", "/vehicle/speed")
-    _verify(tmp_path / "two.rrd")
+    assert_rrd_verifies(tmp_path / "two.rrd")
 
 
 def test_a_sink_serves_one_run(tmp_path):
