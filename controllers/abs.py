@@ -15,7 +15,7 @@ Two parts, kept apart on purpose:
   the valves until its next tick, including the inlet pulses of the stepped build, whose
   lengths it computes from its own copy of the nominal valve model (run on its commands
   and the master pressure sensor, as real ECUs estimate wheel pressure). It reads only
-  :class:`~mjcoop.controller.Sensors`: never the vehicle speed, the road, a tyre force
+  :class:`~mjcoop.sim.controller.Sensors`: never the vehicle speed, the road, a tyre force
   or the plant modulator's pressure.
 
 The booster gets the driver's pedal pressure straight through (the ABS only modulates
@@ -40,9 +40,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from mjcoop.controller import Commands, Controller, ControllerContext, MotorFallback, Sensors
 from mjcoop.errors import InputError
-from mjcoop.params import GRAVITY_MPS2
+from mjcoop.inputs.params import GRAVITY_MPS2
+from mjcoop.sim.controller import Commands, Controller, ControllerContext, MotorFallback, Sensors
 
 BAR = 1.0e5
 

@@ -45,8 +45,8 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 
-from mjcoop.controller import Commands, Controller, ControllerContext, MotorFallback, Sensors
-from mjcoop.params import GRAVITY_MPS2
+from mjcoop.inputs.params import GRAVITY_MPS2
+from mjcoop.sim.controller import Commands, Controller, ControllerContext, MotorFallback, Sensors
 
 from .estimators import (
     N_SHAPES,

@@ -29,8 +29,8 @@ import math
 import numba
 import numpy as np
 
-from mjcoop.road import BURCKHARDT
-from mjcoop.zoh import expm
+from mjcoop.inputs.road import BURCKHARDT
+from mjcoop.plant.zoh import expm
 
 # ---------------------------------------------------------------- Figure 11 family
 

@@ -5,11 +5,11 @@ runs the FMU as the braking controller at the FMU's own step size (its default
 experiment's ``stepSize``, which must be a whole number of physics steps: the loop
 checks it). The FMU and mjcoop meet through variable names (docs/fmu.md):
 
-* **inputs** (causality ``input``): the fields of :class:`mjcoop.controller.Sensors`,
+* **inputs** (causality ``input``): the fields of :class:`mjcoop.sim.controller.Sensors`,
   a four-wheel field as four variables ``NAME_fl NAME_fr NAME_rl NAME_rr``. An FMU
   declares those it reads; every input it declares must be one of them (all four
   wheels of a four-wheel one). ``booster_fault`` is a Boolean, the others Real.
-* **outputs** (causality ``output``): the fields of :class:`mjcoop.controller.Commands`:
+* **outputs** (causality ``output``): the fields of :class:`mjcoop.sim.controller.Commands`:
   ``booster_pressure_cmd_pa`` (required), ``motor_torque_cmd_nm_fl`` .. ``_rr``
   (optional, all four or none; 0 without them), ``caliper_pressure_pa_fl`` .. ``_rr``
   (optional, all four or none; NaN = the booster line pressure). Any other Real,
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mjcoop.controller import Commands, Controller, ControllerContext, Sensors
 from mjcoop.errors import InputError
+from mjcoop.sim.controller import Commands, Controller, ControllerContext, Sensors
 
 WHEELS = ("fl", "fr", "rl", "rr")  # the order of every per-wheel sensor and command
 

@@ -1,6 +1,6 @@
 """The simulation side of the booster HIL: a booster block whose pressure comes over CAN.
 
-:class:`CanBooster` has the interface of :class:`~mjcoop.blocks_actuators.BoosterBlock`
+:class:`CanBooster` has the interface of :class:`~mjcoop.plant.actuator_blocks.BoosterBlock`
 (``period_s``, ``reset()``, ``step(p_cmd_pa) -> p_pa``, ``output``, ``state``), so
 ``run(scenario, RunOptions(booster=CanBooster(...)))`` runs the loop over CAN: the
 pressure commands go out as ``VCU_BoosterCmd`` frames and the pressure returned to the
@@ -68,9 +68,9 @@ import time
 import can
 import numpy as np
 
-from mjcoop.actuator_params import BoosterParams
-from mjcoop.blocks_actuators import BoosterBlock
 from mjcoop.errors import InputError
+from mjcoop.inputs.actuator_params import BoosterParams
+from mjcoop.plant.actuator_blocks import BoosterBlock
 
 from . import e2e as E
 from . import protocol as P

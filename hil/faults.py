@@ -47,7 +47,7 @@ import numpy as np
 from mjcoop.errors import SEED, InputError, Range, check_table, non_negative
 
 MAX_TIME_S = 600.0
-"""Fault times lie within the longest run (``mjcoop.scenario.MAX_TIME_S``)."""
+"""Fault times lie within the longest run (``mjcoop.inputs.scenario.MAX_TIME_S``)."""
 
 FAULT_KINDS = ("drop", "delay", "corrupt", "alive_frozen", "silent", "restart", "babble")
 

@@ -5,7 +5,7 @@ receives (``is_rx=True``), accepted or not, to any number of files; the format f
 the suffix, ``.blf`` (``can.BLFWriter``) or ``.asc`` (``can.ASCWriter``), nothing else
 (python-can's ``can.Logger`` would quietly pick its plain-text format for an unknown
 one). Each log is written to ``.NAME.partial-PID`` beside its target and renamed onto it
-when closed (:mod:`mjcoop.outputs`): a log is always a complete file, and a killed run
+when closed (:mod:`mjcoop.outputs.files`): a log is always a complete file, and a killed run
 leaves only the partial file, removed by the next run that writes NAME. The directory
 must exist. Timestamps are ``t0 + simulated time`` in lockstep (so a log lines up with
 the run's traces) and wall clock in realtime. Read back with :func:`read_log`
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import can
 
-from mjcoop.outputs import clean_partials, partial_path
+from mjcoop.outputs.files import clean_partials, partial_path
 
 from .protocol import PA_PER_BAR, load_db
 

@@ -17,7 +17,7 @@ of keeping time:
 Either runs on any python-can interface. ``main_booster_node(argv)`` is the process
 entry point (``mjcoop hil booster-node``, ``python -m hil booster-node``).
 
-The model: :class:`~mjcoop.blocks_actuators.BoosterBlock` at ``model_period_s``
+The model: :class:`~mjcoop.plant.actuator_blocks.BoosterBlock` at ``model_period_s``
 (default 5 ms, the loop's block period, so the dead time is a whole number of periods),
 ``cycle_s / model_period_s`` sub-steps per cycle with the request held. The sensor adds
 Gaussian noise (``noise_std_pa``, seeded generator), quantises to ``resolution_pa`` and
@@ -40,10 +40,10 @@ from pathlib import Path
 import can
 import numpy as np
 
-from mjcoop.actuator_params import BoosterParams
-from mjcoop.blocks_actuators import BoosterBlock
 from mjcoop.errors import InputError
-from mjcoop.outputs import atomic_open, check_target
+from mjcoop.inputs.actuator_params import BoosterParams
+from mjcoop.outputs.files import atomic_open, check_target
+from mjcoop.plant.actuator_blocks import BoosterBlock
 
 from . import protocol as P
 from .faults import FaultConfig, FaultSchedule

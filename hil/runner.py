@@ -186,7 +186,7 @@ class HilConfig:
         """Right before a run: a log file that exists is replaced only with
         ``log_replace`` (set by ``--hil-log``); a scenario's ``[hil] log`` never silently
         overwrites one."""
-        from mjcoop.outputs import check_target
+        from mjcoop.outputs.files import check_target
 
         for p in self.log:
             if Path(p).exists() and not self.log_replace:
@@ -437,7 +437,7 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
     """Run ``scenario`` with the booster over CAN. Returns ``(result, report)``:
     ``result.summary`` gains the ``hil_*`` keys of :meth:`CanBooster.summary_keys`;
     ``report`` is :meth:`CanBooster.report` (plus ``node_process_stderr`` on failure)."""
-    from mjcoop.loop import RunOptions, run
+    from mjcoop.sim.loop import RunOptions, run
 
     from .can_booster import RealtimePacer
 
@@ -460,7 +460,7 @@ def bench_realtime(duration_s: float = 2.0, *, node: str = "local", cycle_ms: fl
     seconds (100 km/h, mu = 0.5, no ABS, a demand low enough not to stop before the end),
     the node cyclic in a thread (``node="local"``) or a child process (``"process"``).
     Returns overruns, step-start jitter percentiles and the link counters."""
-    from mjcoop.scenario import Scenario
+    from mjcoop.inputs.scenario import Scenario
 
     if not (isinstance(duration_s, (int, float)) and 0.1 <= duration_s <= 600):
         raise InputError(f"bench duration: must lie in [0.1, 600] s, got {duration_s!r}")

@@ -29,11 +29,11 @@ from pathlib import Path
 
 import mujoco
 
-from . import model as model_mod
-from .controller import pedal_pressure_pa
-from .errors import InputError
-from .loop import RunOptions, run
-from .scenario import Scenario
+from mjcoop.errors import InputError
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.plant import model as model_mod
+from mjcoop.sim.controller import pedal_pressure_pa
+from mjcoop.sim.loop import RunOptions, run
 
 CONTROLLERS = ("none", "abs", "coop")
 ROOT = Path(__file__).resolve().parent.parent
@@ -107,7 +107,7 @@ def run_bench(controller: str = "all", bare_steps: int = 20000, rrd: bool = Fals
     medians over ``repeats`` interleaved repetitions. ``process=False`` skips the
     whole-process timing. ``progress(done, total, label)`` is told of each measurement
     as it starts."""
-    from .rerun_bench import rrd_units
+    from mjcoop.rerun_bench import rrd_units
 
     names = _controllers(controller)
     total = len(names) * (1 + repeats) + (len(names) * rrd_units(6 * repeats) if rrd else 0)
@@ -183,7 +183,7 @@ def run_bench(controller: str = "all", bare_steps: int = 20000, rrd: bool = Fals
         "mujoco": mujoco.__version__,
     }
     if rrd:
-        from .rerun_bench import rrd_cost
+        from mjcoop.rerun_bench import rrd_cost
 
         # the shared machine's noise is large next to the effect: many pairs
         out["rrd"] = {c: rrd_cost(scen[c], repeats=6 * repeats,

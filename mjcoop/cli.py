@@ -5,7 +5,7 @@ line on stderr naming the field and what is allowed, and exit status 2; a diverg
 simulation gets one line with the time and quantity and exit status 3; SIGINT (Ctrl-C)
 and SIGTERM one line and 130 / 143 (128 + the signal's number); a reader that closes
 the pipe early (``| head``) a quiet exit with 141 (128 + SIGPIPE). Output files are
-written whole or not at all (:mod:`mjcoop.outputs`). Nothing else reaches stderr on a
+written whole or not at all (:mod:`mjcoop.outputs.files`). Nothing else reaches stderr on a
 failure: MuJoCo's own warnings are caught (and ``MUJOCO_LOG.TXT`` is not written), and
 Python warnings are held back and shown, one line each, only after a run that succeeded.
 A command that succeeds says ``wrote FILE`` on stderr once for each output file (not
@@ -30,8 +30,8 @@ import warnings
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from . import outputs
-from .errors import InputError, Interrupted, SimulationDiverged
+from mjcoop.errors import InputError, Interrupted, SimulationDiverged
+from mjcoop.outputs import files as outputs
 
 WHEEL_KEYS = ("fl", "fr", "rl", "rr")
 
@@ -49,7 +49,7 @@ def package_version() -> str:
     try:
         return version("mjcoop")
     except PackageNotFoundError:
-        from . import __version__
+        from mjcoop import __version__
 
         return __version__
 
@@ -332,8 +332,8 @@ def scenario_from_args(args, controller: str | None = None):
     """Scenario from --scenario plus the command-line options that override it."""
     import dataclasses
 
-    from .road import Road
-    from .scenario import _DEMAND, _SPEED, Scenario, load_toml
+    from mjcoop.inputs.road import Road
+    from mjcoop.inputs.scenario import _DEMAND, _SPEED, Scenario, load_toml
 
     sc = load_toml(args.scenario) if args.scenario else Scenario()
     kw = {}
@@ -574,7 +574,7 @@ def _probe(host: str, port: int, timeout_s: float, message: str) -> None:
 
 
 def _brake(args) -> int:
-    from .export import check_trace_target
+    from mjcoop.outputs.export import check_trace_target
 
     if args.trace is not None:
         check_trace_target(args.trace, "--trace")
@@ -586,8 +586,8 @@ def _brake(args) -> int:
             raise InputError("--model: not supported together with --hil")
         cfg.check_log_targets()
     viewer = check_viewer(args)
-    from .loop import RunOptions, run
-    from .report import format_summary, write_trace
+    from mjcoop.outputs.text import format_summary, write_trace
+    from mjcoop.sim.loop import RunOptions, run
 
     opts = RunOptions()
     # one run: the bar shows only when it lasts (a realtime HIL run, a long stop)
@@ -617,7 +617,7 @@ def _rerun_outputs(args, viewer_url: str | None, results: dict) -> None:
     if not (args.rrd or viewer_url):
         return
     os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines would break the one line
-    from . import rerun_log
+    from mjcoop.outputs import rerun as rerun_log
 
     single = next(iter(results.values())) if len(results) == 1 else results
     if args.rrd:
@@ -632,13 +632,13 @@ def _rerun_outputs(args, viewer_url: str | None, results: dict) -> None:
 
 
 def _compare(args) -> int:
-    from .compare import run_compare
+    from mjcoop.compare import run_compare
 
     return run_compare(args)
 
 
 def _bode(args) -> int:
-    from . import bode
+    from mjcoop.outputs import bode
 
     check_out_dir(args.out)
     res = bode.analyse()
@@ -649,8 +649,8 @@ def _bode(args) -> int:
 
 
 def _table(args) -> int:
-    from .scenario import _SPEED
-    from .table import results_table
+    from mjcoop.inputs.scenario import _SPEED
+    from mjcoop.table import results_table
 
     _SPEED.check("--speed", args.speed)
     with Progress(args) as progress:
@@ -660,8 +660,8 @@ def _table(args) -> int:
 
 
 def _bench(args) -> int:
-    from .bench import format_bench, run_bench
-    from .errors import Range
+    from mjcoop.bench import format_bench, run_bench
+    from mjcoop.errors import Range
 
     if args.hil == "realtime":
         from hil.runner import bench_realtime, format_bench_realtime

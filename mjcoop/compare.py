@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .outputs import atomic_path, make_out_dir
-from .result import WHEELS, Result
+from mjcoop.errors import InputError
+from mjcoop.outputs.files import atomic_path, make_out_dir
+from mjcoop.sim.result import WHEELS, Result
 
 CONTROLLERS = ("abs", "coop")
 SLIP_SPEED_MPS = 15.0 / 3.6
@@ -342,8 +342,8 @@ def figures(results: dict, out_dir) -> list[Path]:
 
 
 def _run_one(args, controller: str):
-    from . import cli
-    from .loop import run
+    from mjcoop import cli
+    from mjcoop.sim.loop import run
 
     sc = cli.scenario_from_args(args, controller=controller)
     opts = None
@@ -361,7 +361,7 @@ def _run_one(args, controller: str):
 
 def run_compare(args) -> int:
     """``mjcoop compare``: run ABS and coop on the scenario, print, write what is asked."""
-    from . import cli
+    from mjcoop import cli
 
     out = getattr(args, "out", None)
     cli.check_out_dir(out)

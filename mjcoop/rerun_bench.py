@@ -1,6 +1,6 @@
 """Cost of writing a run to a rerun recording, as a user pays it.
 
-* ``rrd_cost``: :func:`mjcoop.rerun_log.save_rrd` of a finished :class:`Result` against
+* ``rrd_cost``: :func:`mjcoop.outputs.rerun.save_rrd` of a finished :class:`Result` against
   the ``run()`` that made it, one pair after the other, median over the pairs (so drift
   of a shared machine's speed cancels within each pair);
 * ``cli_rrd_overhead``: ``mjcoop brake --rrd`` against ``mjcoop brake``, whole processes,
@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .loop import run
+from mjcoop.sim.loop import run
 
 
 def _quartiles(xs: list[float]) -> tuple[float, float]:
@@ -37,7 +37,7 @@ def rrd_units(repeats: int) -> int:
 
 def rrd_cost(scenario, repeats: int = 10, progress=None) -> dict:
     """``progress(label)``, if given, is called as each measurement starts."""
-    from . import rerun_log
+    from mjcoop.outputs import rerun as rerun_log
 
     def step(label):
         if progress is not None:

@@ -1,6 +1,6 @@
 """The README's results table: ``none``, ``abs`` and ``coop`` on every surface.
 
-Each cell comes from a run made here (``mjcoop.loop.run``), straight from the default
+Each cell comes from a run made here (``mjcoop.sim.loop.run``), straight from the default
 scenario (full braking demand, 1.5 g) at the given speed: stopping time and distance, the
 efficiency against the physical limit (``summary.physical_limit``), the largest slip
 above 15 km/h and whether a wheel locked above 15 km/h. A controller that is not
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from .road import BURCKHARDT
+from mjcoop.inputs.road import BURCKHARDT
 
 SURFACES = tuple(BURCKHARDT) + ("mu=0.5",)
 CONTROLLERS = ("none", "abs", "coop")
@@ -24,9 +24,9 @@ def table_rows(speed_kmh: float = 100.0, surfaces=SURFACES, controllers=CONTROLL
     ``efficiency``, ``max_slip`` (largest of the four wheels), ``wheel_locked`` (any),
     ``outcome`` and ``valid`` (the run's verdict). ``progress(done, total, label)`` is
     called before each run and after the last (e.g. :class:`mjcoop.cli.Progress`)."""
-    from .errors import InputError
-    from .loop import run
-    from .scenario import Scenario
+    from mjcoop.errors import InputError
+    from mjcoop.inputs.scenario import Scenario
+    from mjcoop.sim.loop import run
 
     rows = []
     cases = [(road, ctrl) for road in surfaces for ctrl in controllers]
@@ -91,7 +91,7 @@ def results_table(markdown: bool = True, speed_kmh: float = 100.0, as_json: bool
     simulations; ``as_json``: ``{"speed_kmh": ..., "rows": [...]}`` instead."""
     rows = table_rows(speed_kmh, progress=progress)
     if as_json:
-        from .cli import dumps
+        from mjcoop.cli import dumps
 
         return dumps({"speed_kmh": speed_kmh, "rows": rows})
     return format_rows(rows, markdown=markdown, speed_kmh=speed_kmh)

@@ -1,6 +1,6 @@
 """Reading .rrd files back with rerun's own reader, for the tests.
 
-References are independent of mjcoop.rerun_log: time stamps are computed from
+References are independent of mjcoop.outputs.rerun: time stamps are computed from
 ``time_s`` here, and latest-at (a logged value holds until the next one) is written
 out with numpy.
 """

@@ -11,10 +11,10 @@ import math
 def numeric_fields() -> dict[str, object]:
     """TOML path -> :class:`mjcoop.errors.Range` of every numeric field of a scenario."""
     from hil import faults, runner
-    from mjcoop import scenario as S
-    from mjcoop.actuator_params import RANGES
-    from mjcoop.driver import DriverParams
-    from mjcoop.params import VehicleParams
+    from mjcoop.inputs import scenario as S
+    from mjcoop.inputs.actuator_params import RANGES
+    from mjcoop.inputs.params import VehicleParams
+    from mjcoop.sim.driver import DriverParams
 
     out = {"speed_kmh": S._SPEED, "max_time_s": S._MAX_TIME, "stop_speed_kmh": S._STOP_SPEED,
            "brake.start_s": S._BRAKE_START, "brake.demand_g": S._DEMAND,

@@ -1,8 +1,8 @@
 """Acceptance of the conventional ABS baseline (controllers/abs.py, issue 4 part 1).
 
 References are independent of the controller's own output: the UN R13-H Annex 6
-adhesion-utilisation minimum (0.75), the 15 km/h lock criterion of mjcoop.summary, the
-Burckhardt curves of mjcoop.road (peak and locked-wheel mu), the valve-rate ranges the
+adhesion-utilisation minimum (0.75), the 15 km/h lock criterion of mjcoop.sim.summary, the
+Burckhardt curves of mjcoop.inputs.road (peak and locked-wheel mu), the valve-rate ranges the
 issue asks for (build 300-1000 bar/s, dump 1000-2000 bar/s at full difference, a few ms
 of switching delay), and the simulator's true vehicle speed for the ECU's estimate.
 """
@@ -24,11 +24,11 @@ from controllers.abs import (
     HydraulicModulator,
     ModulatorParams,
 )
-from mjcoop.controller import Commands, ControllerContext, Sensors
-from mjcoop.loop import run
-from mjcoop.params import GRAVITY_MPS2, VehicleParams
-from mjcoop.road import surface
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+from mjcoop.inputs.road import surface
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.controller import Commands, ControllerContext, Sensors
+from mjcoop.sim.loop import run
 
 SURFACES = ["dry_asphalt", "wet_asphalt", "dry_cobblestone", "wet_cobblestone", "snow", "ice",
             "mu=0.5"]
@@ -41,7 +41,7 @@ _RUNS: dict[str, object] = {}
 
 def abs_run(road: str):
     """Full braking (the default 1.5 g demand) from 100 km/h with the ``abs`` controller
-    by name (through mjcoop.loop.make_controller); each road runs once per session."""
+    by name (through mjcoop.sim.loop.make_controller); each road runs once per session."""
     if road not in _RUNS:
         _RUNS[road] = run(Scenario(speed_kmh=100.0, road=road, controller="abs"))
     return _RUNS[road]
@@ -225,8 +225,8 @@ def test_a_changed_sensor_changes_the_commands():
     assert np.all(a[-1, 1:5] > 0.95 * 90.0 * BAR)
 
 
-FORBIDDEN = ("mujoco", "numba", "mjcoop.tire", "mjcoop.road", "mjcoop.loop", "mjcoop.model",
-             "mjcoop.summary", "mjcoop.result", "mjcoop.actuator_loop", "mjcoop.scenario")
+FORBIDDEN = ("mujoco", "numba", "mjcoop.plant.tire", "mjcoop.inputs.road", "mjcoop.sim.loop", "mjcoop.plant.model",
+             "mjcoop.sim.summary", "mjcoop.sim.result", "mjcoop.plant.chain", "mjcoop.inputs.scenario")
 
 
 def test_module_imports_nothing_of_the_simulator():
@@ -240,8 +240,8 @@ def test_module_imports_nothing_of_the_simulator():
             names.add(node.module or "")
     for name in names:
         assert not any(name == f or name.startswith(f + ".") for f in FORBIDDEN), name
-    assert names <= {"__future__", "math", "dataclasses", "mjcoop.controller",
-                     "mjcoop.params", "mjcoop.errors"}, names
+    assert names <= {"__future__", "math", "dataclasses", "mjcoop.sim.controller",
+                     "mjcoop.inputs.params", "mjcoop.errors"}, names
 
 
 # --------------------------------------------------------------------------- modulator

@@ -13,17 +13,17 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from mjcoop import bode
-from mjcoop.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
-from mjcoop.actuators import (
+from mjcoop.errors import InputError
+from mjcoop.inputs.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
+from mjcoop.inputs.params import ChassisParams, MotorParams, TireParams
+from mjcoop.outputs import bode
+from mjcoop.plant.actuators import (
     booster_model,
     in_wheel_model,
     mech_model,
     motor_model,
     rigid_torque_ratio,
 )
-from mjcoop.errors import InputError
-from mjcoop.params import ChassisParams, MotorParams, TireParams
 
 W = np.logspace(0.0, 4.0, 41)
 

@@ -14,18 +14,18 @@ import control
 import numpy as np
 import pytest
 
-from mjcoop.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
-from mjcoop.actuators import booster_model, mech_model
-from mjcoop.blocks import Block
-from mjcoop.blocks_actuators import (
+from mjcoop.errors import InputError
+from mjcoop.inputs.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
+from mjcoop.inputs.params import BrakeParams, MotorParams
+from mjcoop.plant.actuator_blocks import (
     BoosterBlock,
     DrivetrainBlock,
     MotorBlock,
     caliper_pressures,
     caliper_torques,
 )
-from mjcoop.errors import InputError
-from mjcoop.params import BrakeParams, MotorParams
+from mjcoop.plant.actuators import booster_model, mech_model
+from mjcoop.plant.blocks import Block
 
 SUB = 50
 

@@ -8,11 +8,11 @@ import control
 import numpy as np
 import pytest
 
-from mjcoop.actuators import booster_model, motor_model
-from mjcoop.controller import Controller
-from mjcoop.loop import RunOptions, run
-from mjcoop.params import VehicleParams
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.params import VehicleParams
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.plant.actuators import booster_model, motor_model
+from mjcoop.sim.controller import Controller
+from mjcoop.sim.loop import RunOptions, run
 
 P = VehicleParams()
 T_STEP = 0.5  # a block instant: 500 physics steps, 100 block periods

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from mjcoop.cli import main
-from mjcoop.scenario import load_toml
+from mjcoop.inputs.scenario import load_toml
 
 KEYS = {"outcome", "valid", "verdict_reason", "final_speed_mps", "demand_g",
         "stopping_time_s", "stopping_distance_m", "mean_decel_g", "road_peak_mu_min",
@@ -171,20 +171,20 @@ def test_no_half_written_trace_on_error(capsys, tmp_path):
 
 def test_failed_writes_leave_no_file(capsys, tmp_path, monkeypatch):
     """The write itself fails: neither the CSV nor the .rrd is left half-written."""
-    import mjcoop.export
-    import mjcoop.rerun_log
+    import mjcoop.outputs.export
+    import mjcoop.outputs.rerun
 
     def boom(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(mjcoop.export.csv, "writer", boom)
+    monkeypatch.setattr(mjcoop.outputs.export.csv, "writer", boom)
     code, _, err = run_cli(capsys, "brake", "--speed", "30", "--road", "snow",
                            "--trace", str(tmp_path / "run.csv"))
     assert code == 2 and "No space left on device" in err
     assert list(tmp_path.iterdir()) == []
     monkeypatch.undo()
     # the .rrd
-    monkeypatch.setattr(mjcoop.rerun_log, "_log_all", boom)
+    monkeypatch.setattr(mjcoop.outputs.rerun, "_log_all", boom)
     code, _, err = run_cli(capsys, "brake", "--speed", "30", "--road", "snow",
                            "--rrd", str(tmp_path / "run.rrd"))
     assert code == 2 and "No space left on device" in err

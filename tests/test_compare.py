@@ -12,8 +12,8 @@ import pytest
 
 from mjcoop.cli import main
 from mjcoop.compare import compare_metrics, energy_recovered_kj, format_table
-from mjcoop.result import Result
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.result import Result
 from mjcoop.table import format_rows
 
 try:

@@ -1,5 +1,5 @@
 """Cooperative controller (controllers/coop.py): acceptance against independent
-references: the physical limit (computed from the parameters alone, mjcoop.summary), the
+references: the physical limit (computed from the parameters alone, mjcoop.sim.summary), the
 Burckhardt curves' own peaks, the issue's thresholds, and closed-form checks of the
 observer and of eq 20 and 22. Never the controller's own earlier output."""
 
@@ -14,11 +14,11 @@ import pytest
 
 from controllers.coop import SIGNAL_LAYOUT, CoopController, ideal_rear_force, pressure_command_pa
 from controllers.estimators import SH_SLIP99, observer_step, pi_observer_design, shape_table
-from mjcoop.controller import Commands, ControllerContext, Sensors
-from mjcoop.loop import RunOptions, run
-from mjcoop.params import GRAVITY_MPS2, VehicleParams
-from mjcoop.road import BURCKHARDT, surface
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+from mjcoop.inputs.road import BURCKHARDT, surface
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.controller import Commands, ControllerContext, Sensors
+from mjcoop.sim.loop import RunOptions, run
 
 ROOT = Path(__file__).resolve().parent.parent
 P = VehicleParams()
@@ -53,7 +53,7 @@ def test_stops_within_physical_limit_over_0_9(full_stops, road):
 @pytest.mark.parametrize("road", ["dry_asphalt", "wet_asphalt", "mu=0.5", "snow"])
 def test_mu_estimate_tracks_the_true_peak(full_stops, road):
     """mu_est from 0.5 s after braking starts to 15 km/h, averaged per axle, within 0.1
-    of the peak of the road's Burckhardt curve (closed form, mjcoop.road.Surface)."""
+    of the peak of the road's Burckhardt curve (closed form, mjcoop.inputs.road.Surface)."""
     res = full_stops[road]
     win = _window(res)
     assert win.sum() > 200
@@ -136,16 +136,16 @@ def test_replayed_sensors_give_identical_commands_outside_the_simulator():
     assert braking_seen
 
 
-FORBIDDEN = ("mujoco", "mjcoop.tire", "mjcoop.loop", "mjcoop.model", "mjcoop.actuator_loop",
-             "mjcoop.summary", "mjcoop.result")
+FORBIDDEN = ("mujoco", "mjcoop.plant.tire", "mjcoop.sim.loop", "mjcoop.plant.model", "mjcoop.plant.chain",
+             "mjcoop.sim.summary", "mjcoop.sim.result")
 ROAD_ALLOWED = {"BURCKHARDT", "SCALED_BASE"}
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "controllers").glob("*.py")),
                          ids=lambda p: p.name)
 def test_controllers_import_no_simulator(path):
-    """Controllers may use calibration data (mjcoop.params, the Figure 11 coefficient
-    table of mjcoop.road) but nothing that holds or computes simulator truth."""
+    """Controllers may use calibration data (mjcoop.inputs.params, the Figure 11 coefficient
+    table of mjcoop.inputs.road) but nothing that holds or computes simulator truth."""
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -155,9 +155,9 @@ def test_controllers_import_no_simulator(path):
             if node.level:
                 mod = "controllers." + mod if mod else "controllers"
             names = [mod] + [f"{mod}.{a.name}" for a in node.names]
-            if mod == "mjcoop.road":
+            if mod == "mjcoop.inputs.road":
                 bad = {a.name for a in node.names} - ROAD_ALLOWED
-                assert not bad, f"{path.name} imports {bad} from mjcoop.road"
+                assert not bad, f"{path.name} imports {bad} from mjcoop.inputs.road"
             if mod == "mjcoop":
                 bad = {a.name for a in node.names} & {"tire", "loop", "model", "road"}
                 assert not bad, f"{path.name} imports {bad} from mjcoop"

@@ -1,4 +1,4 @@
-"""The driver (mjcoop.driver): the lane-keeping preview driver against a linear
+"""The driver (mjcoop.sim.driver): the lane-keeping preview driver against a linear
 single-track model solved by python-control, its pure delay and limits, the steering
 ratio, the open-loop breakpoints, the summary's hand-wheel keys and the [driver] table."""
 
@@ -11,12 +11,12 @@ import control
 import numpy as np
 import pytest
 
-from mjcoop.driver import DriverParams, LaneKeepDriver
 from mjcoop.errors import InputError
-from mjcoop.loop import run
-from mjcoop.params import GRAVITY_MPS2, SteeringParams, VehicleParams
-from mjcoop.scenario import Scenario, from_dict, load_toml
-from mjcoop.summary import handwheel_figures
+from mjcoop.inputs.params import GRAVITY_MPS2, SteeringParams, VehicleParams
+from mjcoop.inputs.scenario import Scenario, from_dict, load_toml
+from mjcoop.sim.driver import DriverParams, LaneKeepDriver
+from mjcoop.sim.loop import run
+from mjcoop.sim.summary import handwheel_figures
 
 LANE_KEEP = DriverParams(mode="lane_keep")
 
@@ -234,8 +234,8 @@ def test_steering_lock_range_is_the_model_s_steering_range():
     joints and servos allow (models/vehicle.xml)."""
     import mujoco
 
-    from mjcoop import model as model_mod
-    from mjcoop.actuator_params import RANGES
+    from mjcoop.inputs.actuator_params import RANGES
+    from mjcoop.plant import model as model_mod
 
     m = model_mod.build(VehicleParams()).model
     hi = RANGES[SteeringParams]["max_road_wheel_angle_rad"].hi

@@ -1,4 +1,4 @@
-"""Trace files (mjcoop/export.py): each format read back by its own library gives every
+"""Trace files (mjcoop/outputs/export.py): each format read back by its own library gives every
 trace of the run sample for sample, with its unit, for every controller's traces.
 
 The reference is the run's own in-memory ``Result`` (``traces``, ``controller_traces``,
@@ -17,12 +17,12 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from mjcoop import export
 from mjcoop.cli import dumps, main
-from mjcoop.loop import run
-from mjcoop.outputs import atomic_path
-from mjcoop.result import WHEELS
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.outputs import export
+from mjcoop.outputs.files import atomic_path
+from mjcoop.sim.loop import run
+from mjcoop.sim.result import WHEELS
 
 CONTROLLERS = ("none", "abs", "coop")
 FORMATS = (".csv", ".parquet", ".mf4", ".mat")
@@ -97,8 +97,8 @@ def test_parquet_reads_back_with_pyarrow(results, tmp_path, ctrl):
     units = {f.name: f.metadata[b"unit"].decode() for f in table.schema}
     assert units == flat_units(res)
     meta = table.schema.metadata
-    assert json.loads(meta[b"mjcoop.summary"]) == summary_doc(res)
-    assert json.loads(meta[b"mjcoop.scenario"])["controller"] == ctrl
+    assert json.loads(meta[b"mjcoop.sim.summary"]) == summary_doc(res)
+    assert json.loads(meta[b"mjcoop.inputs.scenario"])["controller"] == ctrl
 
 
 @pytest.mark.parametrize("ctrl", CONTROLLERS)
@@ -127,7 +127,7 @@ def test_mf4_reads_back_with_asammdf(results, tmp_path, ctrl):
 
         assert_same_traces(res, lambda n: t if n == "time_s" else held(n))
         # one channel group per source and rate: the controller's at its own period
-        from mjcoop.loop import make_controller
+        from mjcoop.sim.loop import make_controller
 
         period = make_controller(ctrl).period_s
         names = [g.channel_group.acq_name for g in mdf.groups]

@@ -24,9 +24,9 @@ pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from mjcoop.cli import main  # noqa: E402
-from mjcoop.controller import Controller  # noqa: E402
-from mjcoop.loop import RunOptions, run  # noqa: E402
-from mjcoop.scenario import Scenario  # noqa: E402
+from mjcoop.inputs.scenario import Scenario  # noqa: E402
+from mjcoop.sim.controller import Controller  # noqa: E402
+from mjcoop.sim.loop import RunOptions, run  # noqa: E402
 
 WHEELS = ("fl", "fr", "rl", "rr")
 REAL_SENSORS = (["wheel_speed_rad_s_" + w for w in WHEELS] + ["motor_torque_nm_" + w for w in WHEELS]
@@ -207,7 +207,7 @@ def test_per_wheel_fmu_matches_its_python_twin(fmus):
     differ left to right and front to rear)."""
     import dataclasses
 
-    from mjcoop.scenario import from_dict
+    from mjcoop.inputs.scenario import from_dict
 
     sc = from_dict({"speed_kmh": 50.0, "road": [{"left": "dry_asphalt",
                                                  "right": "wet_cobblestone"}]})
@@ -223,7 +223,7 @@ def test_per_wheel_fmu_matches_its_python_twin(fmus):
     assert (m < 0).any() and not np.array_equal(m[:, 0], m[:, 3])  # wheels differ
     assert a.summary["stopping_distance_m"] == b.summary["stopping_distance_m"]
     # the MDF export puts the FMU's signals in a group at the FMU's step
-    from mjcoop.export import rate_groups
+    from mjcoop.outputs.export import rate_groups
 
     ctl = [g for g in rate_groups(a) if g.name.startswith("controller")]
     assert ctl and ctl[0].period_s == pytest.approx(0.002)

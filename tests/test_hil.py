@@ -31,10 +31,10 @@ from hil import (
 )
 from hil.node import BoosterNode
 from hil.protocol import DBC_PATH, Codec
-from mjcoop.controller import Commands, Controller, Sensors
 from mjcoop.errors import InputError
-from mjcoop.loop import RunOptions, run
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.controller import Commands, Controller, Sensors
+from mjcoop.sim.loop import RunOptions, run
 
 PAPER = Scenario(speed_kmh=100.0, road="mu=0.5", controller="none")
 # Fault runs: 0.4 g on mu = 0.5 does not lock a wheel without ABS (the driver alone

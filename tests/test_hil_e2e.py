@@ -40,8 +40,8 @@ from hil.attacks import CommandSpoofer, Duplicator, Flooder, Spoofer
 from hil.node import BoosterNode
 from hil.runner import NodeProcess, node_argv
 from mjcoop.errors import InputError
-from mjcoop.loop import RunOptions, run
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.loop import RunOptions, run
 
 FAULT_SC = Scenario(speed_kmh=100.0, road="mu=0.5", controller="none", demand_g=0.4)
 CYCLE_S = 0.01
@@ -619,7 +619,7 @@ class _ArmAt:
     signal_layout = ()
 
     def __init__(self, attacker, cb, t_arm):
-        from mjcoop.controller import NoController
+        from mjcoop.sim.controller import NoController
 
         self._inner = NoController()
         self.signals = self._inner.signals
@@ -690,15 +690,15 @@ def test_realtime_attack_on_a_cyclic_node_is_detected(make):
 def test_motor_fallback_makes_up_the_shortfall_within_the_motor_limits():
     """Newton at the wheels: with no friction the four wheel torques add up to
     ``m a r`` (within the motors' torque limit); with the pedal pressure (which asks the
-    friction brakes for exactly ``m a r``, mjcoop.controller.pedal_pressure_pa) they add
+    friction brakes for exactly ``m a r``, mjcoop.sim.controller.pedal_pressure_pa) they add
     nothing; at speed the power limit ``P / w`` caps each wheel."""
-    from mjcoop.controller import (
+    from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+    from mjcoop.sim.controller import (
         ControllerContext,
         MotorFallback,
         Sensors,
         pedal_pressure_pa,
     )
-    from mjcoop.params import GRAVITY_MPS2, VehicleParams
 
     v = VehicleParams()
     r = 0.3

@@ -8,10 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjcoop import model as model_mod
-from mjcoop.params import VehicleParams
-from mjcoop.road import Road
-from mjcoop.tire import TireForces, exclusive
+from mjcoop.inputs.params import VehicleParams
+from mjcoop.inputs.road import Road
+from mjcoop.plant import model as model_mod
+from mjcoop.plant.tire import TireForces, exclusive
 
 
 def test_vehicle_xml_compiles_without_warnings(root):

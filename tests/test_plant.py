@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from mjcoop.controller import Commands, Controller, Sensors
-from mjcoop.loop import RunOptions, run
-from mjcoop.params import GRAVITY_MPS2, VehicleParams
-from mjcoop.road import Patch, Road, surface
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+from mjcoop.inputs.road import Patch, Road, surface
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.controller import Commands, Controller, Sensors
+from mjcoop.sim.loop import RunOptions, run
 
 P = VehicleParams()
 M = P.chassis.mass_kg

@@ -147,8 +147,8 @@ def test_nonsense_in_a_scenario_is_refused_in_one_line(tmp_path, case):
 
 def test_a_run_too_long_for_memory_is_refused_saying_what_to_change(tmp_path):
     """600 s at 0.1 ms used 3.3 GB: more steps than the stated bound are refused."""
-    from mjcoop.scenario import MAX_STEPS, ROW_BYTES
-    from mjcoop.tire import N_COLUMNS
+    from mjcoop.inputs.scenario import MAX_STEPS, ROW_BYTES
+    from mjcoop.plant.tire import N_COLUMNS
 
     assert ROW_BYTES == 8 * N_COLUMNS  # the bound counts the recorder's real row
     f = scenario(tmp_path, "max_time_s = 600\n[vehicle.sim]\ntimestep_s = 0.0001\n")
@@ -156,7 +156,7 @@ def test_a_run_too_long_for_memory_is_refused_saying_what_to_change(tmp_path):
     assert_one_line(code, err, match="6,000,000 physics steps, more than 600,000")
     assert "lower max_time_s or raise vehicle.sim.timestep_s" in err
     ok = scenario(tmp_path, "max_time_s = 60\n[vehicle.sim]\ntimestep_s = 0.0001\n", "ok.toml")
-    from mjcoop.scenario import load_toml
+    from mjcoop.inputs.scenario import load_toml
 
     assert MAX_STEPS == 600_000 and load_toml(ok).max_time_s == 60  # the finest step, 60 s
 
@@ -271,7 +271,7 @@ def test_outputs_follow_the_umask_and_leave_no_temporary_file(tmp_path):
 
 
 def test_an_output_is_whole_or_absent_and_a_killed_writers_partial_is_cleaned(tmp_path):
-    from mjcoop.outputs import atomic_open, check_target
+    from mjcoop.outputs.files import atomic_open, check_target
 
     target = tmp_path / "x.json"
     with pytest.raises(RuntimeError), atomic_open(target) as fh:
@@ -447,7 +447,7 @@ def test_divergence_is_one_line_and_leaves_no_mujoco_log(tmp_path):
 
 
 # -- roads whose ideal stop takes longer than 600 s ------------------------------------------
-# (IndexError in mjcoop/summary.py's physical_limit until its closed-form rewrite lands)
+# (IndexError in mjcoop/sim/summary.py's physical_limit until its closed-form rewrite lands)
 
 
 @pytest.mark.parametrize("speed,road", [("20", "mu=0.0001"), ("300", "mu=0.002")])

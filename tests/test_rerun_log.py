@@ -1,4 +1,4 @@
-"""mjcoop.rerun_log: .rrd round trip through rerun's own reader and CLI, on synthetic Results.
+"""mjcoop.outputs.rerun: .rrd round trip through rerun's own reader and CLI, on synthetic Results.
 
 References are independent of the module: the expected stored values are computed here
 from the arrays with the documented conversions (km/h = m/s * 3.6, bar = Pa / 1e5),
@@ -19,8 +19,8 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from mjcoop import rerun_log
-from mjcoop.result import PLANT_CHANNELS, WHEELS, Result
+from mjcoop.outputs import rerun as rerun_log
+from mjcoop.sim.result import PLANT_CHANNELS, WHEELS, Result
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader
@@ -352,7 +352,7 @@ def test_save_rrd_opens_no_inet_socket(tmp_path):
         f"""
         import sys; sys.path[:0] = [{str(tests_dir)!r}, {str(repo_dir)!r}]
         from test_rerun_log import make_result
-        from mjcoop import rerun_log
+        from mjcoop.outputs import rerun as rerun_log
         rerun_log.save_rrd(make_result(n=500), {str(tmp_path / "net.rrd")!r})
         """
     )
@@ -497,8 +497,8 @@ def test_every_series_of_a_coop_stop_is_the_run_s_own_trace(tmp_path):
     """A real coop stop saved from its Result: every time series in the file, by the
     documented paths and conversions, read back with latest-at, is the run's trace sample
     by sample; and the file has no others."""
-    from mjcoop.loop import run
-    from mjcoop.scenario import Scenario
+    from mjcoop.inputs.scenario import Scenario
+    from mjcoop.sim.loop import run
 
     res = run(Scenario(speed_kmh=50.0, road="mu=0.5", controller="coop", name="stream"))
     path = rerun_log.save_rrd(res, tmp_path / "coop.rrd")

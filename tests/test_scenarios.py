@@ -8,8 +8,8 @@ import dataclasses
 
 import pytest
 
-from mjcoop.loop import run
-from mjcoop.scenario import load_toml
+from mjcoop.inputs.scenario import load_toml
+from mjcoop.sim.loop import run
 
 THRESHOLD = {"abs": 0.75, "coop": 0.90}
 

@@ -15,12 +15,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mjcoop.cli import main
-from mjcoop.controller import Controller
-from mjcoop.loop import RunOptions, run
-from mjcoop.params import GRAVITY_MPS2, VehicleParams
-from mjcoop.road import Patch, Road, surface
-from mjcoop.scenario import Scenario, from_dict, load_toml
-from mjcoop.summary import physical_limit
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+from mjcoop.inputs.road import Patch, Road, surface
+from mjcoop.inputs.scenario import Scenario, from_dict, load_toml
+from mjcoop.sim.controller import Controller
+from mjcoop.sim.loop import RunOptions, run
+from mjcoop.sim.summary import physical_limit
 
 P = VehicleParams()
 C = P.chassis
@@ -186,7 +186,7 @@ def test_a_custom_controller_is_reported_by_its_own_name(tmp_path):
     assert res.summary["controller"] == "my_coast"
     from rrd_helpers import _read_static
 
-    from mjcoop import rerun_log
+    from mjcoop.outputs import rerun as rerun_log
 
     path = rerun_log.save_rrd(res, tmp_path / "custom.rrd")
     text = _read_static(path, "/info/summary", "TextDocument:text")[0]

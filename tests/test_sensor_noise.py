@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjcoop.controller import Controller
 from mjcoop.errors import InputError
-from mjcoop.loop import RunOptions, run
-from mjcoop.scenario import Scenario, SensorNoise, from_dict
+from mjcoop.inputs.scenario import Scenario, SensorNoise, from_dict
+from mjcoop.sim.controller import Controller
+from mjcoop.sim.loop import RunOptions, run
 
 
 class Recorder(Controller):

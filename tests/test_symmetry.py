@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 
 from controllers.abs import AbsController, AbsParams
-from mjcoop.loop import RunOptions, run
-from mjcoop.road import Patch, Road, surface
-from mjcoop.scenario import Scenario
+from mjcoop.inputs.road import Patch, Road, surface
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.loop import RunOptions, run
 from mjcoop.table import SURFACES
 
 MAX_YAW_DEG = 0.5

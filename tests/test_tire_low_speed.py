@@ -15,12 +15,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjcoop import model as model_mod
-from mjcoop.loop import run
-from mjcoop.params import GRAVITY_MPS2, VehicleParams
-from mjcoop.road import Road
-from mjcoop.scenario import Scenario
-from mjcoop.tire import SCALAR_COLUMNS, WHEEL_COLUMNS, TireForces, exclusive
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+from mjcoop.inputs.road import Road
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.plant import model as model_mod
+from mjcoop.plant.tire import SCALAR_COLUMNS, WHEEL_COLUMNS, TireForces, exclusive
+from mjcoop.sim.loop import run
 
 P = VehicleParams()
 M = P.chassis.mass_kg

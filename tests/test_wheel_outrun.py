@@ -30,9 +30,9 @@ import math
 import numpy as np
 import pytest
 
-from mjcoop.loop import run
-from mjcoop.params import VehicleParams
-from mjcoop.scenario import Scenario, load_toml
+from mjcoop.inputs.params import VehicleParams
+from mjcoop.inputs.scenario import Scenario, load_toml
+from mjcoop.sim.loop import run
 from mjcoop.table import CONTROLLERS, SURFACES
 
 P = VehicleParams()

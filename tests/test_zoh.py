@@ -1,7 +1,7 @@
-"""The blocks' numpy zero-order hold (mjcoop.zoh) against python-control and scipy.
+"""The blocks' numpy zero-order hold (mjcoop.plant.zoh) against python-control and scipy.
 
 References: ``control.c2d(sys, T, "zoh")`` of the python-control models in
-mjcoop.actuators, ``scipy.linalg.expm``, and closed forms (first-order lag, rotation).
+mjcoop.plant.actuators, ``scipy.linalg.expm``, and closed forms (first-order lag, rotation).
 And the reason it exists: a run imports no python-control and wakes no BLAS thread.
 """
 
@@ -20,11 +20,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from mjcoop.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
-from mjcoop.actuators import booster_state_space, mech_model, motor_model
-from mjcoop.blocks_actuators import BoosterBlock, DrivetrainBlock, MotorBlock
-from mjcoop.params import MotorParams
-from mjcoop.zoh import expm, zoh
+from mjcoop.inputs.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
+from mjcoop.inputs.params import MotorParams
+from mjcoop.plant.actuator_blocks import BoosterBlock, DrivetrainBlock, MotorBlock
+from mjcoop.plant.actuators import booster_state_space, mech_model, motor_model
+from mjcoop.plant.zoh import expm, zoh
 
 ROOT = Path(__file__).resolve().parent.parent
 PERIODS = [0.0005, 0.001, 0.002, 0.005, 0.01]
@@ -134,8 +134,8 @@ RUN_IN_CHILD = textwrap.dedent("""
             out[int(tid)] = int(f[11]) + int(f[12])
         return out
 
-    from mjcoop.loop import run
-    from mjcoop.scenario import Scenario
+    from mjcoop.sim.loop import run
+    from mjcoop.inputs.scenario import Scenario
 
     run(Scenario(speed_kmh=30.0, road="mu=0.5", controller="none"))  # loads the kernels
     main = threading.get_native_id()

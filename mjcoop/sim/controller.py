@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .params import GRAVITY_MPS2, VehicleParams
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 
 
 @dataclass

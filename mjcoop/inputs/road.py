@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import InputError
+from mjcoop.errors import InputError
 
 BURCKHARDT: dict[str, tuple[float, float, float]] = {
     "dry_asphalt": (1.2801, 23.99, 0.52),

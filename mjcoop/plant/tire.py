@@ -59,7 +59,7 @@ import mujoco
 import numba
 import numpy as np
 
-from .params import VehicleParams
+from mjcoop.inputs.params import VehicleParams
 
 # Layout of the per-wheel output row of the kernel.
 OUT_FZ, OUT_FX, OUT_FY, OUT_SLIP, OUT_ALPHA, OUT_MU, OUT_KAPPA_T, OUT_VX = range(8)
@@ -94,7 +94,7 @@ def param_vector(p: VehicleParams) -> np.ndarray:
 # Layout of the state vector.
 S_LAST_T, S_ROW, S_REC_T, S_BAD, S_BAD_VALUE, S_SPEED = 8, 9, 10, 11, 12, 13
 N_STATE = 14
-# Columns of the recorder rows written by the kernel; see mjcoop.result.PLANT_CHANNELS.
+# Columns of the recorder rows written by the kernel; see mjcoop.sim.result.PLANT_CHANNELS.
 SCALAR_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
                   "vehicle_speed_mps", "vehicle_accel_mps2", "demand_decel_mps2",
                   "booster_pressure_cmd_pa", "booster_pressure_pa", "ground_speed_mps", "roll_rad",
@@ -423,7 +423,7 @@ class TireForces:
 
     def __enter__(self):
         if _owner[0] != threading.get_ident():
-            raise RuntimeError("TireForces must be entered inside mjcoop.tire.exclusive()")
+            raise RuntimeError("TireForces must be entered inside mjcoop.plant.tire.exclusive()")
         self._prev = mujoco.get_mjcb_passive()
         mujoco.set_mjcb_passive(self.callback)
         return self

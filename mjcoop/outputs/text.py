@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .result import WHEELS, Result
+from mjcoop.sim.result import WHEELS, Result
 
 
 def _f(x, fmt="{:.2f}"):
@@ -99,15 +99,15 @@ _REALTIME_ONLY = frozenset({"hil_overruns", "hil_jitter_p99_us"})
 
 def write_trace(res: Result, path: Path) -> Path:
     """Write the traces in the format the suffix names: ``.csv``, ``.parquet``, ``.mf4``
-    or ``.mat`` (:mod:`mjcoop.export`), whole or not at all."""
-    from .export import write_trace as _write
+    or ``.mat`` (:mod:`mjcoop.outputs.export`), whole or not at all."""
+    from mjcoop.outputs.export import write_trace as _write
 
     return _write(res, path)
 
 
 def write_trace_csv(res: Result, path: Path) -> None:
     """Write the traces as CSV (names in the first row, units in the second), whole or
-    not at all (:func:`mjcoop.export.write_csv`)."""
-    from .export import write_csv
+    not at all (:func:`mjcoop.outputs.export.write_csv`)."""
+    from mjcoop.outputs.export import write_csv
 
     write_csv(res, path)

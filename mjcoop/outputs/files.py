@@ -22,7 +22,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from .errors import InputError
+from mjcoop.errors import InputError
 
 PARTIAL = ".partial-"
 

@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from .params import GRAVITY_MPS2
-from .result import WHEELS, Result
+from mjcoop.inputs.params import GRAVITY_MPS2
+from mjcoop.sim.result import WHEELS, Result
 
 LOCK_SPEED_MPS = 15.0 / 3.6
 """Slip, lock, lift-off and side slip are scored while the car is faster than 15 km/h."""

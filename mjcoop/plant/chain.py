@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .errors import InputError
+from mjcoop.errors import InputError
 
 
 @numba.njit(cache=True)
@@ -70,7 +70,7 @@ class ActuatorChain:
     """
 
     def __init__(self, car, timestep_s: float, booster=None, motor=None):
-        from .blocks_actuators import BoosterBlock, MotorBlock
+        from mjcoop.plant.actuator_blocks import BoosterBlock, MotorBlock
 
         p = car.params
         self.car = car

@@ -61,7 +61,7 @@ class Result:
 
     Attributes
     ----------
-    scenario : the :class:`mjcoop.scenario.Scenario` that was run.
+    scenario : the :class:`mjcoop.inputs.scenario.Scenario` that was run.
     traces : plant traces, see ``PLANT_CHANNELS``.
     controller_traces : the controller's own signals (e.g. ``mu_est``, ``t_limit_nm``,
         ``abs_phase``), sampled at every physics step (zero-order hold of the

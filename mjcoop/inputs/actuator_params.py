@@ -6,7 +6,7 @@ delay (eq 1), the two resonances of the in-wheel system (88.2 and 1,530 rad/s), 
 +3 dB point near 60 rad/s (Fig 5) and the booster bandwidth (22.6 rad/s, Fig 8). The
 remaining values are ours; each docstring says how it was chosen. ``docs/actuators.md``
 has the derivation. The inertias J_m, J_w, the gear ratio N and the vehicle mass behind
-J_v are not repeated here: they come from :mod:`mjcoop.params` (``MotorParams``,
+J_v are not repeated here: they come from :mod:`mjcoop.inputs.params` (``MotorParams``,
 ``TireParams``, ``ChassisParams``).
 
 All values are SI (s, rad, N m, Pa). Instances are frozen. :meth:`validate` raises
@@ -21,13 +21,13 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from .errors import Range, non_negative, positive
+from mjcoop.errors import Range, non_negative, positive
 
 
 def check_fields(obj, where: str, names: list[str] | None = None) -> None:
     """The one check of a parameter dataclass's numeric fields (``names``, default all):
     each must satisfy its :class:`~mjcoop.errors.Range` in :data:`RANGES` (shared with
-    mjcoop.params, whose sections register theirs there too)."""
+    mjcoop.inputs.params, whose sections register theirs there too)."""
     ranges = RANGES[type(obj)]
     for field_name in names if names is not None else [f.name for f in dataclasses.fields(obj)]:
         ranges[field_name].check(f"{where}.{field_name}", getattr(obj, field_name))
@@ -59,7 +59,7 @@ class MotorDynamicsParams:
 @dataclass(frozen=True)
 class DrivetrainParams:
     """Bond-graph parameters of the in-wheel mechanical system (eq 2-4) that
-    ``mjcoop.params`` does not already hold.
+    ``mjcoop.inputs.params`` does not already hold.
 
     The rotor inertia J_m (``MotorParams.rotor_inertia_kgm2`` = 0.012), gear ratio N (5),
     wheel inertia J_w (``TireParams.wheel_inertia_kgm2`` = 0.9) and the vehicle inertia

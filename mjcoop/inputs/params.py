@@ -4,7 +4,7 @@ The paper's Table 1 (vehicle specification) is empty in the converted text, so m
 uses a plausible compact four-wheel in-wheel-motor EV built around the paper's
 16 kW / 125 Nm in-wheel motors with a reduction gear. The README's parameter table
 gives the basis of each value. ``models/vehicle.xml`` carries the same nominal values so
-that it opens on its own in MuJoCo's viewer; ``mjcoop.model`` applies these dataclasses
+that it opens on its own in MuJoCo's viewer; ``mjcoop.plant.model`` applies these dataclasses
 onto it through ``mujoco.MjSpec`` and a test checks that the two agree.
 
 All values are SI (kg, m, s, N, Pa, rad). Instances are frozen; use
@@ -18,9 +18,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from .actuator_params import RANGES, BoosterParams, DrivetrainParams, MotorDynamicsParams
-from .actuator_params import check_fields as _check_leaves
-from .errors import InputError, Range, non_negative, positive
+from mjcoop.errors import InputError, Range, non_negative, positive
+from mjcoop.inputs.actuator_params import (
+    RANGES,
+    BoosterParams,
+    DrivetrainParams,
+    MotorDynamicsParams,
+)
+from mjcoop.inputs.actuator_params import check_fields as _check_leaves
 
 GRAVITY_MPS2 = 9.81
 

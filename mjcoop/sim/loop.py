@@ -6,14 +6,14 @@ Per physics step (``timestep_s``, 1 kHz by default):
 2. every block period: motor block (torque command -> rotor torque), booster block
    (pressure command -> line pressure), caliper pressures -> brake torque (eq 6), steering
    (the open-loop breakpoints, or every driver period the lane-keeping driver's road-wheel
-   angle, mjcoop.driver); the results go into MuJoCo (``ctrl`` for the motors and steering servos, the spin
+   angle, mjcoop.sim.driver); the results go into MuJoCo (``ctrl`` for the motors and steering servos, the spin
    joints' ``dof_frictionloss`` for the brakes);
-3. ``mj_step``: inside it MuJoCo calls the tyre-force callback (mjcoop.tire), which also
+3. ``mj_step``: inside it MuJoCo calls the tyre-force callback (mjcoop.plant.tire), which also
    records the row of traces for this instant into a preallocated array and checks for
    divergence.
 
 The hot path holds no allocation, no name lookup and no logging: ids are resolved once
-(mjcoop.model), recording is a row write inside the compiled kernel.
+(mjcoop.plant.model), recording is a row write inside the compiled kernel.
 """
 
 from __future__ import annotations
@@ -25,21 +25,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from . import model as model_mod
-from .actuator_loop import ActuatorChain
-from .controller import (
-    Commands,
-    Controller,
-    ControllerContext,
-    NoController,
-    Sensors,
-    pedal_pressure_pa,
-)
-from .driver import LaneKeepDriver
-from .errors import InputError, SimulationDiverged
-from .result import PLANT_CHANNELS, WHEELS, Result
-from .scenario import Scenario
-from .tire import (
+from mjcoop.errors import InputError, SimulationDiverged
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.plant import model as model_mod
+from mjcoop.plant.chain import ActuatorChain
+from mjcoop.plant.tire import (
     ACT_HANDWHEEL,
     BAD_NAMES,
     N_COLUMNS,
@@ -51,6 +41,16 @@ from .tire import (
     TireForces,
     exclusive,
 )
+from mjcoop.sim.controller import (
+    Commands,
+    Controller,
+    ControllerContext,
+    NoController,
+    Sensors,
+    pedal_pressure_pa,
+)
+from mjcoop.sim.driver import LaneKeepDriver
+from mjcoop.sim.result import PLANT_CHANNELS, WHEELS, Result
 
 
 def make_controller(name: str) -> Controller:
@@ -122,7 +122,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     ctrl.reset(ctx)
     ctrl_every = periods_in_steps(ctrl.period_s, dt, f"controller {ctrl.name}")
     if opts.ideal_actuators:
-        from .actuator_loop import IdealActuator
+        from mjcoop.plant.chain import IdealActuator
 
         chain = ActuatorChain(car, dt, booster=opts.booster or IdealActuator(),
                               motor=IdealActuator(4, p.motor.max_torque_nm))
@@ -266,7 +266,7 @@ def _diverged(d, st):
 
 
 def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result:
-    from .summary import summarize
+    from mjcoop.sim.summary import summarize
 
     rows = tire.rows
     rec = tire.rec[:rows]

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from .actuator_params import RANGES, check_fields
-from .driver import DriverParams
-from .errors import SEED, InputError, Range, check_table, non_negative, positive
-from .params import VehicleParams, override
-from .result import PLANT_CHANNELS
-from .road import Patch, Road, surface
+from mjcoop.errors import SEED, InputError, Range, check_table, non_negative, positive
+from mjcoop.inputs.actuator_params import RANGES, check_fields
+from mjcoop.inputs.params import VehicleParams, override
+from mjcoop.inputs.road import Patch, Road, surface
+from mjcoop.sim.driver import DriverParams
+from mjcoop.sim.result import PLANT_CHANNELS
 
 MAX_SPEED_KMH = 300.0
 MAX_TIME_S = 600.0
@@ -97,7 +97,7 @@ class Scenario:
         centre leaves it is scored ``left_lane``.
     lane_offset_m : the lane centre's lateral position from the car's start (world y,
         left +; default 0: the car starts on the lane centre). The lane runs along x.
-    driver : who steers (:class:`mjcoop.driver.DriverParams`, ``[driver]``).
+    driver : who steers (:class:`mjcoop.sim.driver.DriverParams`, ``[driver]``).
     vehicle : the car.
     """
 

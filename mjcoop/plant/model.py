@@ -16,11 +16,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from .errors import InputError
-from .params import GRAVITY_MPS2, VehicleParams
-from .result import WHEELS
+from mjcoop.errors import InputError
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
+from mjcoop.sim.result import WHEELS
 
-MODEL_DIR = Path(__file__).resolve().parent.parent / "models"
+MODEL_DIR = Path(__file__).resolve().parents[2] / "models"
 SCENE_XML = MODEL_DIR / "scene.xml"
 
 # Rotating mass of a wheel (rim, tyre, disc); the rest of the unsprung mass is the

@@ -1,8 +1,8 @@
 """Discrete-time actuator blocks for the step loop (paper 2.1-2.2).
 
-Each block discretises its continuous model (:mod:`mjcoop.actuators`) exactly for
+Each block discretises its continuous model (:mod:`mjcoop.plant.actuators`) exactly for
 inputs held over a period (zero-order hold) once, in its constructor, with the plain
-numpy matrix exponential of :mod:`mjcoop.zoh`: the same matrices as
+numpy matrix exponential of :mod:`mjcoop.plant.zoh`: the same matrices as
 ``control.c2d(..., "zoh")`` to round-off (tests/test_blocks.py), without importing
 python-control on a run's path. A pure delay must be a whole number of periods and is an exact sample
 buffer. ``step()`` does plain float or preallocated-numpy arithmetic only: no
@@ -25,12 +25,12 @@ import math
 import numba
 import numpy as np
 
-from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
-from .actuators import booster_matrices, mech_matrices, validate_motor_params
-from .blocks import Block
-from .errors import InputError
-from .params import BrakeParams, ChassisParams, MotorParams, TireParams
-from .zoh import zoh
+from mjcoop.errors import InputError
+from mjcoop.inputs.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
+from mjcoop.inputs.params import BrakeParams, ChassisParams, MotorParams, TireParams
+from mjcoop.plant.actuators import booster_matrices, mech_matrices, validate_motor_params
+from mjcoop.plant.blocks import Block
+from mjcoop.plant.zoh import zoh
 
 
 def _check_period(period_s) -> float:
@@ -55,7 +55,7 @@ def whole_periods(delay_s: float, period_s: float, name: str) -> int:
 
 def motor_lag_matrices(dyn_params: MotorDynamicsParams) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of eq 1's first-order lag ``x' = (r - x) / tau`` (output ``x``), the
-    rational part of :func:`mjcoop.actuators.motor_model` as a state model."""
+    rational part of :func:`mjcoop.plant.actuators.motor_model` as a state model."""
     tau = dyn_params.time_constant_s
     return np.array([[-1.0 / tau]]), np.array([[1.0 / tau]])
 

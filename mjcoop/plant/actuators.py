@@ -8,13 +8,13 @@
 
 python-control is imported inside the functions that build its systems (start-up time:
 about a second with the scipy.signal, scipy.stats and matplotlib it pulls in); the
-blocks of :mod:`mjcoop.blocks_actuators` use the plain matrices of
+blocks of :mod:`mjcoop.plant.actuator_blocks` use the plain matrices of
 :func:`mech_matrices` and :func:`booster_matrices` and never import it.
 
 Pure delays are not approximated. Each model is a :class:`DelayedLTI`: a rational
 python-control system plus a delay applied exactly, as ``exp(-j w T)`` in
 :meth:`DelayedLTI.frequency_response` and as a whole-sample shift in the blocks of
-:mod:`mjcoop.blocks_actuators`.
+:mod:`mjcoop.plant.actuator_blocks`.
 
 Output convention of ``G_mech``: with ``normalised=True`` (the default, used for the
 Bode analysis) the output is the tyre torque ``T_w = K_t theta_t`` divided by its
@@ -31,9 +31,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams, check_fields
-from .errors import InputError
-from .params import ChassisParams, MotorParams, TireParams
+from mjcoop.errors import InputError
+from mjcoop.inputs.actuator_params import (
+    BoosterParams,
+    DrivetrainParams,
+    MotorDynamicsParams,
+    check_fields,
+)
+from mjcoop.inputs.params import ChassisParams, MotorParams, TireParams
 
 if TYPE_CHECKING:  # python-control is imported where it is used (start-up time)
     import control
@@ -77,7 +82,7 @@ class DelayedLTI:
 
 
 def validate_motor_params(motor: MotorParams, where: str = "motor") -> None:
-    """The parameters' ranges (mjcoop.params: the one check)."""
+    """The parameters' ranges (mjcoop.inputs.params: the one check)."""
     check_fields(motor, where)
 
 

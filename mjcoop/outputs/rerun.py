@@ -1,4 +1,4 @@
-"""Log :class:`~mjcoop.result.Result` objects to rerun (``.rrd`` files or a live viewer).
+"""Log :class:`~mjcoop.sim.result.Result` objects to rerun (``.rrd`` files or a live viewer).
 
 Everything is sent by columns (``send_columns``) on one ``sim_time`` timeline (a rerun
 *duration* timeline, nanoseconds, taken from the ``time_s`` trace), never by per-step
@@ -47,8 +47,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import Chunk
 
-from .outputs import atomic_path
-from .result import PLANT_CHANNELS, WHEELS
+from mjcoop.outputs.files import atomic_path
+from mjcoop.sim.result import PLANT_CHANNELS, WHEELS
 
 _NAME_RE = re.compile(r"[^A-Za-z0-9_.-]+")
 

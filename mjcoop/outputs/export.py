@@ -1,4 +1,4 @@
-"""Trace files: a :class:`~mjcoop.result.Result`'s traces as CSV, Parquet, MDF4 or MAT.
+"""Trace files: a :class:`~mjcoop.sim.result.Result`'s traces as CSV, Parquet, MDF4 or MAT.
 
 ``--trace FILE`` picks the format by the file's suffix (:data:`FORMATS`). Every format
 holds every sample of every trace exactly (float64, nothing rounded), each trace's
@@ -12,7 +12,7 @@ unit in the file's own metadata, and the scenario and summary beside the data:
   reads back to the same double. CSV has no place for the scenario and summary.
 * ``.parquet``: the same columns; each field's metadata holds ``unit``, ``description``,
   ``trace`` (the :class:`Result` key) and ``wheel``; the schema's metadata holds
-  ``mjcoop.scenario`` and ``mjcoop.summary`` (JSON) and ``mjcoop.version``.
+  ``mjcoop.inputs.scenario`` and ``mjcoop.sim.summary`` (JSON) and ``mjcoop.version``.
 * ``.mf4`` (ASAM MDF 4.10, through asammdf): one channel group per source and rate,
   each with its own time master: the plant at the physics step, the actuator blocks'
   outputs at their period, the controller's signals and commands at the controller's
@@ -26,7 +26,7 @@ unit in the file's own metadata, and the scenario and summary beside the data:
   structs ``units`` and ``descriptions`` with the same fields, ``summary`` (a struct;
   null values NaN) and ``scenario_json`` (``jsondecode`` it).
 
-Each file is written whole or not at all (:func:`mjcoop.outputs.atomic_open`). Read them
+Each file is written whole or not at all (:func:`mjcoop.outputs.files.atomic_open`). Read them
 with the formats' own libraries (pyarrow, asammdf, scipy.io.loadmat, csv or pandas).
 """
 
@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .outputs import atomic_open
-from .result import PLANT_CHANNELS, WHEELS, Result
+from mjcoop.errors import InputError
+from mjcoop.outputs.files import atomic_open
+from mjcoop.sim.result import PLANT_CHANNELS, WHEELS, Result
 
 FORMATS = {".csv": None, ".parquet": "pyarrow", ".mf4": "asammdf", ".mat": "scipy"}
 """Trace suffix -> the library it needs (None: the standard library)."""
@@ -82,7 +82,7 @@ def columns(res: Result) -> list[Column]:
 
 def check_trace_target(path: Path, option: str = "--trace") -> None:
     """Before a run: a supported suffix, its library installed, a writable place."""
-    from .outputs import check_target
+    from mjcoop.outputs.files import check_target
 
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
@@ -112,13 +112,13 @@ def write_trace(res: Result, path: str | Path) -> Path:
 
 
 def _json(obj) -> str:
-    from .cli import dumps  # the CLI's JSON: NaN and infinity as null
+    from mjcoop.cli import dumps  # the CLI's JSON: NaN and infinity as null
 
     return dumps(obj)
 
 
 def _version() -> str:
-    from .cli import package_version
+    from mjcoop.cli import package_version
 
     return package_version()
 
@@ -154,8 +154,8 @@ def write_parquet(res: Result, path: str | Path) -> None:
         arrays.append(pa.array(c.values, type=pa.float64()))
     schema = pa.schema(fields, metadata={
         "mjcoop.version": _version(),
-        "mjcoop.scenario": _json(res.scenario.to_dict()),
-        "mjcoop.summary": _json(res.summary),
+        "mjcoop.inputs.scenario": _json(res.scenario.to_dict()),
+        "mjcoop.sim.summary": _json(res.summary),
     })
     table = pa.Table.from_arrays(arrays, schema=schema)
     with atomic_open(Path(path), "wb") as fh:
@@ -178,7 +178,7 @@ class RateGroup:
         return np.arange(0, n, self.every)
 
 
-_BUILTIN = {"none": ("mjcoop.controller", "NoController"),
+_BUILTIN = {"none": ("mjcoop.sim.controller", "NoController"),
             "abs": ("controllers.abs", "AbsController"),
             "coop": ("controllers.coop", "CoopController")}
 
@@ -263,7 +263,7 @@ def _header_xml(res: Result) -> str:
     scenario and summary as JSON."""
     import xml.etree.ElementTree as ET
 
-    from .report import format_summary
+    from mjcoop.outputs.text import format_summary
 
     root = ET.Element("HDcomment")
     ET.SubElement(root, "TX").text = (f"mjcoop {_version()} run\n" + format_summary(res.summary))

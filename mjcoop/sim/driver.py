@@ -35,7 +35,7 @@ Two modes:
 heading) and its speed: what a human driver sees through the windscreen. They are read
 from the chassis' free joint (its origin is the whole car's centre of mass in plan
 view). The driver is not a controller: the rule that controllers see only sensor values
-is about the brake controllers (mjcoop.controller, controllers/), which see the
+is about the brake controllers (mjcoop.sim.controller, controllers/), which see the
 resulting steering angle through their steering-angle sensor.
 """
 
@@ -47,8 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .actuator_params import RANGES, check_fields
-from .errors import InputError, Range, non_negative, positive
+from mjcoop.errors import InputError, Range, non_negative, positive
+from mjcoop.inputs.actuator_params import RANGES, check_fields
 
 MODES = ("open_loop", "lane_keep")
 

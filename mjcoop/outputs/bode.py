@@ -1,6 +1,6 @@
 """Frequency analysis of the actuator models: the ``mjcoop bode`` command.
 
-:func:`analyse` evaluates the python-control models of :mod:`mjcoop.actuators` on a
+:func:`analyse` evaluates the python-control models of :mod:`mjcoop.plant.actuators` on a
 dense logarithmic grid (1000 points per decade, 0.1 to 1e5 rad/s) and refines every
 feature numerically: -3 dB and +3 dB crossings with :func:`scipy.optimize.brentq`,
 resonances (local maxima of |G|) with a bounded scalar maximisation. Nothing is
@@ -8,7 +8,7 @@ echoed from the design targets; the paper's values are only printed beside ours.
 
 "3 dB" is the half-power factor sqrt(2) (3.0103 dB): -3 dB means
 ``|G| = |G(0)| / sqrt(2)``, +3 dB means ``|G| = sqrt(2)`` on the normalised in-wheel
-response (whose low-frequency gain is 1, see :mod:`mjcoop.actuators`).
+response (whose low-frequency gain is 1, see :mod:`mjcoop.plant.actuators`).
 
 :func:`write_figures` draws the counterparts of the paper's Fig 4 (motor and in-wheel
 system), Fig 5 (region A of Fig 4) and Fig 8 (electric booster).
@@ -23,8 +23,8 @@ import control
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from .actuators import DelayedLTI, models
-from .outputs import atomic_path, make_out_dir
+from mjcoop.outputs.files import atomic_path, make_out_dir
+from mjcoop.plant.actuators import DelayedLTI, models
 
 PAPER = {
     "motor_bandwidth_rad_s": 100.0,
@@ -98,7 +98,7 @@ def analyse(params=None) -> dict:
     """Bandwidths, resonances and the +3 dB point of the actuator models.
 
     ``params``: a ``VehicleParams``-like object or None for the defaults (see
-    :func:`mjcoop.actuators.models` for the attributes read). Returns plain floats and
+    :func:`mjcoop.plant.actuators.models` for the attributes read). Returns plain floats and
     lists (JSON-serialisable).
     """
     m = models(params)
