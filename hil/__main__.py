@@ -15,7 +15,7 @@ def main(argv=None) -> int:
     if argv and argv[0] == "hub":
         return main_hub(argv[1:])
     if argv and argv[0] == "attack":
-        from .attacks import main_attack
+        from .attacks import main_attack  # lazy: start-up time
 
         return main_attack(argv[1:])
     sys.stderr.write("usage: python -m hil {booster-node,hub,attack} [options]\n")

@@ -253,7 +253,7 @@ def open_bus(interface: str = "virtual", channel: str | int | None = "mjcoop-hil
     # lazy: start-up time (python-can and its interfaces load only when a bus is opened)
     import can
 
-    from .socketcand import SocketcandBus
+    from .socketcand import SocketcandBus  # lazy: only the socketcand interface needs it
 
     kw = dict(kwargs)
     if bitrate is not None:

@@ -155,7 +155,9 @@ class HilConfig:
 
     def e2e_config(self):
         """The :class:`~hil.e2e.E2EConfig` of these settings."""
-        from .e2e import E2EConfig
+        from .e2e import (
+            E2EConfig,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+        )
 
         return E2EConfig(max_delta_counter=self.e2e_max_delta_counter,
                          window_cycles=self.e2e_window_cycles,
@@ -186,7 +188,9 @@ class HilConfig:
         """Right before a run: a log file that exists is replaced only with
         ``log_replace`` (set by ``--hil-log``); a scenario's ``[hil] log`` never silently
         overwrites one."""
-        from mjcoop.outputs.files import check_target
+        from mjcoop.outputs.files import (
+            check_target,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+        )
 
         for p in self.log:
             if Path(p).exists() and not self.log_replace:
@@ -363,12 +367,17 @@ def make_can_booster(scenario, cfg: HilConfig | None = None):
     """A :class:`CanBooster` for ``scenario`` (block period and booster parameters from
     ``scenario.vehicle``) with its node set up as ``cfg`` says. Use as a context manager
     or call ``close()``: it owns the buses, node thread, hub and child process."""
-    from .can_booster import CanBooster
+    from .can_booster import (
+        CanBooster,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    )
     from .hub import SocketcandHub
-    from .node import BoosterNode
+    from .node import (
+        BoosterNode,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    )
     from .secoc import load_key
 
-    cfg = cfg or HilConfig()
+    if cfg is None:  # the scenario's own [hil] table, checked here for a Python caller
+        cfg = HilConfig.from_dict(scenario.hil) if scenario.hil is not None else HilConfig()
     cfg.validate()
     key = load_key(cfg.key_file) if cfg.key_file is not None else None
     cfg.check_log_targets()
@@ -437,9 +446,14 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
     """Run ``scenario`` with the booster over CAN. Returns ``(result, report)``:
     ``result.summary`` gains the ``hil_*`` keys of :meth:`CanBooster.summary_keys`;
     ``report`` is :meth:`CanBooster.report` (plus ``node_process_stderr`` on failure)."""
-    from mjcoop.sim.loop import RunOptions, run
+    from mjcoop.sim.loop import (  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+        RunOptions,
+        run,
+    )
 
-    from .can_booster import RealtimePacer
+    from .can_booster import (
+        RealtimePacer,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    )
 
     with make_can_booster(scenario, cfg) as cb:
         opts = dataclasses.replace(options or RunOptions(), booster=cb)
@@ -448,9 +462,8 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
             cb.pace = False
             cb.pacer = RealtimePacer(scenario.vehicle.sim.timestep_s, cb.pacer.spin_s)
             opts = dataclasses.replace(opts, pacer=cb.pacer)
-        res = run(scenario, opts)
+        res = run(scenario, opts)  # the loop adds cb.summary_keys() to the summary
         cb.close_log()
-        res.summary.update(cb.summary_keys())
         return res, cb.report()
 
 
@@ -460,7 +473,9 @@ def bench_realtime(duration_s: float = 2.0, *, node: str = "local", cycle_ms: fl
     seconds (100 km/h, mu = 0.5, no ABS, a demand low enough not to stop before the end),
     the node cyclic in a thread (``node="local"``) or a child process (``"process"``).
     Returns overruns, step-start jitter percentiles and the link counters."""
-    from mjcoop.inputs.scenario import Scenario
+    from mjcoop.inputs.scenario import (
+        Scenario,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    )
 
     if not (isinstance(duration_s, (int, float)) and 0.1 <= duration_s <= 600):
         raise InputError(f"bench duration: must lie in [0.1, 600] s, got {duration_s!r}")

@@ -107,7 +107,7 @@ def run_bench(controller: str = "all", bare_steps: int = 20000, rrd: bool = Fals
     medians over ``repeats`` interleaved repetitions. ``process=False`` skips the
     whole-process timing. ``progress(done, total, label)`` is told of each measurement
     as it starts."""
-    from mjcoop.rerun_bench import rrd_units
+    from mjcoop.rerun_bench import rrd_units  # lazy: rerun loads only when its cost is measured
 
     names = _controllers(controller)
     total = len(names) * (1 + repeats) + (len(names) * rrd_units(6 * repeats) if rrd else 0)
@@ -183,7 +183,7 @@ def run_bench(controller: str = "all", bare_steps: int = 20000, rrd: bool = Fals
         "mujoco": mujoco.__version__,
     }
     if rrd:
-        from mjcoop.rerun_bench import rrd_cost
+        from mjcoop.rerun_bench import rrd_cost  # lazy: rerun loads only when its cost is measured
 
         # the shared machine's noise is large next to the effect: many pairs
         out["rrd"] = {c: rrd_cost(scen[c], repeats=6 * repeats,

@@ -21,12 +21,10 @@ Figures scored here, from the results' traces only (outputs never reach into a l
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from mjcoop.errors import InputError
 from mjcoop.outputs.files import atomic_path, make_out_dir
 from mjcoop.sim.result import WHEELS, Result
 
@@ -336,76 +334,6 @@ def figures(results: dict, out_dir) -> list[Path]:
         plt.close(fig)
         written.append(p)
     return written
-
-
-# ------------------------------------------------------------------ command
-
-
-def _run_one(args, controller: str):
-    from mjcoop import cli
-    from mjcoop.sim.loop import run
-
-    sc = cli.scenario_from_args(args, controller=controller)
-    opts = None
-    hil_config = getattr(cli, "hil_config", None)
-    cfg = hil_config(args, sc, tag=controller) if hil_config is not None else None
-    if cfg is not None:
-        from hil.runner import run_hil
-
-        if args.model is not None:
-            raise InputError("--model: not supported together with --hil")
-        res, _report = run_hil(sc, cfg, opts)
-        return res
-    return run(sc, opts, model_xml=args.model)
-
-
-def run_compare(args) -> int:
-    """``mjcoop compare``: run ABS and coop on the scenario, print, write what is asked."""
-    from mjcoop import cli
-
-    out = getattr(args, "out", None)
-    cli.check_out_dir(out)
-    if getattr(args, "rrd", None) is not None:
-        cli._check_output(args.rrd, ".rrd", "--rrd")
-    logs: dict[str, list] = {}
-    for name in CONTROLLERS:  # every input of both runs, before the first one starts
-        sc = cli.scenario_from_args(args, controller=name)
-        cfg = cli.hil_config(args, sc, tag=name)
-        logs[name] = list(cfg.log) if cfg is not None else []
-        if cfg is not None:
-            if args.model is not None:
-                raise InputError("--model: not supported together with --hil")
-            cfg.check_log_targets()
-    viewer = cli.check_viewer(args)
-    results: dict[str, Result | None] = {}
-    wrote: list = []
-    with cli.Progress(args) as progress:
-        for i, name in enumerate(CONTROLLERS):
-            progress(i, len(CONTROLLERS), f"compare {name}")
-            try:
-                results[name] = _run_one(args, name)
-            except InputError as exc:
-                if "not available" not in str(exc):
-                    raise
-                progress.close()
-                sys.stderr.write(f"mjcoop compare: {name} skipped: {exc}\n")
-                results[name] = None
-            else:
-                wrote += logs[name]
-        progress(len(CONTROLLERS), len(CONTROLLERS), "compare: outputs")
-        present = {k: v for k, v in results.items() if v is not None}
-        if not present:
-            raise InputError("controller: neither abs nor coop is available in this installation")
-        metrics = {k: (compare_metrics(v) if v is not None else None) for k, v in results.items()}
-        if out is not None:
-            wrote += figures(present, out)
-        cli._rerun_outputs(args, viewer, present)
-    if getattr(args, "rrd", None) is not None:
-        wrote.append(args.rrd)
-    cli.say_wrote(args, wrote)
-    sc = next(iter(present.values())).scenario
-    print(cli.dumps(metrics) if args.json else format_table(metrics, sc))
-    return 0
 
 
 def _front(ax, res, label):

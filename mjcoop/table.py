@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import math
 
+from mjcoop.errors import InputError
 from mjcoop.inputs.road import BURCKHARDT
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.outputs.text import dumps
+from mjcoop.sim.loop import run
 
 SURFACES = tuple(BURCKHARDT) + ("mu=0.5",)
 CONTROLLERS = ("none", "abs", "coop")
@@ -24,10 +28,6 @@ def table_rows(speed_kmh: float = 100.0, surfaces=SURFACES, controllers=CONTROLL
     ``efficiency``, ``max_slip`` (largest of the four wheels), ``wheel_locked`` (any),
     ``outcome`` and ``valid`` (the run's verdict). ``progress(done, total, label)`` is
     called before each run and after the last (e.g. :class:`mjcoop.cli.Progress`)."""
-    from mjcoop.errors import InputError
-    from mjcoop.inputs.scenario import Scenario
-    from mjcoop.sim.loop import run
-
     rows = []
     cases = [(road, ctrl) for road in surfaces for ctrl in controllers]
     for i, (road, ctrl) in enumerate(cases):
@@ -91,8 +91,6 @@ def results_table(markdown: bool = True, speed_kmh: float = 100.0, as_json: bool
     simulations; ``as_json``: ``{"speed_kmh": ..., "rows": [...]}`` instead."""
     rows = table_rows(speed_kmh, progress=progress)
     if as_json:
-        from mjcoop.cli import dumps
-
         return dumps({"speed_kmh": speed_kmh, "rows": rows})
     return format_rows(rows, markdown=markdown, speed_kmh=speed_kmh)
 

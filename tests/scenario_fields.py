@@ -13,8 +13,8 @@ def numeric_fields() -> dict[str, object]:
     from hil import faults, runner
     from mjcoop.inputs import scenario as S
     from mjcoop.inputs.actuator_params import RANGES
+    from mjcoop.inputs.driver_params import DriverParams
     from mjcoop.inputs.params import VehicleParams
-    from mjcoop.sim.driver import DriverParams
 
     out = {"speed_kmh": S._SPEED, "max_time_s": S._MAX_TIME, "stop_speed_kmh": S._STOP_SPEED,
            "brake.start_s": S._BRAKE_START, "brake.demand_g": S._DEMAND,

@@ -41,7 +41,7 @@ _RUNS: dict[str, object] = {}
 
 def abs_run(road: str):
     """Full braking (the default 1.5 g demand) from 100 km/h with the ``abs`` controller
-    by name (through mjcoop.sim.loop.make_controller); each road runs once per session."""
+    by name (through mjcoop.sim.controller.make_controller); each road runs once per session."""
     if road not in _RUNS:
         _RUNS[road] = run(Scenario(speed_kmh=100.0, road=road, controller="abs"))
     return _RUNS[road]

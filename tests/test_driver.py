@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from mjcoop.errors import InputError
+from mjcoop.inputs.driver_params import DriverParams
 from mjcoop.inputs.params import GRAVITY_MPS2, SteeringParams, VehicleParams
 from mjcoop.inputs.scenario import Scenario, from_dict, load_toml
-from mjcoop.sim.driver import DriverParams, LaneKeepDriver
+from mjcoop.sim.driver import LaneKeepDriver
 from mjcoop.sim.loop import run
 from mjcoop.sim.summary import handwheel_figures
 

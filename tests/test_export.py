@@ -127,7 +127,7 @@ def test_mf4_reads_back_with_asammdf(results, tmp_path, ctrl):
 
         assert_same_traces(res, lambda n: t if n == "time_s" else held(n))
         # one channel group per source and rate: the controller's at its own period
-        from mjcoop.sim.loop import make_controller
+        from mjcoop.sim.controller import make_controller
 
         period = make_controller(ctrl).period_s
         names = [g.channel_group.acq_name for g in mdf.groups]

@@ -15,11 +15,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from mjcoop.channels import split_rows
 from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 from mjcoop.inputs.road import Road
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
-from mjcoop.plant.tire import SCALAR_COLUMNS, WHEEL_COLUMNS, TireForces, exclusive
+from mjcoop.plant.tire import TireForces, exclusive
 from mjcoop.sim.loop import run
 
 P = VehicleParams()
@@ -62,11 +63,7 @@ def locked_stop(speed_mps: float, road: str, seconds: float):
         for _ in range(n):
             mujoco.mj_step(m, d)
         qvel = d.qvel.copy()
-    rec = tire.rec[:tire.rows]
-    tr = {name: rec[:, i] for i, name in enumerate(SCALAR_COLUMNS)}
-    base = len(SCALAR_COLUMNS)
-    for i, name in enumerate(WHEEL_COLUMNS):
-        tr[name] = rec[:, base + 4 * i: base + 4 * i + 4]
+    tr = split_rows(tire.rec[:tire.rows])
     tr["final_qvel"] = qvel
     return tr
 

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from mjcoop.channels import ROW_BYTES
 from mjcoop.errors import SEED, InputError, Range, check_table, non_negative, positive
 from mjcoop.inputs.actuator_params import RANGES, check_fields
+from mjcoop.inputs.driver_params import DriverParams
 from mjcoop.inputs.params import VehicleParams, override
 from mjcoop.inputs.road import Patch, Road, surface
-from mjcoop.sim.driver import DriverParams
-from mjcoop.sim.result import PLANT_CHANNELS
 
 MAX_SPEED_KMH = 300.0
 MAX_TIME_S = 600.0
@@ -30,7 +30,6 @@ MAX_STEPS = 600_000
 default 1 ms step, 60 s at the finest 0.1 ms. Every step's row of traces stays in memory
 (:data:`ROW_BYTES`, 568 bytes, in the recorder and as much again in the result), so
 this bounds a run's traces to about 0.65 GB."""
-ROW_BYTES = 8 * sum(4 if per_wheel else 1 for _, per_wheel, _ in PLANT_CHANNELS.values())
 MAX_PATCHES = 1000
 """Most road patches: the tyre kernel looks each wheel's patch up every step."""
 MAX_ROAD_M = 1e5
@@ -115,7 +114,9 @@ class Scenario:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     name: str = "brake"
     hil: dict | None = None
-    """The ``[hil]`` table of a scenario file (booster over CAN, see hil/); None: none."""
+    """The ``[hil]`` table of a scenario file (booster over CAN), kept as written: it is
+    hil/'s to check (``hil.runner.HilConfig.from_dict``, which the CLI calls on load and
+    ``hil.runner.run_hil`` before a run); None: none."""
     sensors: SensorNoise = field(default_factory=SensorNoise)
     """Noise on the controller's sensors (``[sensors]`` table)."""
 
@@ -286,9 +287,10 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
                 table[key] = RANGES[DriverParams][key].check(f"driver.{key}", value)
         kw["driver"] = DriverParams(**table)
     if "hil" in doc:
-        from hil.runner import HilConfig
-
-        HilConfig.from_dict(doc["hil"])  # refuses unknown keys now, naming them
+        # the [hil] table belongs to hil/ (hil.runner.HilConfig checks every key); the core
+        # keeps it whole and never imports hil, and the CLI checks it on load
+        if not isinstance(doc["hil"], dict):
+            raise InputError(f"hil: must be a table, got {doc['hil']!r}")
         kw["hil"] = dict(doc["hil"])
     for key in ("name", "controller"):
         if key in kw and not isinstance(kw[key], str):

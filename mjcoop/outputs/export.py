@@ -40,8 +40,10 @@ from pathlib import Path
 
 import numpy as np
 
+from mjcoop import package_version
 from mjcoop.errors import InputError
-from mjcoop.outputs.files import atomic_open
+from mjcoop.outputs.files import atomic_open, check_target
+from mjcoop.outputs.text import dumps, format_summary
 from mjcoop.sim.result import PLANT_CHANNELS, WHEELS, Result
 
 FORMATS = {".csv": None, ".parquet": "pyarrow", ".mf4": "asammdf", ".mat": "scipy"}
@@ -82,8 +84,6 @@ def columns(res: Result) -> list[Column]:
 
 def check_trace_target(path: Path, option: str = "--trace") -> None:
     """Before a run: a supported suffix, its library installed, a writable place."""
-    from mjcoop.outputs.files import check_target
-
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise InputError(f"{option}: the file name must end in .csv, .parquet, .mf4 or .mat, "
@@ -111,16 +111,8 @@ def write_trace(res: Result, path: str | Path) -> Path:
     return path
 
 
-def _json(obj) -> str:
-    from mjcoop.cli import dumps  # the CLI's JSON: NaN and infinity as null
-
-    return dumps(obj)
-
-
-def _version() -> str:
-    from mjcoop.cli import package_version
-
-    return package_version()
+_json = dumps  # the one JSON of results: NaN and infinity as null
+_version = package_version
 
 
 # ------------------------------------------------------------------ CSV
@@ -178,35 +170,6 @@ class RateGroup:
         return np.arange(0, n, self.every)
 
 
-_BUILTIN = {"none": ("mjcoop.sim.controller", "NoController"),
-            "abs": ("controllers.abs", "AbsController"),
-            "coop": ("controllers.coop", "CoopController")}
-
-
-def controller_period_s(res: Result) -> float | None:
-    """The period of the controller that made ``res`` where the scenario tells it: a
-    built-in controller, or an FMU; None for a custom controller instance (whose name
-    in the summary is its own)."""
-    name = str(res.scenario.controller)
-    if name.lower().endswith(".fmu"):
-        from controllers.fmu import fmu_period_s
-
-        try:
-            return fmu_period_s(name)
-        except (InputError, OSError):
-            return None
-    where = _BUILTIN.get(name)
-    if where is None:
-        return None
-    import importlib
-
-    try:
-        cls = getattr(importlib.import_module(where[0]), where[1])
-    except ImportError:
-        return None
-    return cls.period_s if res.summary.get("controller") == cls.name else None
-
-
 # plant traces that are the 200 Hz blocks' outputs, and the controller's commands:
 # candidates for the slower groups, each checked against every physics-step sample
 _ACTUATOR_TRACES = ("booster_pressure_pa", "motor_torque_nm")
@@ -235,7 +198,7 @@ def rate_groups(res: Result) -> list[RateGroup]:
     ``time_s`` is each group's master, not a channel of it. Empty groups are left out."""
     dt = res.scenario.vehicle.sim.timestep_s
     act_every = _steps(res.scenario.vehicle.sim.actuator_period_s, dt)
-    ctl_every = _steps(controller_period_s(res), dt)
+    ctl_every = _steps(res.controller_period_s, dt)
     signals = [c for c in columns(res) if c.trace.startswith("controller_")]
     if not all(_held(c.values, ctl_every) for c in signals):
         ctl_every = 1
@@ -262,8 +225,6 @@ def _header_xml(res: Result) -> str:
     """The MDF header comment: a readable summary (TX) and, as common properties, the
     scenario and summary as JSON."""
     import xml.etree.ElementTree as ET
-
-    from mjcoop.outputs.text import format_summary
 
     root = ET.Element("HDcomment")
     ET.SubElement(root, "TX").text = (f"mjcoop {_version()} run\n" + format_summary(res.summary))

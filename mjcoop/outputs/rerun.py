@@ -47,6 +47,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import Chunk
 
+from mjcoop.channels import CHANNELS
 from mjcoop.outputs.files import atomic_path
 from mjcoop.sim.result import PLANT_CHANNELS, WHEELS
 
@@ -88,37 +89,9 @@ _UNIT_PRETTY = {"m/s^2": "m/s²", "N m": "N·m", "1": "-"}
 
 # --- entity paths ------------------------------------------------------------------
 
-# plant trace -> (path under the prefix, {w} = wheel, label)
-_PLANT_PATHS: dict[str, tuple[str, str]] = {
-    "x_m": ("vehicle/x", "x"),
-    "y_m": ("vehicle/y", "y"),
-    "z_m": ("vehicle/z", "z"),
-    "yaw_rad": ("vehicle/yaw", "yaw"),
-    "pitch_rad": ("vehicle/pitch", "pitch"),
-    "yaw_rate_rad_s": ("vehicle/yaw_rate", "yaw rate"),
-    "vehicle_speed_mps": ("vehicle/speed", "vehicle speed"),
-    "vehicle_accel_mps2": ("vehicle/accel", "vehicle accel"),
-    "demand_decel_mps2": ("vehicle/demand_decel", "demanded decel"),
-    "booster_pressure_cmd_pa": ("booster/pressure_cmd", "booster pressure cmd"),
-    "booster_pressure_pa": ("booster/pressure", "booster pressure"),
-    "ground_speed_mps": ("vehicle/ground_speed", "ground speed"),
-    "roll_rad": ("vehicle/roll", "roll"),
-    "handwheel_angle_rad": ("driver/handwheel", "hand-wheel angle"),
-    "wheel_speed_rad_s": ("wheel/omega", "{w} wheel spin"),
-    "wheel_linear_speed_mps": ("wheel/speed", "{w} wheel speed"),
-    "slip": ("wheel/slip", "{w} slip"),
-    "slip_angle_rad": ("wheel/slip_angle", "{w} slip angle"),
-    "fz_n": ("wheel/fz", "{w} Fz"),
-    "fx_n": ("wheel/fx", "{w} Fx"),
-    "fy_n": ("wheel/fy", "{w} Fy"),
-    "road_mu": ("wheel/road_mu", "{w} road mu"),
-    "caliper_pressure_pa": ("wheel/pressure", "{w} caliper pressure"),
-    "brake_torque_nm": ("wheel/brake_torque", "{w} brake torque"),
-    "motor_torque_cmd_nm": ("wheel/motor_torque_cmd", "{w} motor torque cmd"),
-    "motor_torque_nm": ("wheel/motor_torque", "{w} motor torque"),
-    "wheel_x_m": ("wheel/x", "{w} wheel x"),
-    "wheel_y_m": ("wheel/y", "{w} wheel y"),
-}
+# plant trace -> (path under the prefix, {w} = wheel, label): the channel table's
+_PLANT_PATHS: dict[str, tuple[str, str]] = {c.name: (c.entity, c.label) for c in CHANNELS
+                                            if c.entity}
 _CONTROLLER_PATHS: dict[str, tuple[str, str]] = {
     "mu_est": ("controller/mu_est", "{w} mu est"),
     "t_limit_nm": ("controller/t_limit", "{w} T_limit"),
@@ -277,10 +250,8 @@ _NOT_SERIES = frozenset({"wheel_speed_rad_s", "wheel_x_m", "wheel_y_m"})
 
 # Plant traces that are zero-order-held outputs (the 200 Hz blocks, the controller's
 # commands, road and driver inputs): drawn as steps, stored at their changes only.
-_HELD_PLANT = frozenset({
-    "demand_decel_mps2", "booster_pressure_cmd_pa", "booster_pressure_pa", "road_mu",
-    "motor_torque_cmd_nm", "motor_torque_nm", "handwheel_angle_rad",
-})
+_HELD_PLANT = frozenset({c.name for c in CHANNELS if c.source == "input"} - {
+    "caliper_pressure_pa", "brake_torque_nm"} | {"road_mu"})
 
 
 def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: str, n: int,

@@ -1,11 +1,27 @@
-"""Human-readable summaries and trace files (outputs read results, never the loop)."""
+"""Text made from results: the readable summary of ``mjcoop brake`` and the JSON of ``--json``
+(outputs read results, never the loop)."""
 
 from __future__ import annotations
 
+import json
 import math
-from pathlib import Path
 
-from mjcoop.sim.result import WHEELS, Result
+from mjcoop.sim.result import WHEELS
+
+
+def _jsonable(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def dumps(obj) -> str:
+    """JSON of results for ``--json`` and file metadata: NaN and infinity as null."""
+    return json.dumps(_jsonable(obj), allow_nan=False)
 
 
 def _f(x, fmt="{:.2f}"):
@@ -95,19 +111,3 @@ def hil_lines(s: dict) -> list[str]:
 
 # lockstep runs carry these as zeros (no pacing): not shown for them
 _REALTIME_ONLY = frozenset({"hil_overruns", "hil_jitter_p99_us"})
-
-
-def write_trace(res: Result, path: Path) -> Path:
-    """Write the traces in the format the suffix names: ``.csv``, ``.parquet``, ``.mf4``
-    or ``.mat`` (:mod:`mjcoop.outputs.export`), whole or not at all."""
-    from mjcoop.outputs.export import write_trace as _write
-
-    return _write(res, path)
-
-
-def write_trace_csv(res: Result, path: Path) -> None:
-    """Write the traces as CSV (names in the first row, units in the second), whole or
-    not at all (:func:`mjcoop.outputs.export.write_csv`)."""
-    from mjcoop.outputs.export import write_csv
-
-    write_csv(res, path)

@@ -22,6 +22,14 @@ class Block(ABC):
 
     period_s: float
 
+    fault_active: bool = False
+    """Whether the block has fallen back from its normal function (a CAN booster that lost
+    its link sets it); the loop hands it to the controller as ``Sensors.booster_fault``."""
+
+    def summary_keys(self) -> dict:
+        """Figures the block adds to a run's summary (a CAN booster's counters); none here."""
+        return {}
+
     @abstractmethod
     def reset(self) -> None:
         """Return to the initial state (zero output unless the block says otherwise)."""

@@ -13,12 +13,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from mjcoop.channels import INPUT_SLOT
 from mjcoop.errors import InputError
+from mjcoop.plant.actuator_blocks import BoosterBlock, MotorBlock
 
 
 @numba.njit(cache=True)
 def _hydraulics(p_cmd, p_line, caliper_cmd, ratio, torque_per_pa, p_max, motor_cmd, motor_tq,
-                caliper, brake_torque, frictionloss, spin, act):  # pragma: no cover - compiled
+                caliper, brake_torque, frictionloss, spin, act, slot):  # pragma: no cover - compiled
+    # slot: where the chain's channels start in the recorder's input vector (_SLOTS)
     for i in range(4):
         c = caliper_cmd[i]
         p = p_line * ratio[i] if np.isnan(c) else c
@@ -26,12 +29,17 @@ def _hydraulics(p_cmd, p_line, caliper_cmd, ratio, torque_per_pa, p_max, motor_c
         caliper[i] = p
         brake_torque[i] = p * torque_per_pa[i]
         frictionloss[spin[i]] = brake_torque[i]
-        act[3 + i] = p
-        act[7 + i] = brake_torque[i]
-        act[11 + i] = motor_cmd[i]
-        act[15 + i] = motor_tq[i]
-    act[1] = p_cmd
-    act[2] = p_line
+        act[slot[2] + i] = p
+        act[slot[3] + i] = brake_torque[i]
+        act[slot[4] + i] = motor_cmd[i]
+        act[slot[5] + i] = motor_tq[i]
+    act[slot[0]] = p_cmd
+    act[slot[1]] = p_line
+
+
+_SLOTS = np.array([INPUT_SLOT[n] for n in (
+    "booster_pressure_cmd_pa", "booster_pressure_pa", "caliper_pressure_pa", "brake_torque_nm",
+    "motor_torque_cmd_nm", "motor_torque_nm")], dtype=np.int64)
 
 
 class IdealActuator:
@@ -41,6 +49,10 @@ class IdealActuator:
     period_s = None
     direct = True
     """Its step() returns the output for the coming period (no sample delay)."""
+    fault_active = False
+
+    def summary_keys(self) -> dict:
+        return {}
 
     def __init__(self, n: int | None = None, limit: float = np.inf):
         self._n = n
@@ -70,8 +82,6 @@ class ActuatorChain:
     """
 
     def __init__(self, car, timestep_s: float, booster=None, motor=None):
-        from mjcoop.plant.actuator_blocks import BoosterBlock, MotorBlock
-
         p = car.params
         self.car = car
         self.model = car.model
@@ -139,4 +149,4 @@ class ActuatorChain:
         _hydraulics(self._p_cmd, self.booster_pressure_pa, cmd.caliper_pressure_pa, self.ratio,
                     self.torque_per_pa, self.p_max, cmd.motor_torque_cmd_nm,
                     self.motor_torque_nm, self.caliper, self.brake_torque, self._frictionloss,
-                    self._spin, act)
+                    self._spin, act, _SLOTS)

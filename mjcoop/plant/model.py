@@ -16,9 +16,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from mjcoop.channels import WHEELS
 from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
-from mjcoop.sim.result import WHEELS
 
 MODEL_DIR = Path(__file__).resolve().parents[2] / "models"
 SCENE_XML = MODEL_DIR / "scene.xml"

@@ -59,6 +59,7 @@ import mujoco
 import numba
 import numpy as np
 
+from mjcoop.channels import CHANNELS, INPUT_DST, INPUT_SRC, N_COLUMNS, N_INPUTS, column
 from mjcoop.inputs.params import VehicleParams
 
 # Layout of the per-wheel output row of the kernel.
@@ -94,20 +95,18 @@ def param_vector(p: VehicleParams) -> np.ndarray:
 # Layout of the state vector.
 S_LAST_T, S_ROW, S_REC_T, S_BAD, S_BAD_VALUE, S_SPEED = 8, 9, 10, 11, 12, 13
 N_STATE = 14
-# Columns of the recorder rows written by the kernel; see mjcoop.sim.result.PLANT_CHANNELS.
-SCALAR_COLUMNS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
-                  "vehicle_speed_mps", "vehicle_accel_mps2", "demand_decel_mps2",
-                  "booster_pressure_cmd_pa", "booster_pressure_pa", "ground_speed_mps", "roll_rad",
-                  "handwheel_angle_rad")
-WHEEL_COLUMNS = ("wheel_speed_rad_s", "wheel_linear_speed_mps", "slip", "slip_angle_rad", "fz_n",
-                 "fx_n", "fy_n", "road_mu", "caliper_pressure_pa", "brake_torque_nm",
-                 "motor_torque_cmd_nm", "motor_torque_nm", "wheel_x_m", "wheel_y_m")
-N_COLUMNS = len(SCALAR_COLUMNS) + 4 * len(WHEEL_COLUMNS)
-# Actuator vector written by the loop at block rate and copied into each row:
-# demand, booster cmd, booster p, caliper p (4), brake torque (4), motor cmd (4), motor (4),
-# hand-wheel angle.
-N_ACT = 20
-ACT_HANDWHEEL = 19
+# What the kernel records from MuJoCo's state, in the order it computes them; the columns
+# come from the channel table (mjcoop.channels), as does the copy of the input vector.
+KERNEL_SCALARS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
+                  "vehicle_speed_mps", "vehicle_accel_mps2", "ground_speed_mps", "roll_rad")
+KERNEL_WHEELS = ("wheel_speed_rad_s", "wheel_linear_speed_mps", "slip", "slip_angle_rad", "fz_n",
+                 "fx_n", "fy_n", "road_mu", "wheel_x_m", "wheel_y_m")
+_kernel = {c.name for c in CHANNELS if c.source == "kernel"}
+if set(KERNEL_SCALARS) | set(KERNEL_WHEELS) != _kernel or len(KERNEL_SCALARS) + len(KERNEL_WHEELS) != len(_kernel):
+    raise ImportError("mjcoop.plant.tire: the kernel's channels differ from mjcoop.channels'")
+_RECORD_LAYOUT = np.array([column(n) for n in KERNEL_SCALARS + KERNEL_WHEELS]
+                          + [len(INPUT_SRC), *INPUT_SRC, *INPUT_DST], dtype=np.int64)
+_NK = len(KERNEL_SCALARS) + len(KERNEL_WHEELS)
 BAD_NAMES = ("", "tyre normal load fz_n", "tyre force fx_n", "tyre force fy_n",
              "vehicle speed", "chassis height z_m", "wheel speed", "MuJoCo state")
 
@@ -115,7 +114,7 @@ BAD_NAMES = ("", "tyre normal load fz_n", "tyre force fx_n", "tyre force fy_n",
 @numba.njit(cache=True, fastmath=False)
 def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, chassis,
                 prm, road_starts, road_coef, state, out, rec, qvel, sensordata, act,
-                spin_dofs, acc_adr, r_roll):  # pragma: no cover - compiled
+                spin_dofs, acc_adr, r_roll, kcol, in_src, in_dst):  # pragma: no cover - compiled
     """Compute and apply tyre and drag forces; record one row per new time.
 
     ``state``: the transient slips q_x(4), q_y(4) (lateral scaled by C_a / C_k), then the
@@ -287,38 +286,31 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
         row = int(state[S_ROW])
         if row < rec.shape[0]:
             r = rec[row]
-            r[0] = time
-            r[1] = cx
-            r[2] = cy
-            r[3] = cz0
-            r[4] = np.arctan2(hy, hx)
-            r[5] = -np.arcsin(min(1.0, max(-1.0, xmat[b, 6])))
-            r[6] = cvel[b, 2]
-            r[7] = speed
-            r[8] = sensordata[acc_adr]
-            r[9] = act[0]
-            r[10] = act[1]
-            r[11] = act[2]
-            r[12] = ground
-            r[13] = np.arctan2(xmat[b, 7], xmat[b, 8])
-            r[14] = act[ACT_HANDWHEEL]
-            base = 15
+            r[kcol[0]] = time
+            r[kcol[1]] = cx
+            r[kcol[2]] = cy
+            r[kcol[3]] = cz0
+            r[kcol[4]] = np.arctan2(hy, hx)
+            r[kcol[5]] = -np.arcsin(min(1.0, max(-1.0, xmat[b, 6])))
+            r[kcol[6]] = cvel[b, 2]
+            r[kcol[7]] = speed
+            r[kcol[8]] = sensordata[acc_adr]
+            r[kcol[9]] = ground
+            r[kcol[10]] = np.arctan2(xmat[b, 7], xmat[b, 8])
+            for q in range(in_src.size):  # the held inputs, as the channel table lays them out
+                r[in_dst[q]] = act[in_src[q]]
             for i in range(4):
                 w = qvel[spin_dofs[i]]
-                r[base + i] = w
-                r[base + 4 + i] = w * r_roll
-                r[base + 8 + i] = out[i, OUT_SLIP]
-                r[base + 12 + i] = out[i, OUT_ALPHA]
-                r[base + 16 + i] = out[i, OUT_FZ]
-                r[base + 20 + i] = out[i, OUT_FX]
-                r[base + 24 + i] = out[i, OUT_FY]
-                r[base + 28 + i] = out[i, OUT_MU]
-                r[base + 32 + i] = act[3 + i]
-                r[base + 36 + i] = act[7 + i]
-                r[base + 40 + i] = act[11 + i]
-                r[base + 44 + i] = act[15 + i]
-                r[base + 48 + i] = xpos[wheel_bodies[i], 0]
-                r[base + 52 + i] = xpos[wheel_bodies[i], 1]
+                r[kcol[11] + i] = w
+                r[kcol[12] + i] = w * r_roll
+                r[kcol[13] + i] = out[i, OUT_SLIP]
+                r[kcol[14] + i] = out[i, OUT_ALPHA]
+                r[kcol[15] + i] = out[i, OUT_FZ]
+                r[kcol[16] + i] = out[i, OUT_FX]
+                r[kcol[17] + i] = out[i, OUT_FY]
+                r[kcol[18] + i] = out[i, OUT_MU]
+                r[kcol[19] + i] = xpos[wheel_bodies[i], 0]
+                r[kcol[20] + i] = xpos[wheel_bodies[i], 1]
             state[S_ROW] = row + 1
             state[S_REC_T] = time
 
@@ -337,9 +329,13 @@ def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata
     out = pack[o[4]:o[5]].reshape((4, N_OUT))
     act = pack[o[5]:o[6]]
     r_roll = pack[o[6]]
+    kcol = ipack[19:19 + _NK]  # the record layout (_RECORD_LAYOUT) follows the offsets
+    nin = ipack[19 + _NK]
+    in_src = ipack[20 + _NK:20 + _NK + nin]
+    in_dst = ipack[20 + _NK + nin:20 + _NK + 2 * nin]
     tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, ipack[0:4], ipack[4], prm,
                 road_starts, road_coef, state, out, rec, qvel, sensordata, act, ipack[5:9],
-                ipack[9], r_roll)
+                ipack[9], r_roll, kcol, in_src, in_dst)
 
 
 _lock = threading.Lock()
@@ -380,7 +376,7 @@ class TireForces:
         prm = param_vector(car.params)
         starts, coef = road.as_arrays()
         parts = [prm, starts, coef.ravel(), np.zeros(N_STATE), np.zeros(4 * N_OUT),
-                 np.zeros(N_ACT), np.array([car.rolling_radius_m])]
+                 np.zeros(N_INPUTS), np.array([car.rolling_radius_m])]
         offsets = np.cumsum([0] + [len(x) for x in parts])
         self.pack = np.concatenate(parts)
         views = [self.pack[offsets[i]:offsets[i + 1]] for i in range(len(parts))]
@@ -390,7 +386,8 @@ class TireForces:
         self.out = views[4].reshape(4, N_OUT)
         self.act = views[5]
         self.ipack = np.array([*car.wheel_bodies, car.chassis_body, *car.spin_dofs,
-                               car.accel_sensor_adr, len(starts), *offsets], dtype=np.int64)
+                               car.accel_sensor_adr, len(starts), *offsets, *_RECORD_LAYOUT],
+                              dtype=np.int64)
         self.rec = np.zeros((max(int(n_rows), 1), N_COLUMNS))
         self._prev = None
         self.reset()

@@ -14,11 +14,13 @@ costs nothing per physics step.
 
 from __future__ import annotations
 
+import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 
 
@@ -227,3 +229,59 @@ class NoController(Controller):
 
 def g_to_mps2(g: float) -> float:
     return g * GRAVITY_MPS2
+
+
+# -- controllers by name -------------------------------------------------------------
+# The core names controllers by import path only, so that controllers/ depends on the core
+# and never the reverse; a package of your own adds names with register_controller() or an
+# entry point in the group "mjcoop.controllers" (looked up only for an unknown name: the
+# scan of installed packages costs ~0.08 s).
+_REGISTRY: dict[str, object] = {
+    "abs": "controllers.abs:AbsController",
+    "coop": "controllers.coop:CoopController",
+    "fmu": "controllers.fmu:FmuController",
+}
+ENTRY_POINT_GROUP = "mjcoop.controllers"
+
+
+def register_controller(name: str, factory) -> None:
+    """Make ``make_controller(name)`` return ``factory()``; ``factory`` is a callable or a
+    ``"module:attribute"`` string (imported when first used)."""
+    if not isinstance(name, str) or not name or name == "none" or name.lower().endswith(".fmu"):
+        raise InputError(f"controller: cannot register the name {name!r}")
+    _REGISTRY[name] = factory
+
+
+def controller_names() -> list[str]:
+    """The names ``make_controller`` knows without scanning entry points."""
+    return ["none", *sorted(k for k in _REGISTRY if k != "fmu")]
+
+
+def _resolve(name: str, target):
+    if not isinstance(target, str):
+        return target
+    module, _, attr = target.partition(":")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except ImportError as exc:
+        raise InputError(f"controller: {name!r} is not available in this installation "
+                         f"({exc})") from None
+
+
+def make_controller(name: str) -> Controller:
+    """The controller called ``name``: ``none``, a registered name (``abs``, ``coop``, ...),
+    an installed entry point, or an FMI co-simulation ``.fmu`` file."""
+    if name == "none":
+        return NoController()
+    if name.lower().endswith(".fmu"):
+        return _resolve("fmu", _REGISTRY["fmu"])(name)
+    target = _REGISTRY.get(name)
+    if target is None:
+        from importlib.metadata import entry_points  # lazy: only for a name not built in
+
+        found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
+        if not found:
+            raise InputError(f"controller: unknown {name!r}; allowed: "
+                             f"{', '.join(controller_names())}, or a .fmu file")
+        target = found[0].value
+    return _resolve(name, target)()

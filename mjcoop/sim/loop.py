@@ -25,19 +25,16 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from mjcoop.channels import INPUT_SLOT, plant_units, split_rows
 from mjcoop.errors import InputError, SimulationDiverged
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
-from mjcoop.plant.chain import ActuatorChain
+from mjcoop.plant.chain import ActuatorChain, IdealActuator
 from mjcoop.plant.tire import (
-    ACT_HANDWHEEL,
     BAD_NAMES,
-    N_COLUMNS,
     S_BAD,
     S_BAD_VALUE,
     S_SPEED,
-    SCALAR_COLUMNS,
-    WHEEL_COLUMNS,
     TireForces,
     exclusive,
 )
@@ -45,34 +42,16 @@ from mjcoop.sim.controller import (
     Commands,
     Controller,
     ControllerContext,
-    NoController,
     Sensors,
+    make_controller,
     pedal_pressure_pa,
 )
 from mjcoop.sim.driver import LaneKeepDriver
-from mjcoop.sim.result import PLANT_CHANNELS, WHEELS, Result
+from mjcoop.sim.result import WHEELS, Result
+from mjcoop.sim.summary import summarize
 
-
-def make_controller(name: str) -> Controller:
-    """The controller called ``name`` (``none``, ``abs``, ``coop``, or an FMU file)."""
-    if name == "none":
-        return NoController()
-    if name.lower().endswith(".fmu"):  # an FMI co-simulation FMU (controllers/fmu.py)
-        from controllers.fmu import FmuController
-
-        return FmuController(name)
-    try:
-        if name == "abs":
-            from controllers.abs import AbsController
-
-            return AbsController()
-        if name == "coop":
-            from controllers.coop import CoopController
-
-            return CoopController()
-    except ImportError as exc:
-        raise InputError(f"controller: {name!r} is not available in this installation ({exc})") from None
-    raise InputError(f"controller: unknown {name!r}; allowed: none, abs, coop")
+IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
+IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
 
 
 def periods_in_steps(period_s: float, timestep_s: float, what: str) -> int:
@@ -122,8 +101,6 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     ctrl.reset(ctx)
     ctrl_every = periods_in_steps(ctrl.period_s, dt, f"controller {ctrl.name}")
     if opts.ideal_actuators:
-        from mjcoop.plant.chain import IdealActuator
-
         chain = ActuatorChain(car, dt, booster=opts.booster or IdealActuator(),
                               motor=IdealActuator(4, p.motor.max_torque_nm))
     else:
@@ -173,7 +150,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     steer_act = car.steer_actuators
     ctrl_view = d.ctrl
     step = mujoco.mj_step
-    booster_reports_faults = hasattr(chain.booster, "fault_active")
+    booster = chain.booster  # the model's block, or a CAN booster (the same interface)
     sn = sc.sensors
     noisy = sn.enabled
     rng = np.random.default_rng(sn.seed)
@@ -203,8 +180,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 sensors.yaw_rate_rad_s = sdata[gyro_z]
                 sensors.demand_decel_mps2 = demand if braking else 0.0
                 sensors.pedal_pressure_pa = pedal if braking else 0.0
-                if booster_reports_faults:
-                    sensors.booster_fault = bool(chain.booster.fault_active)
+                sensors.booster_fault = booster.fault_active
                 if noisy:
                     rng.standard_normal(out=noise4)
                     noise4 *= sn.wheel_speed_std_rad_s
@@ -227,17 +203,17 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                         ctrl_view[steer_act[0]] = a
                         ctrl_view[steer_act[1]] = a
                         sensors.steer_angle_rad = a
-                        act[ACT_HANDWHEEL] = driver.handwheel_rad
+                        act[IN_HANDWHEEL] = driver.handwheel_rad
                 elif steering:
                     a = float(np.interp(d.time, steer_t, steer_a))
                     ctrl_view[steer_act[0]] = a
                     ctrl_view[steer_act[1]] = a
                     sensors.steer_angle_rad = a
-                    act[ACT_HANDWHEEL] = a * ratio
+                    act[IN_HANDWHEEL] = a * ratio
                 np.take(qvel, spin, out=wheel_speed)
                 chain.update_blocks(cmd, wheel_speed, d)
                 chain.apply(cmd, act)
-                act[0] = sensors.demand_decel_mps2
+                act[IN_DEMAND] = sensors.demand_decel_mps2
             step(m, d)
             if st[S_BAD] != 0.0:
                 _diverged(d, st)
@@ -247,9 +223,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         mujoco.mj_forward(m, d)  # records the final instant
     wall = _time.perf_counter() - wall0
     res = _result(sc, car, ctrl, tire, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
-    booster_keys = getattr(chain.booster, "summary_keys", None)  # e.g. hil's CAN counters
-    if callable(booster_keys):
-        res.summary.update(booster_keys())
+    res.summary.update(booster.summary_keys())  # e.g. a CAN booster's counters
     return res
 
 
@@ -266,18 +240,8 @@ def _diverged(d, st):
 
 
 def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result:
-    from mjcoop.sim.summary import summarize
-
-    rows = tire.rows
-    rec = tire.rec[:rows]
-    traces: dict[str, np.ndarray] = {}
-    for i, name in enumerate(SCALAR_COLUMNS):
-        traces[name] = rec[:, i].copy()
-    base = len(SCALAR_COLUMNS)
-    for i, name in enumerate(WHEEL_COLUMNS):
-        traces[name] = rec[:, base + 4 * i: base + 4 * i + 4].copy()
-    assert base + 4 * len(WHEEL_COLUMNS) == N_COLUMNS
-    units = {k: v[0] for k, v in PLANT_CHANNELS.items()}
+    traces = split_rows(tire.rec[:tire.rows])
+    units = plant_units()
     # controller signals, zero-order held onto the physics time base
     t = traces["time_s"]
     idx = np.searchsorted(sig_t, t, side="right") - 1
@@ -288,10 +252,10 @@ def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result
         ctraces[name] = col[:, 0].copy() if n == 1 else col.copy()
         units[f"controller_{name}"] = unit
     res = Result(scenario=sc, traces=traces, controller_traces=ctraces, units=units,
-                 road_patches=sc.road.to_dicts())
+                 road_patches=sc.road.to_dicts(), controller_period_s=float(ctrl.period_s))
     res.summary = summarize(res, car, wall_time_s=wall, steps=steps, stopped=stopped,
                             controller=ctrl.name)
     return res
 
 
-__all__ = ["run", "RunOptions", "make_controller", "WHEELS"]
+__all__ = ["run", "RunOptions", "WHEELS"]

@@ -1,0 +1,143 @@
+"""The one channel table: every plant trace a run records, its unit, shape and source.
+
+The recorder's row layout (:mod:`mjcoop.plant.tire`), the input vector that the loop and
+the actuator chain fill (:mod:`mjcoop.plant.chain`), a :class:`~mjcoop.sim.result.Result`'s
+units, the trace files' headers (:mod:`mjcoop.outputs.export`) and rerun's entity paths
+(:mod:`mjcoop.outputs.rerun`) are all derived from :data:`CHANNELS`; nothing else lists them.
+
+Sources: ``kernel`` channels are computed by the tyre callback from MuJoCo's state at each
+step; ``input`` channels are written by the loop (driver, demand) or the actuator chain
+(booster, calipers, motors) into the input vector at their own rate and copied into every
+row (a held value between updates).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+WHEELS = ("fl", "fr", "rl", "rr")
+"""Per-wheel traces have shape ``(n, 4)`` in this order."""
+
+
+@dataclass(frozen=True)
+class Channel:
+    name: str
+    """The trace's name (it carries its unit)."""
+    unit: str
+    per_wheel: bool
+    source: str
+    """``kernel`` (MuJoCo state, each step) or ``input`` (held between updates)."""
+    description: str
+    entity: str
+    """rerun entity path under the run's prefix."""
+    label: str
+    """rerun series name; ``{w}`` is the wheel."""
+
+
+def _c(name, unit, per_wheel, source, description, entity, label) -> Channel:
+    return Channel(name, unit, per_wheel, source, description, entity, label)
+
+
+CHANNELS: tuple[Channel, ...] = (
+    _c("time_s", "s", False, "kernel", "simulation time", "", "time"),
+    _c("x_m", "m", False, "kernel", "chassis centre of mass, world x (initial heading)",
+       "vehicle/x", "x"),
+    _c("y_m", "m", False, "kernel", "chassis centre of mass, world y (left of initial heading)",
+       "vehicle/y", "y"),
+    _c("z_m", "m", False, "kernel", "chassis centre of mass height", "vehicle/z", "z"),
+    _c("yaw_rad", "rad", False, "kernel", "chassis yaw angle", "vehicle/yaw", "yaw"),
+    _c("pitch_rad", "rad", False, "kernel", "chassis pitch angle, nose down positive",
+       "vehicle/pitch", "pitch"),
+    _c("yaw_rate_rad_s", "rad/s", False, "kernel", "chassis yaw rate", "vehicle/yaw_rate",
+       "yaw rate"),
+    _c("vehicle_speed_mps", "m/s", False, "kernel",
+       "true speed of the centre of mass along the heading (what the wheels roll at)",
+       "vehicle/speed", "vehicle speed"),
+    _c("vehicle_accel_mps2", "m/s^2", False, "kernel",
+       "longitudinal accelerometer, < 0 braking (the sensor's value of the previous step: "
+       "MuJoCo computes it after the tyre callback)", "vehicle/accel", "vehicle accel"),
+    _c("demand_decel_mps2", "m/s^2", False, "input",
+       "driver's demanded deceleration (0 before braking)", "vehicle/demand_decel",
+       "demanded decel"),
+    _c("booster_pressure_cmd_pa", "Pa", False, "input", "booster pressure command",
+       "booster/pressure_cmd", "booster pressure cmd"),
+    _c("booster_pressure_pa", "Pa", False, "input", "booster output pressure",
+       "booster/pressure", "booster pressure"),
+    _c("ground_speed_mps", "m/s", False, "kernel",
+       "true speed of the centre of mass over the road, |v| in x-y (stop detection and "
+       "scoring use this)", "vehicle/ground_speed", "ground speed"),
+    _c("roll_rad", "rad", False, "kernel", "chassis roll angle, right side down positive",
+       "vehicle/roll", "roll"),
+    _c("handwheel_angle_rad", "rad", False, "input",
+       "driver's hand-wheel angle, left positive (road-wheel angle times "
+       "vehicle.steering.ratio)", "driver/handwheel", "hand-wheel angle"),
+    _c("wheel_speed_rad_s", "rad/s", True, "kernel", "wheel spin rate", "wheel/omega",
+       "{w} wheel spin"),
+    _c("wheel_linear_speed_mps", "m/s", True, "kernel", "wheel spin rate times rolling radius",
+       "wheel/speed", "{w} wheel speed"),
+    _c("slip", "1", True, "kernel", "longitudinal slip (v - r w) / v, braking positive",
+       "wheel/slip", "{w} slip"),
+    _c("slip_angle_rad", "rad", True, "kernel", "tyre slip angle", "wheel/slip_angle",
+       "{w} slip angle"),
+    _c("fz_n", "N", True, "kernel", "tyre normal load", "wheel/fz", "{w} Fz"),
+    _c("fx_n", "N", True, "kernel", "tyre longitudinal force, forward positive", "wheel/fx",
+       "{w} Fx"),
+    _c("fy_n", "N", True, "kernel", "tyre lateral force, left positive", "wheel/fy", "{w} Fy"),
+    _c("road_mu", "1", True, "kernel", "peak friction coefficient of the road under the wheel",
+       "wheel/road_mu", "{w} road mu"),
+    _c("caliper_pressure_pa", "Pa", True, "input", "caliper pressure", "wheel/pressure",
+       "{w} caliper pressure"),
+    _c("brake_torque_nm", "N m", True, "input", "friction brake torque capacity (eq 6)",
+       "wheel/brake_torque", "{w} brake torque"),
+    _c("motor_torque_cmd_nm", "N m", True, "input",
+       "motor torque command at the rotor, < 0 braking", "wheel/motor_torque_cmd",
+       "{w} motor torque cmd"),
+    _c("motor_torque_nm", "N m", True, "input", "motor torque at the rotor, < 0 braking",
+       "wheel/motor_torque", "{w} motor torque"),
+    _c("wheel_x_m", "m", True, "kernel", "wheel centre, world x", "wheel/x", "{w} wheel x"),
+    _c("wheel_y_m", "m", True, "kernel", "wheel centre, world y", "wheel/y", "{w} wheel y"),
+)
+BY_NAME = {c.name: c for c in CHANNELS}
+
+# -- the recorder's row: the scalars, then four columns per wheel channel -------------
+SCALARS = tuple(c.name for c in CHANNELS if not c.per_wheel)
+PER_WHEEL = tuple(c.name for c in CHANNELS if c.per_wheel)
+N_COLUMNS = len(SCALARS) + 4 * len(PER_WHEEL)
+ROW_BYTES = 8 * N_COLUMNS
+"""Bytes of one recorded row (float64)."""
+
+
+def column(name: str) -> int:
+    """The row column of a scalar channel, or the first of a per-wheel one's four."""
+    if name in SCALARS:
+        return SCALARS.index(name)
+    return len(SCALARS) + 4 * PER_WHEEL.index(name)
+
+
+# -- the input vector: the ``input`` channels, in table order ---------------------------
+INPUTS = tuple(c.name for c in CHANNELS if c.source == "input")
+_width = [4 if BY_NAME[n].per_wheel else 1 for n in INPUTS]
+N_INPUTS = sum(_width)
+INPUT_SLOT = {n: int(s) for n, s in zip(INPUTS, np.cumsum([0, *_width[:-1]]))}
+"""Where each input channel starts in the input vector."""
+# input vector index -> row column, for the recorder's copy
+INPUT_SRC = np.array([INPUT_SLOT[n] + i for n in INPUTS for i in range(4 if BY_NAME[n].per_wheel else 1)],
+                     dtype=np.int64)
+INPUT_DST = np.array([column(n) + i for n in INPUTS for i in range(4 if BY_NAME[n].per_wheel else 1)],
+                     dtype=np.int64)
+
+
+def plant_units() -> dict[str, str]:
+    return {c.name: c.unit for c in CHANNELS}
+
+
+def split_rows(rows: np.ndarray) -> dict[str, np.ndarray]:
+    """The recorder's rows (``(n, N_COLUMNS)``) as named traces, each a copy: ``(n,)`` for
+    a scalar channel, ``(n, 4)`` for a per-wheel one."""
+    out = {}
+    for c in CHANNELS:
+        k = column(c.name)
+        out[c.name] = rows[:, k:k + 4].copy() if c.per_wheel else rows[:, k].copy()
+    return out
