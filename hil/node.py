@@ -40,7 +40,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from mjcoop.errors import InputError
+from mjcoop.errors import InputError, whole_steps
 from mjcoop.inputs.actuator_params import BoosterParams
 from mjcoop.outputs.files import atomic_open, check_target
 from mjcoop.plant.actuator_blocks import BoosterBlock
@@ -110,11 +110,8 @@ class BoosterNode(P.ThreadedService):
         self.mode = mode
         self.codec = P.Codec(dbc_path)
         self.cycle_s = float(cycle_s if cycle_s is not None else self.codec.cycle_s)
-        n = self.cycle_s / model_period_s
-        self.substeps = round(n)
-        if self.substeps < 1 or abs(n - self.substeps) > 1e-6:
-            raise InputError(f"hil.cycle_ms: {self.cycle_s * 1e3:g} ms is not a whole number of "
-                             f"model periods ({model_period_s * 1e3:g} ms)")
+        self.substeps = whole_steps(self.cycle_s, model_period_s, "hil.cycle_ms",
+                                    "model periods")
         self.params = params or BoosterParams()
         self.model = BoosterBlock(self.params, model_period_s)
         self.sensor = PressureSensor(noise_std_pa, resolution_pa, seed,

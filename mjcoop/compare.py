@@ -27,9 +27,10 @@ import numpy as np
 
 from mjcoop.outputs.files import atomic_path, make_out_dir
 from mjcoop.sim.result import WHEELS, Result
+from mjcoop.sim.summary import SCORING_SPEED_MPS
 
 CONTROLLERS = ("abs", "coop")
-SLIP_SPEED_MPS = 15.0 / 3.6
+SLIP_SPEED_MPS = SCORING_SPEED_MPS
 MU_WINDOW_DELAY_S = 0.5
 
 PAPER = {

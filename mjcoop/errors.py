@@ -90,6 +90,20 @@ SEED = Range(0, 2**63 - 1, integer=True)
 """A seed of numpy's generators: a non-negative 64-bit integer."""
 
 
+def whole_steps(value_s: float, step_s: float, field: str, steps: str, *,
+                allow_zero: bool = False) -> int:
+    """``value_s`` as a whole number of ``step_s`` (periods, physics steps), or
+    :class:`InputError` naming ``field`` and what ``steps`` are. The one such check: every
+    period and delay of the loop, its blocks, controllers and CAN nodes goes through it
+    (tolerance 1e-6 of a step, for decimal rounding)."""
+    n = value_s / step_s
+    k = int(round(n))
+    if k < (0 if allow_zero else 1) or abs(n - k) > 1e-6 * max(1.0, n):
+        raise InputError(f"{field}: {value_s * 1e3:g} ms is not a whole number of {steps} "
+                         f"({step_s * 1e3:g} ms each)" + ("" if k or allow_zero else ", and not 0"))
+    return k
+
+
 class SimulationDiverged(RuntimeError):
     """The simulation produced a non-finite or absurd value; the message names the
     simulated time and the quantity."""

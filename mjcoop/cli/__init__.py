@@ -419,6 +419,3 @@ def _bench(args) -> int:
     print(dumps(res) if args.json else format_bench(res))
     return 0
 
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

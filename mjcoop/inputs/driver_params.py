@@ -7,7 +7,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from mjcoop.errors import InputError, Range, non_negative, positive
+from mjcoop.errors import InputError, Range, non_negative, positive, whole_steps
 from mjcoop.inputs.actuator_params import RANGES, check_fields
 
 MODES = ("open_loop", "lane_keep")
@@ -45,12 +45,8 @@ class DriverParams:
         if not isinstance(self.mode, str) or self.mode not in MODES:
             raise InputError(f"driver.mode: unknown {self.mode!r}; allowed: {', '.join(MODES)}")
         check_fields(self, "driver", [f.name for f in dataclasses.fields(self) if f.name != "mode"])
-        n = self.reaction_delay_s / self.period_s
-        if abs(n - round(n)) > 1e-6 * max(1.0, n):
-            raise InputError(
-                f"driver.reaction_delay_s: must be a whole number of driver periods "
-                f"({self.period_s * 1e3:g} ms), got {self.reaction_delay_s * 1e3:g} ms"
-            )
+        whole_steps(self.reaction_delay_s, self.period_s, "driver.reaction_delay_s",
+                    "driver periods (driver.period_s)", allow_zero=True)
 
     @property
     def delay_samples(self) -> int:

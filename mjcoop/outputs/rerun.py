@@ -48,6 +48,8 @@ import rerun.blueprint as rrb
 from rerun.chunk import Chunk
 
 from mjcoop.channels import CHANNELS
+from mjcoop.inputs.params import VehicleParams
+from mjcoop.inputs.road import BURCKHARDT
 from mjcoop.outputs.files import atomic_path
 from mjcoop.sim.result import PLANT_CHANNELS, WHEELS
 
@@ -124,22 +126,14 @@ _SCALAR_RGB = {
 }
 SURFACE_COLORS: dict[str, tuple[int, int, int]] = {
     "dry_asphalt": (90, 90, 95),
-    "asphalt": (90, 90, 95),
-    "dry": (90, 90, 95),
     "wet_asphalt": (45, 75, 125),
-    "wet": (45, 75, 125),
-    "concrete": (160, 160, 150),
-    "dry_concrete": (160, 160, 150),
-    "wet_concrete": (100, 120, 150),
-    "cobblestone": (130, 100, 80),
     "dry_cobblestone": (130, 100, 80),
     "wet_cobblestone": (85, 80, 110),
-    "gravel": (150, 120, 80),
     "snow": (235, 240, 250),
-    "packed_snow": (210, 220, 235),
     "ice": (160, 220, 245),
-    "wet_ice": (120, 200, 235),
 }
+if set(SURFACE_COLORS) != set(BURCKHARDT):  # one surface list: mjcoop.inputs.road's
+    raise ImportError("mjcoop.outputs.rerun: SURFACE_COLORS must name the surfaces of BURCKHARDT")
 """Fixed colour per road surface name; ``mu=X`` gets a colour from X (ice blue to asphalt
 grey), any other name a colour hashed from the name."""
 
@@ -581,7 +575,13 @@ def _subsample(time_s: np.ndarray, rate_hz: float) -> np.ndarray:
     return idx
 
 
-def _rolling_radius(tr: Mapping[str, np.ndarray]) -> float:
+def _vehicle(result: Any) -> VehicleParams:
+    """The car that was run (a Result made by hand: the default car)."""
+    veh = getattr(getattr(result, "scenario", None), "vehicle", None)
+    return veh if isinstance(veh, VehicleParams) else VehicleParams()
+
+
+def _rolling_radius(tr: Mapping[str, np.ndarray], veh: VehicleParams) -> float:
     if "wheel_linear_speed_mps" in tr and "wheel_speed_rad_s" in tr:
         v = np.asarray(tr["wheel_linear_speed_mps"], dtype=float).ravel()
         w = np.asarray(tr["wheel_speed_rad_s"], dtype=float).ravel()
@@ -590,7 +590,7 @@ def _rolling_radius(tr: Mapping[str, np.ndarray]) -> float:
             r = float(np.median(v[ok] / w[ok]))
             if 0.05 < r < 2.0:
                 return r
-    return 0.31
+    return veh.tire.radius_m
 
 
 def _log_3d(
@@ -608,7 +608,9 @@ def _log_3d(
     x = np.asarray(tr["x_m"], dtype=float)
     y = np.asarray(tr["y_m"], dtype=float)
     yaw = np.asarray(tr["yaw_rad"], dtype=float)
-    radius = _rolling_radius(tr)
+    veh = _vehicle(result)
+    ch = veh.chassis
+    radius = _rolling_radius(tr, veh)
     z = np.asarray(tr["z_m"], dtype=float) if "z_m" in tr else np.full_like(x, radius + 0.25)
     pitch = np.asarray(tr["pitch_rad"], dtype=float) if "pitch_rad" in tr else np.zeros_like(x)
 
@@ -623,8 +625,9 @@ def _log_3d(
         strict=True,
     )
     # chassis size from the wheel positions in the body frame at the first sample
-    bx = {"fl": 1.12, "fr": 1.12, "rl": -1.43, "rr": -1.43}
-    by = {"fl": 0.75, "fr": -0.75, "rl": 0.75, "rr": -0.75}
+    a, b, half = ch.cg_to_front_m, ch.wheelbase_m - ch.cg_to_front_m, ch.track_m / 2
+    bx = {"fl": a, "fr": a, "rl": -b, "rr": -b}
+    by = {"fl": half, "fr": -half, "rl": half, "rr": -half}
     has_wheels = "wheel_x_m" in tr and "wheel_y_m" in tr
     if has_wheels:
         wx = np.asarray(tr["wheel_x_m"], dtype=float)
@@ -633,8 +636,8 @@ def _log_3d(
         c, s = math.cos(yaw[0]), math.sin(yaw[0])
         for i, w in enumerate(WHEELS):
             bx[w], by[w] = c * dx[i] + s * dy[i], -s * dx[i] + c * dy[i]
-    wheelbase = abs((bx["fl"] + bx["fr"]) / 2 - (bx["rl"] + bx["rr"]) / 2) or 2.55
-    track = abs((by["fl"] + by["rl"]) / 2 - (by["fr"] + by["rr"]) / 2) or 1.5
+    wheelbase = abs((bx["fl"] + bx["fr"]) / 2 - (bx["rl"] + bx["rr"]) / 2) or ch.wheelbase_m
+    track = abs((by["fl"] + by["rl"]) / 2 - (by["fr"] + by["rr"]) / 2) or ch.track_m
     cx = sum(bx.values()) / 4
     rec.log(
         f"{body}/chassis",

@@ -25,7 +25,7 @@ import math
 import numba
 import numpy as np
 
-from mjcoop.errors import InputError
+from mjcoop.errors import InputError, whole_steps
 from mjcoop.inputs.actuator_params import BoosterParams, DrivetrainParams, MotorDynamicsParams
 from mjcoop.inputs.params import BrakeParams, ChassisParams, MotorParams, TireParams
 from mjcoop.plant.actuators import booster_matrices, mech_matrices, validate_motor_params
@@ -38,19 +38,6 @@ def _check_period(period_s) -> float:
             or not math.isfinite(period_s) or period_s <= 0.0:
         raise InputError(f"period_s: must be a finite number of seconds > 0, got {period_s!r}")
     return float(period_s)
-
-
-def whole_periods(delay_s: float, period_s: float, name: str) -> int:
-    """``delay_s`` as a whole number of periods; :class:`InputError` naming ``name``
-    otherwise (tolerance 1e-6 of a period, for decimal rounding)."""
-    n = delay_s / period_s
-    k = round(n)
-    if abs(n - k) > 1e-6:
-        raise InputError(
-            f"{name}: must be a whole number of block periods (period_s = {period_s:g} s), "
-            f"got {delay_s:g} s = {n:.4g} periods"
-        )
-    return int(k)
 
 
 def motor_lag_matrices(dyn_params: MotorDynamicsParams) -> tuple[np.ndarray, np.ndarray]:
@@ -162,8 +149,9 @@ class MotorBlock(Block):
         self.n = n
         self.params = params
         self.dyn_params = dyn_params
-        self.delay_steps = whole_periods(dyn_params.delay_s, self.period_s,
-                                         "motor_dynamics.delay_s")
+        self.delay_steps = whole_steps(dyn_params.delay_s, self.period_s,
+                                       "motor_dynamics.delay_s", "block periods",
+                                       allow_zero=True)
         ad, bd = zoh(*motor_lag_matrices(dyn_params), self.period_s)
         # a, b, tmax, pmax, pregen, gear: read by the compiled step
         self._prm = np.array([float(ad[0, 0]), float(bd[0, 0]),
@@ -315,8 +303,9 @@ class BoosterBlock(Block):
         params.validate()
         self.period_s = _check_period(period_s)
         self.params = params
-        self.delay_steps = whole_periods(params.dead_time_s, self.period_s,
-                                         "booster.dead_time_s")
+        self.delay_steps = whole_steps(params.dead_time_s, self.period_s,
+                                       "booster.dead_time_s", "block periods",
+                                       allow_zero=True)
         a_c, b_c, _ = booster_matrices(params)
         a, b = zoh(a_c, b_c, self.period_s)
         self._a11, self._a12 = float(a[0, 0]), float(a[0, 1])

@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from mjcoop.channels import INPUT_SLOT
-from mjcoop.errors import InputError
+from mjcoop.errors import whole_steps
 from mjcoop.plant.actuator_blocks import BoosterBlock, MotorBlock
 
 
@@ -86,13 +86,8 @@ class ActuatorChain:
         self.car = car
         self.model = car.model
         self.period_s = p.sim.actuator_period_s
-        n = self.period_s / timestep_s
-        self.every = int(round(n))
-        if self.every < 1 or abs(n - self.every) > 1e-6:
-            raise InputError(
-                f"sim.actuator_period_s: must be a whole number of physics steps "
-                f"({timestep_s * 1e3:g} ms), got {self.period_s * 1e3:g} ms"
-            )
+        self.every = whole_steps(self.period_s, timestep_s, "sim.actuator_period_s",
+                                 "physics steps")
         self.motor = motor or MotorBlock(p.motor, p.motor_dynamics, self.period_s, n=4)
         self.booster = booster or BoosterBlock(p.booster, self.period_s)
         b = p.brake

@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from mjcoop.channels import INPUT_SLOT, plant_units, split_rows
-from mjcoop.errors import InputError, SimulationDiverged
+from mjcoop.errors import SimulationDiverged, whole_steps
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
 from mjcoop.plant.chain import ActuatorChain, IdealActuator
@@ -52,18 +52,6 @@ from mjcoop.sim.summary import summarize
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
-
-
-def periods_in_steps(period_s: float, timestep_s: float, what: str) -> int:
-    """A period as an integer number of physics steps, or :class:`InputError`."""
-    n = period_s / timestep_s
-    k = int(round(n))
-    if k < 1 or abs(n - k) > 1e-6 * max(1.0, n):
-        raise InputError(
-            f"{what}: period {period_s * 1e3:g} ms is not a whole number of physics steps "
-            f"({timestep_s * 1e3:g} ms)"
-        )
-    return k
 
 
 @dataclass
@@ -99,7 +87,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     ctrl = opts.controller or make_controller(sc.controller)
     ctx = ControllerContext(vehicle=p, rolling_radius_m=car.rolling_radius_m, physics_timestep_s=dt)
     ctrl.reset(ctx)
-    ctrl_every = periods_in_steps(ctrl.period_s, dt, f"controller {ctrl.name}")
+    ctrl_every = whole_steps(ctrl.period_s, dt, f"controller {ctrl.name}: period", "physics steps")
     if opts.ideal_actuators:
         chain = ActuatorChain(car, dt, booster=opts.booster or IdealActuator(),
                               motor=IdealActuator(4, p.motor.max_torque_nm))
@@ -123,13 +111,9 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     driver = None
     drv_every = 1
     if sc.driver.mode == "lane_keep":
-        drv_every = periods_in_steps(sc.driver.period_s, dt, "driver.period_s")
-        if drv_every % chain_every:
-            raise InputError(
-                f"driver.period_s: must be a whole number of actuator block periods "
-                f"(vehicle.sim.actuator_period_s = {p.sim.actuator_period_s * 1e3:g} ms), got "
-                f"{sc.driver.period_s * 1e3:g} ms"
-            )
+        drv_every = chain_every * whole_steps(
+            sc.driver.period_s, p.sim.actuator_period_s, "driver.period_s",
+            "actuator block periods (vehicle.sim.actuator_period_s)")
         # the lane runs along world x; its centre is at the car's start plus the offset
         driver = LaneKeepDriver(sc.driver, p.steering, lane_y_m=0.0)
     qpos = d.qpos

@@ -40,8 +40,10 @@ import numpy as np
 from mjcoop.inputs.params import GRAVITY_MPS2
 from mjcoop.sim.result import WHEELS, Result
 
-LOCK_SPEED_MPS = 15.0 / 3.6
-"""Slip, lock, lift-off and side slip are scored while the car is faster than 15 km/h."""
+SCORING_SPEED_MPS = 15.0 / 3.6
+"""Slip, lock, lift-off and side slip are scored while the car is faster than 15 km/h (the
+one scoring speed: ``compare``, the procedures and the tests use it too)."""
+LOCK_SPEED_MPS = SCORING_SPEED_MPS
 LOCK_WHEEL_SPEED_MPS = 0.5
 """A wheel counts as locked while its circumferential speed is below this (~1.8 km/h)..."""
 LOCK_MIN_DURATION_S = 0.1
@@ -190,13 +192,13 @@ def _verdict(tr, k0: int, fast: np.ndarray, stopped: bool, lane_half_width_m: fl
     if beta.max(initial=0.0) > SPIN_SIDESLIP_RAD:
         i = int(np.argmax(beta > SPIN_SIDESLIP_RAD))
         return "spun", (f"side slip {math.degrees(beta.max()):.0f} deg > "
-                        f"{math.degrees(SPIN_SIDESLIP_RAD):.0f} deg above 15 km/h, first at "
+                        f"{math.degrees(SPIN_SIDESLIP_RAD):.0f} deg above {SCORING_SPEED_MPS * 3.6:g} km/h, first at "
                         f"{tr['time_s'][i]:.2f} s")
     fz = tr["fz_n"]
     for i, w in enumerate(WHEELS):
         n = _longest_run(fast & (fz[:, i] <= 0.0))
         if n * dt > LIFT_MIN_DURATION_S:
-            return "wheel_lift", (f"{w} tyre without load for {n * dt:.2f} s above 15 km/h "
+            return "wheel_lift", (f"{w} tyre without load for {n * dt:.2f} s above {SCORING_SPEED_MPS * 3.6:g} km/h "
                                   f"(> {LIFT_MIN_DURATION_S:g} s)")
     if lane_half_width_m is not None:
         off = np.abs(tr["wheel_y_m"][k0:] - (tr["y_m"][0] + lane_offset_m)).max(initial=0.0)
