@@ -155,9 +155,8 @@ class HilConfig:
 
     def e2e_config(self):
         """The :class:`~hil.e2e.E2EConfig` of these settings."""
-        from .e2e import (
-            E2EConfig,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-        )
+        # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+        from .e2e import E2EConfig
 
         return E2EConfig(max_delta_counter=self.e2e_max_delta_counter,
                          window_cycles=self.e2e_window_cycles,
@@ -188,9 +187,8 @@ class HilConfig:
         """Right before a run: a log file that exists is replaced only with
         ``log_replace`` (set by ``--hil-log``); a scenario's ``[hil] log`` never silently
         overwrites one."""
-        from mjcoop.outputs.files import (
-            check_target,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-        )
+        # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+        from mjcoop.outputs.files import check_target
 
         for p in self.log:
             if Path(p).exists() and not self.log_replace:
@@ -367,13 +365,12 @@ def make_can_booster(scenario, cfg: HilConfig | None = None):
     """A :class:`CanBooster` for ``scenario`` (block period and booster parameters from
     ``scenario.vehicle``) with its node set up as ``cfg`` says. Use as a context manager
     or call ``close()``: it owns the buses, node thread, hub and child process."""
-    from .can_booster import (
-        CanBooster,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-    )
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    from .can_booster import CanBooster
     from .hub import SocketcandHub
-    from .node import (
-        BoosterNode,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-    )
+
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    from .node import BoosterNode
     from .secoc import load_key
 
     if cfg is None:  # the scenario's own [hil] table, checked here for a Python caller
@@ -451,9 +448,8 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
         run,
     )
 
-    from .can_booster import (
-        RealtimePacer,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-    )
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    from .can_booster import RealtimePacer
 
     with make_can_booster(scenario, cfg) as cb:
         opts = dataclasses.replace(options or RunOptions(), booster=cb)
@@ -473,9 +469,8 @@ def bench_realtime(duration_s: float = 2.0, *, node: str = "local", cycle_ms: fl
     seconds (100 km/h, mu = 0.5, no ABS, a demand low enough not to stop before the end),
     the node cyclic in a thread (``node="local"``) or a child process (``"process"``).
     Returns overruns, step-start jitter percentiles and the link counters."""
-    from mjcoop.inputs.scenario import (
-        Scenario,  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-    )
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    from mjcoop.inputs.scenario import Scenario
 
     if not (isinstance(duration_s, (int, float)) and 0.1 <= duration_s <= 600):
         raise InputError(f"bench duration: must lie in [0.1, 600] s, got {duration_s!r}")

@@ -70,6 +70,9 @@ CHANNELS: tuple[Channel, ...] = (
        "scoring use this)", "vehicle/ground_speed", "ground speed"),
     _c("roll_rad", "rad", False, "kernel", "chassis roll angle, right side down positive",
        "vehicle/roll", "roll"),
+    _c("regen_limit_w", "W", False, "input",
+       "the battery's regenerative power limit per motor (the BMS's signal, [battery])",
+       "battery/regen_limit", "regen limit"),
     _c("handwheel_angle_rad", "rad", False, "input",
        "driver's hand-wheel angle, left positive (road-wheel angle times "
        "vehicle.steering.ratio)", "driver/handwheel", "hand-wheel angle"),

@@ -37,9 +37,8 @@ def rrd_units(repeats: int) -> int:
 
 def rrd_cost(scenario, repeats: int = 10, progress=None) -> dict:
     """``progress(label)``, if given, is called as each measurement starts."""
-    from mjcoop.outputs import (
-        rerun as rerun_log,  # lazy: rerun loads only when its cost is measured
-    )
+    # lazy: rerun loads only when its cost is measured
+    from mjcoop.outputs import rerun as rerun_log
 
     def step(label):
         if progress is not None:

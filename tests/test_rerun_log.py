@@ -95,6 +95,7 @@ def make_result(seed: int = 0, v0: float = 27.78, decel: float = 8.0, n: int = N
         "ground_speed_mps": np.hypot(v, 0.01 * v),
         "roll_rad": 0.002 * np.sin(t),
         "handwheel_angle_rad": np.round(0.3 * np.sin(2.0 * t), 2),  # held: changes in steps
+        "regen_limit_w": np.where(t < 2.0, 16000.0, 0.0),  # held: one step
         "wheel_speed_rad_s": omega,
         "wheel_linear_speed_mps": wlin,
         "slip": slip,
@@ -476,6 +477,7 @@ _DOC_PATHS = {
     "pitch_rad": ("vehicle/pitch", False), "roll_rad": ("vehicle/roll", False),
     "ground_speed_mps": ("vehicle/ground_speed", False),
     "handwheel_angle_rad": ("driver/handwheel", False),
+    "regen_limit_w": ("battery/regen_limit", False),
     "booster_pressure_cmd_pa": ("booster/pressure_cmd", False),
     "booster_pressure_pa": ("booster/pressure", False),
     "wheel_linear_speed_mps": ("speed", True), "slip": ("slip", True),

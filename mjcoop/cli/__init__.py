@@ -71,6 +71,10 @@ def _run_group(p: argparse.ArgumentParser, controller: bool = True):
         g.add_argument("--controller", default=None, metavar="NAME|FILE.fmu",
                        help="none, abs, coop (default none), or an FMI co-simulation FMU "
                             "(docs/fmu.md)")
+        g.add_argument("--controller-option", action="append", default=None,
+                       metavar="KEY=VALUE", dest="controller_option",
+                       help="a tuning option of the controller (repeatable; a TOML value: "
+                            "0.1, true, \"paper\"); over the scenario's [controller] keys")
     g.add_argument("--scenario", type=Path, default=None, metavar="FILE.toml",
                    help="scenario file (README: scenario format); options given here override it")
     g.add_argument("--speed", type=float, default=None, metavar="KMH",
@@ -117,9 +121,8 @@ def _add_run_options(p: argparse.ArgumentParser, *, controller: bool = True, tra
     _run_group(p, controller)
     _road_group(p)
     _outputs_group(p, trace=trace, out_help=out_help, rerun=True)
-    from hil.runner import (
-        add_cli_arguments,  # lazy: start-up time (each command loads what it uses)
-    )
+    # lazy: start-up time (each command loads what it uses)
+    from hil.runner import add_cli_arguments
 
     add_cli_arguments(p)
 
@@ -318,9 +321,8 @@ def _dispatch(args) -> int:
 
 
 def _brake(args) -> int:
-    from mjcoop.outputs.export import (
-        check_trace_target,  # lazy: start-up time (each command loads what it uses)
-    )
+    # lazy: start-up time (each command loads what it uses)
+    from mjcoop.outputs.export import check_trace_target
 
     if args.trace is not None:
         check_trace_target(args.trace, "--trace")
@@ -332,9 +334,8 @@ def _brake(args) -> int:
             raise InputError("--model: not supported together with --hil")
         cfg.check_log_targets()
     viewer = check_viewer(args)
-    from mjcoop.outputs.export import (
-        write_trace,  # lazy: start-up time (each command loads what it uses)
-    )
+    # lazy: start-up time (each command loads what it uses)
+    from mjcoop.outputs.export import write_trace
     from mjcoop.outputs.text import format_summary
     from mjcoop.sim.loop import (  # lazy: start-up time (each command loads what it uses)
         RunOptions,
@@ -380,9 +381,8 @@ def _bode(args) -> int:
 
 
 def _table(args) -> int:
-    from mjcoop.inputs.scenario import (
-        _SPEED,  # lazy: start-up time (each command loads what it uses)
-    )
+    # lazy: start-up time (each command loads what it uses)
+    from mjcoop.inputs.scenario import _SPEED
     from mjcoop.table import results_table
 
     _SPEED.check("--speed", args.speed)

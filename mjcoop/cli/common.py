@@ -32,20 +32,40 @@ VIEWER_SETTLE_S = 2.0
 its window exits within half a second)."""
 
 
+def controller_options(items: list[str]) -> dict:
+    """``--controller-option KEY=VALUE`` items as a dict; VALUE is read as a TOML value
+    (a bare word that is not one is taken as a string)."""
+    import tomllib  # lazy: start-up time
+
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key.replace("_", "").replace(".", "").isalnum():
+            raise InputError(f"--controller-option: expected KEY=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        if isinstance(value, (dict, list)):
+            raise InputError(f"--controller-option: {key}: a number, true/false or a string, "
+                             f"got {text!r}")
+        out[key] = value
+    return out
+
+
 def scenario_from_args(args, controller: str | None = None):
     """Scenario from --scenario plus the command-line options that override it."""
     import dataclasses
 
-    from mjcoop.inputs.road import (
-        Road,  # lazy: start-up time (a bad flag is refused before numpy loads)
-    )
+    # lazy: start-up time (a bad flag is refused before numpy loads)
+    from mjcoop.inputs.road import Road
     from mjcoop.inputs.scenario import _DEMAND, _SPEED, Scenario, load_toml
 
     sc = load_toml(args.scenario) if args.scenario else Scenario()
     if sc.hil is not None:  # hil/ owns the [hil] table: refuse a bad one before any run
-        from hil.runner import (
-            HilConfig,  # lazy: start-up time (a bad flag is refused before numpy loads)
-        )
+        # lazy: start-up time (a bad flag is refused before numpy loads)
+        from hil.runner import HilConfig
 
         HilConfig.from_dict(sc.hil)
     kw = {}
@@ -58,6 +78,9 @@ def scenario_from_args(args, controller: str | None = None):
     ctrl = controller or getattr(args, "controller", None)
     if ctrl is not None:
         kw["controller"] = ctrl
+    given = getattr(args, "controller_option", None)
+    if given:
+        kw["controller_options"] = {**sc.controller_options, **controller_options(given)}
     return dataclasses.replace(sc, **kw) if kw else sc
 
 
@@ -277,9 +300,8 @@ def rerun_outputs(args, viewer_url: str | None, results: dict) -> None:
     if not (args.rrd or viewer_url):
         return
     os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines would break the one line
-    from mjcoop.outputs import (
-        rerun as rerun_log,  # lazy: start-up time (a bad flag is refused before numpy loads)
-    )
+    # lazy: start-up time (a bad flag is refused before numpy loads)
+    from mjcoop.outputs import rerun as rerun_log
 
     single = next(iter(results.values())) if len(results) == 1 else results
     if args.rrd:

@@ -28,7 +28,7 @@ MAX_TIME_S = 600.0
 MAX_STEPS = 600_000
 """Most physics steps in one run (``max_time_s / vehicle.sim.timestep_s``): 600 s at the
 default 1 ms step, 60 s at the finest 0.1 ms. Every step's row of traces stays in memory
-(:data:`ROW_BYTES`, 568 bytes, in the recorder and as much again in the result), so
+(:data:`ROW_BYTES`, 576 bytes, in the recorder and as much again in the result), so
 this bounds a run's traces to about 0.65 GB."""
 MAX_PATCHES = 1000
 """Most road patches: the tyre kernel looks each wheel's patch up every step."""
@@ -96,8 +96,14 @@ class Scenario:
         centre leaves it is scored ``left_lane``.
     lane_offset_m : the lane centre's lateral position from the car's start (world y,
         left +; default 0: the car starts on the lane centre). The lane runs along x.
-    driver : who steers (:class:`mjcoop.sim.driver.DriverParams`, ``[driver]``).
-    vehicle : the car.
+    driver : who steers (:class:`mjcoop.inputs.driver_params.DriverParams`, ``[driver]``).
+    vehicle : the car (the plant).
+    controller_options : the controller's tuning (``[controller]`` keys besides ``name``
+        and ``calibration``; ``--controller-option KEY=VALUE``), checked by the controller
+        when the run starts (an unknown option or a bad value is refused then, naming it).
+    calibration : the vehicle data the controller believes (``[controller.calibration]``,
+        laid out as ``[vehicle.*]``): the nominal car unless given, whatever the plant's
+        ``vehicle`` is, so that a plant that differs from its calibration can be studied.
     """
 
     speed_kmh: float = 100.0
@@ -106,6 +112,8 @@ class Scenario:
     demand_g: float = DEFAULT_DEMAND_G
     steering: tuple[tuple[float, float], ...] = ()
     controller: str = "none"
+    controller_options: dict = field(default_factory=dict)
+    calibration: VehicleParams = field(default_factory=VehicleParams)
     stop_speed_kmh: float = 0.36
     max_time_s: float = 120.0
     lane_half_width_m: float = 1.75
@@ -119,6 +127,10 @@ class Scenario:
     ``hil.runner.run_hil`` before a run); None: none."""
     sensors: SensorNoise = field(default_factory=SensorNoise)
     """Noise on the controller's sensors (``[sensors]`` table)."""
+    regen_limit: tuple[tuple[float, float], ...] = ()
+    """The battery's regenerative power limit per motor over time (``[battery]
+    regen_limit_w``): ``(t_s, power_w)`` breakpoints, each held until the next; empty:
+    ``vehicle.motor.max_regen_power_w`` throughout."""
 
     def __post_init__(self):
         if isinstance(self.road, str):
@@ -154,10 +166,20 @@ class Scenario:
             raise InputError(
                 f"stop_speed_kmh: must be > 0 and below the initial speed, got {self.stop_speed_kmh:g}"
             )
-        if not isinstance(self.controller, str) or not (
-                self.controller in CONTROLLERS or is_fmu(self.controller)):
-            raise InputError(f"controller: unknown {self.controller!r}; allowed: "
-                             f"{', '.join(CONTROLLERS)}, or an FMU file (NAME.fmu)")
+        # any name: a controller may be registered at run time
+        # (mjcoop.sim.controller.register_controller); an unknown one is refused when the
+        # run starts, before anything is simulated or written
+        if not isinstance(self.controller, str) or not self.controller.strip():
+            raise InputError(f"controller: must be a name ({', '.join(CONTROLLERS)}, ...) or "
+                             f"an FMU file (NAME.fmu), got {self.controller!r}")
+        if not isinstance(self.controller_options, dict) or not all(
+                isinstance(k, str) for k in self.controller_options):
+            raise InputError(f"controller: options must be a table of KEY = VALUE, got "
+                             f"{self.controller_options!r}")
+        if not isinstance(self.calibration, VehicleParams):
+            raise InputError("controller.calibration: must be vehicle parameters "
+                             "(a table laid out as [vehicle.*])")
+        self.calibration.validate()
         last = -math.inf
         for t, a in self.steering:
             _STEER_T.check("steering.t_s", t)
@@ -181,6 +203,16 @@ class Scenario:
                     f"got {math.degrees(a):g}"
                 )
         self.sensors.validate()
+        last = -math.inf
+        for i, row in enumerate(self.regen_limit):
+            if not (isinstance(row, tuple) and len(row) == 2):
+                raise InputError(f"battery.regen_limit_w[{i}]: must be [t_s, power_w]")
+            t_s = _REGEN_T.check(f"battery.regen_limit_w[{i}] t_s", row[0])
+            _REGEN_W.check(f"battery.regen_limit_w[{i}] power_w", row[1])
+            if t_s <= last:
+                raise InputError(f"battery.regen_limit_w[{i}]: times must increase, got "
+                                 f"{t_s:g} s after {last:g} s")
+            last = t_s
         steps = self.max_time_s / self.vehicle.sim.timestep_s
         if steps > MAX_STEPS:
             raise InputError(
@@ -189,6 +221,12 @@ class Scenario:
                 f"{MAX_STEPS:,} (every step's traces stay in memory: {ROW_BYTES} bytes each, "
                 f"twice); lower max_time_s or raise vehicle.sim.timestep_s"
             )
+
+    def regen_limit_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The regenerative limit's breakpoints ``(t_s, power_w)``, held; the first one
+        holds from t = 0 too."""
+        rows = self.regen_limit or ((0.0, self.vehicle.motor.max_regen_power_w),)
+        return np.array([float(r[0]) for r in rows]), np.array([float(r[1]) for r in rows])
 
     def steering_table(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.steering:
@@ -208,6 +246,8 @@ class Scenario:
             "demand_g": self.demand_g,
             "steering_deg": [(t, math.degrees(a)) for t, a in self.steering],
             "controller": self.controller,
+            "controller_options": dict(self.controller_options),
+            "calibration": dataclasses.asdict(self.calibration),
             "stop_speed_kmh": self.stop_speed_kmh,
             "max_time_s": self.max_time_s,
             "lane_half_width_m": self.lane_half_width_m,
@@ -215,6 +255,7 @@ class Scenario:
             "driver": dataclasses.asdict(self.driver),
             "hil": self.hil,
             "sensors": dataclasses.asdict(self.sensors),
+            "regen_limit": [list(r) for r in self.regen_limit],
             "vehicle": dataclasses.asdict(self.vehicle),
         }
 
@@ -230,11 +271,13 @@ _STEER_T = non_negative(MAX_TIME_S, "s")
 _STEER_ANGLE = Range(-0.6, 0.6, "rad")
 _STEER_DEG = Range(-34.0, 34.0, "deg")
 _FROM_M = Range(-MAX_ROAD_M, MAX_ROAD_M, "m")
+_REGEN_T = non_negative(MAX_TIME_S, "s")
+_REGEN_W = non_negative(1e6, "W")
 
 
 _TOP_KEYS = {"name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh",
              "lane_half_width_m", "lane_offset_m", "brake",
-             "road", "steering", "driver", "vehicle", "hil", "sensors"}
+             "road", "steering", "driver", "vehicle", "hil", "sensors", "battery"}
 _BRAKE_KEYS = {"start_s", "demand_g"}
 _ROAD_KEYS = {"from_m", "surface", "left", "right"}
 _STEER_KEYS = {"t_s", "angle_deg"}
@@ -250,6 +293,8 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
                 "lane_half_width_m", "lane_offset_m"):
         if key in doc:
             kw[key] = doc[key]
+    if isinstance(doc.get("controller"), dict):
+        kw.update(_controller_table(doc["controller"], base))
     if "brake" in doc:
         brake = check_table(doc["brake"], _BRAKE_KEYS, "brake")
         if "start_s" in brake:
@@ -273,6 +318,17 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
         kw["steering"] = tuple(steer)
     if "vehicle" in doc:
         kw["vehicle"] = override(base.vehicle, doc["vehicle"])
+    if "battery" in doc:
+        battery = check_table(doc["battery"], {"regen_limit_w"}, "battery")
+        if "regen_limit_w" in battery:
+            lim = battery["regen_limit_w"]
+            if isinstance(lim, list):
+                if not lim or not all(isinstance(r, list) and len(r) == 2 for r in lim):
+                    raise InputError("battery.regen_limit_w: a number (W per motor) or a "
+                                     "list of [t_s, power_w] breakpoints")
+                kw["regen_limit"] = tuple((r[0], r[1]) for r in lim)
+            else:
+                kw["regen_limit"] = ((0.0, lim),)
     if "sensors" in doc:
         names = {f.name for f in dataclasses.fields(SensorNoise)}
         table = check_table(doc["sensors"], names, "sensors")
@@ -296,6 +352,28 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
         if key in kw and not isinstance(kw[key], str):
             raise InputError(f"{key}: must be a string, got {kw[key]!r}")
     return dataclasses.replace(base, **kw)
+
+
+def _controller_table(table: dict, base: Scenario) -> dict[str, Any]:
+    """``[controller]``: ``name`` (or ``fmu``), ``calibration`` (as ``[vehicle.*]``), and
+    the controller's own options (every other key, checked by the controller)."""
+    table = dict(table)
+    out: dict[str, Any] = {}
+    if "name" in table and "fmu" in table:
+        raise InputError("controller: give name or fmu, not both")
+    name = table.pop("name", table.pop("fmu", base.controller))
+    if not isinstance(name, str):
+        raise InputError(f"controller.name: must be a string, got {name!r}")
+    out["controller"] = name
+    if "calibration" in table:
+        out["calibration"] = override(VehicleParams(), table.pop("calibration"),
+                                      "controller.calibration")
+    for key, value in table.items():
+        if isinstance(value, dict):
+            raise InputError(f"controller.{key}: unknown table; [controller] holds name, "
+                             f"calibration and the controller's options (KEY = VALUE)")
+    out["controller_options"] = table
+    return out
 
 
 def _road(rows: Any) -> Road:

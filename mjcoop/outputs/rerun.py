@@ -822,6 +822,7 @@ def _panels() -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]]]
         ("Fy [N]", ["wheel/fy"]),
         ("yaw rate [rad/s]", ["vehicle/yaw_rate"]),
         ("ground speed [km/h]", ["vehicle/ground_speed"]),
+        ("regen limit [W]", ["battery/regen_limit"]),
     ]
     return main, more
 

@@ -42,6 +42,14 @@ def format_summary(s: dict) -> str:
         f"scenario        {s['scenario']}  (controller {s['controller']}, road {s['road']})",
         f"initial speed   {s['initial_speed_kmh']:.1f} km/h",
     ]
+    if s.get("controller_options"):
+        lines.append("tuning          " + ", ".join(f"{k} = {v}" for k, v in
+                                                     s["controller_options"].items()))
+    if s.get("calibration") or s.get("calibration_matches_plant") is False:
+        cal = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                        for k, v in (s.get("calibration") or {}).items()) or "nominal car"
+        plant = "" if s.get("calibration_matches_plant") else " (the plant differs)"
+        lines.append(f"calibration     {cal}{plant}")
     if not s["stopped"]:
         lines.append(f"did not stop within {s['sim_time_s']:.1f} s of simulated time: still at "
                      f"{s['final_speed_mps'] * 3.6:.1f} km/h")

@@ -171,7 +171,17 @@ class MotorBlock(Block):
         self._x[:] = 0.0
         self._buf[:] = 0.0
         self._ctr[:] = 0
+        self._prm[4] = self.params.max_regen_power_w
         self.set_speed(0.0)
+
+    def set_regen_limit_w(self, power_w: float) -> None:
+        """The battery's regenerative power limit per motor now (the BMS lowers it for a
+        full or cold battery): the envelope's regenerating side is the smaller of it and
+        ``max_regen_power_w``. The torque held now is clamped to it at once: the inverter
+        follows a lowered limit within its current loop, far faster than a block period."""
+        self._prm[4] = min(float(power_w), self.params.max_regen_power_w)
+        _motor_envelope(self._speed, self._prm, self._lo, self._hi)
+        np.clip(self._x, self._lo, self._hi, out=self._x)
 
     @property
     def nan_commands(self) -> int:

@@ -54,6 +54,9 @@ class IdealActuator:
     def summary_keys(self) -> dict:
         return {}
 
+    def set_regen_limit_w(self, power_w: float) -> None:
+        """No envelope to limit (an ideal motor)."""
+
     def __init__(self, n: int | None = None, limit: float = np.inf):
         self._n = n
         self._limit = limit

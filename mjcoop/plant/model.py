@@ -61,6 +61,20 @@ def static_corner_loads(p: VehicleParams) -> tuple[float, float]:
     return 0.5 * w * c.cg_to_rear_m / c.wheelbase_m, 0.5 * w * c.cg_to_front_m / c.wheelbase_m
 
 
+def static_wheel_centre_heights_m(p: VehicleParams) -> np.ndarray:
+    """The wheel centres' heights at rest (fl, fr, rl, rr): the loaded radius under the
+    static corner loads."""
+    fz_front, fz_rear = static_corner_loads(p)
+    static_fz = np.array([fz_front, fz_front, fz_rear, fz_rear])
+    return p.tire.radius_m - static_fz / p.tire.vertical_stiffness_npm
+
+
+def static_rolling_radius_m(p: VehicleParams) -> float:
+    """The rolling radius a car with ``p`` has at rest (the mean loaded radius): the
+    model's, and the one a controller calibrated with ``p`` believes."""
+    return float(np.mean(static_wheel_centre_heights_m(p)))
+
+
 def build(params: VehicleParams | None = None, xml_path: Path | str | None = None) -> CarModel:
     """Compile the car with ``params`` applied. Raises :class:`InputError` if the model
     file does not load or compile, or compiles with a warning."""
@@ -175,7 +189,7 @@ def _resolve(model: mujoco.MjModel, p: VehicleParams) -> CarModel:
         raise InputError("model: the model file lacks a wheel_*, spin_*, susp_* or steer_* element")
     fz_front, fz_rear = static_corner_loads(p)
     static_fz = np.array([fz_front, fz_front, fz_rear, fz_rear])
-    heights = p.tire.radius_m - static_fz / p.tire.vertical_stiffness_npm
+    heights = static_wheel_centre_heights_m(p)
     return CarModel(
         model=model,
         params=p,
@@ -191,7 +205,7 @@ def _resolve(model: mujoco.MjModel, p: VehicleParams) -> CarModel:
         gyro_sensor_adr=int(sid("imu_gyro")),
         static_wheel_centre_height_m=heights,
         static_fz_n=static_fz,
-        rolling_radius_m=float(np.mean(heights)),
+        rolling_radius_m=static_rolling_radius_m(p),
     )
 
 

@@ -41,6 +41,8 @@ class Sensors:
     pedal_pressure_pa : the pressure the driver's pedal asks of the booster.
     booster_fault : the booster reports a fault or has gone silent (over CAN, hil/); a
         controller may then fall back to motor-only braking.
+    regen_power_limit_w : the battery's regenerative power limit per motor now (the BMS's
+        signal; it may change during a run: the scenario's ``[battery]``).
     """
 
     wheel_speed_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
@@ -52,6 +54,7 @@ class Sensors:
     demand_decel_mps2: float = 0.0
     pedal_pressure_pa: float = 0.0
     booster_fault: bool = False
+    regen_power_limit_w: float = 0.0
 
 
 @dataclass
@@ -74,7 +77,9 @@ class Commands:
 
 @dataclass(frozen=True)
 class ControllerContext:
-    """What the ECU is calibrated with: nominal vehicle data, not the simulator's truth."""
+    """What the ECU is calibrated with: the scenario's ``calibration`` (the nominal car
+    unless the scenario says otherwise), never the plant's parameters; its rolling radius
+    is the calibration car's static loaded radius."""
 
     vehicle: VehicleParams
     rolling_radius_m: float
@@ -95,6 +100,20 @@ class Controller(ABC):
 
     def __init__(self) -> None:
         self.signals = np.zeros(sum(n for _, _, n in self.signal_layout))
+
+    @classmethod
+    def from_options(cls, options: dict) -> Controller:
+        """The controller with the tuning ``options`` (a scenario's ``[controller]`` keys,
+        ``--controller-option``); a controller with options overrides this and refuses an
+        unknown option or a bad value with :class:`InputError` naming it."""
+        if options:
+            raise InputError(f"controller.{next(iter(options))}: the {cls.name} controller "
+                             f"has no options")
+        return cls()
+
+    def options(self) -> dict:
+        """The tuning this instance runs with, for the summary (none here)."""
+        return {}
 
     def reset(self, ctx: ControllerContext) -> None:
         """Called once before the run; keep ``ctx`` for calibration data."""
@@ -268,12 +287,17 @@ def _resolve(name: str, target):
                          f"({exc})") from None
 
 
-def make_controller(name: str) -> Controller:
+def make_controller(name: str, options: dict | None = None) -> Controller:
     """The controller called ``name``: ``none``, a registered name (``abs``, ``coop``, ...),
-    an installed entry point, or an FMI co-simulation ``.fmu`` file."""
+    an installed entry point, or an FMI co-simulation ``.fmu`` file; with ``options``, its
+    tuning (:meth:`Controller.from_options`)."""
+    options = dict(options or {})
     if name == "none":
-        return NoController()
+        return NoController.from_options(options)
     if name.lower().endswith(".fmu"):
+        if options:
+            raise InputError(f"controller.{next(iter(options))}: an FMU controller takes no "
+                             f"options (its parameters are the FMU's)")
         return _resolve("fmu", _REGISTRY["fmu"])(name)
     target = _REGISTRY.get(name)
     if target is None:
@@ -284,4 +308,13 @@ def make_controller(name: str) -> Controller:
             raise InputError(f"controller: unknown {name!r}; allowed: "
                              f"{', '.join(controller_names())}, or a .fmu file")
         target = found[0].value
-    return _resolve(name, target)()
+    factory = _resolve(name, target)
+    if isinstance(factory, type) and issubclass(factory, Controller):
+        return factory.from_options(options)
+    if options:  # a plain factory function: options as keywords
+        try:
+            return factory(**options)
+        except TypeError as exc:
+            raise InputError(f"controller: {name} refuses the options "
+                             f"{', '.join(options)} ({exc})") from None
+    return factory()

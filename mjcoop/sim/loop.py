@@ -52,6 +52,7 @@ from mjcoop.sim.summary import summarize
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
+IN_REGEN = INPUT_SLOT["regen_limit_w"]
 
 
 @dataclass
@@ -84,8 +85,11 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     d = mujoco.MjData(m)
     p = sc.vehicle
     dt = car.timestep_s
-    ctrl = opts.controller or make_controller(sc.controller)
-    ctx = ControllerContext(vehicle=p, rolling_radius_m=car.rolling_radius_m, physics_timestep_s=dt)
+    ctrl = opts.controller or make_controller(sc.controller, sc.controller_options)
+    # the controller believes its calibration, never the plant (sc.vehicle)
+    cal = sc.calibration
+    ctx = ControllerContext(vehicle=cal, rolling_radius_m=model_mod.static_rolling_radius_m(cal),
+                            physics_timestep_s=dt)
     ctrl.reset(ctx)
     ctrl_every = whole_steps(ctrl.period_s, dt, f"controller {ctrl.name}: period", "physics steps")
     if opts.ideal_actuators:
@@ -135,6 +139,14 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     ctrl_view = d.ctrl
     step = mujoco.mj_step
     booster = chain.booster  # the model's block, or a CAN booster (the same interface)
+    # the battery's regenerative limit: breakpoints held, applied at the block ticks
+    regen_t, regen_w = sc.regen_limit_table()
+    regen_i = 0
+    regen_next_s = regen_t[1] if len(regen_t) > 1 else math.inf
+    chain.motor.set_regen_limit_w(regen_w[0])
+    sensors.regen_power_limit_w = float(regen_w[0])
+    act[IN_REGEN] = regen_w[0]
+    half_dt = 0.5 * dt
     sn = sc.sensors
     noisy = sn.enabled
     rng = np.random.default_rng(sn.seed)
@@ -179,6 +191,13 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 j += 1
                 chain.apply(cmd, act)
             if k % chain_every == 0:
+                if d.time >= regen_next_s - half_dt:
+                    while regen_i + 1 < len(regen_t) and d.time >= regen_t[regen_i + 1] - half_dt:
+                        regen_i += 1
+                    regen_next_s = regen_t[regen_i + 1] if regen_i + 1 < len(regen_t) else math.inf
+                    chain.motor.set_regen_limit_w(regen_w[regen_i])
+                    sensors.regen_power_limit_w = float(regen_w[regen_i])
+                    act[IN_REGEN] = regen_w[regen_i]
                 if driver is not None:
                     if k % drv_every == 0:
                         w, x_, y_, z_ = qpos[qw], qpos[qx], qpos[qqy], qpos[qz]
@@ -238,7 +257,7 @@ def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result
     res = Result(scenario=sc, traces=traces, controller_traces=ctraces, units=units,
                  road_patches=sc.road.to_dicts(), controller_period_s=float(ctrl.period_s))
     res.summary = summarize(res, car, wall_time_s=wall, steps=steps, stopped=stopped,
-                            controller=ctrl.name)
+                            controller=ctrl.name, controller_options=ctrl.options() or None)
     return res
 
 

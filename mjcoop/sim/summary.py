@@ -33,11 +33,13 @@ microseconds and has no time horizon.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
-from mjcoop.inputs.params import GRAVITY_MPS2
+from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 from mjcoop.sim.result import WHEELS, Result
 
 SCORING_SPEED_MPS = 15.0 / 3.6
@@ -211,8 +213,21 @@ def _verdict(tr, k0: int, fast: np.ndarray, stopped: bool, lane_half_width_m: fl
     return "stopped", ""
 
 
+def _flat_changes(obj: Any, ref: Any, prefix: str = "") -> dict[str, Any]:
+    """The fields of ``obj`` that differ from ``ref`` (nested dataclasses), as
+    ``{"chassis.mass_kg": 1500.0}``."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        a, b = getattr(obj, f.name), getattr(ref, f.name)
+        if dataclasses.is_dataclass(a):
+            out.update(_flat_changes(a, b, f"{prefix}{f.name}."))
+        elif a != b:
+            out[f"{prefix}{f.name}"] = a
+    return out
+
+
 def summarize(res: Result, car, *, wall_time_s: float, steps: int, stopped: bool,
-              controller: str | None = None) -> dict:
+              controller: str | None = None, controller_options: dict | None = None) -> dict:
     """The ``mjcoop brake --json`` object (keys documented in the README)."""
     sc = res.scenario
     tr = res.traces
@@ -257,6 +272,12 @@ def summarize(res: Result, car, *, wall_time_s: float, steps: int, stopped: bool
     return {
         "scenario": sc.name,
         "controller": controller or sc.controller,
+        "controller_options": dict(controller_options if controller_options is not None
+                                   else sc.controller_options),
+        # what the controller believed: its changes from the nominal car, and whether it
+        # is the plant as simulated
+        "calibration": _flat_changes(sc.calibration, VehicleParams()),
+        "calibration_matches_plant": sc.calibration == sc.vehicle,
         "road": sc.road.describe(),
         "initial_speed_kmh": float(sc.speed_kmh),
         "outcome": outcome,
