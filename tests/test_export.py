@@ -97,8 +97,8 @@ def test_parquet_reads_back_with_pyarrow(results, tmp_path, ctrl):
     units = {f.name: f.metadata[b"unit"].decode() for f in table.schema}
     assert units == flat_units(res)
     meta = table.schema.metadata
-    assert json.loads(meta[b"mjcoop.sim.summary"]) == summary_doc(res)
-    assert json.loads(meta[b"mjcoop.inputs.scenario"])["controller"] == ctrl
+    assert json.loads(meta[b"mjcoop.summary"]) == summary_doc(res)
+    assert json.loads(meta[b"mjcoop.scenario"])["controller"] == ctrl
 
 
 @pytest.mark.parametrize("ctrl", CONTROLLERS)

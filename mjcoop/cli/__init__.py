@@ -135,7 +135,22 @@ def build_parser() -> argparse.ArgumentParser:
     usage = "%(prog)s [options]"
     b = sub.add_parser("brake", help="run one straight-line (or scripted) stop headless",
                        usage=usage)
-    _add_run_options(b, trace=True)
+    _add_run_options(b, trace=True, out_help="write the run's figure, DIR/brake.png (the "
+                                             "panels of mjcoop plot)")
+
+    pl = sub.add_parser("plot", help="plot runs (trace files or scenarios) as overlaid panels",
+                        usage="%(prog)s RUN... [options]")
+    pl.add_argument("runs", nargs="+", type=Path, metavar="RUN",
+                    help="a trace file (.csv, .parquet, .mf4, .mat) or a scenario (.toml)")
+    g = pl.add_argument_group("outputs")
+    g.add_argument("--signals", default=None, metavar="PANEL,...",
+                   help="the panels, comma-separated (default: the paper-style set): speed, "
+                        "slip, pressure, brake_torque, motor_torque, mu, t_limit, decel, yaw, "
+                        "yaw_rate, lateral, handwheel, fz, regen")
+    g.add_argument("--out", type=Path, default=None, metavar="FILE.png",
+                   help="the figure (default mjcoop-plot.png)")
+    g.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress bar and no \"wrote FILE\" line on stderr")
 
     c = sub.add_parser("compare", help="the paper's test: ABS vs cooperative control",
                        usage=usage)
@@ -317,6 +332,12 @@ def _dispatch(args) -> int:
         return _bench(args)
     if args.command == "table":
         return _table(args)
+    if args.command == "plot":
+        from mjcoop.cli.plot import (
+            run_plot,  # lazy: start-up time (each command loads what it uses)
+        )
+
+        return run_plot(args)
     raise AssertionError(args.command)  # argparse allows no other
 
 
@@ -327,6 +348,7 @@ def _brake(args) -> int:
     if args.trace is not None:
         check_trace_target(args.trace, "--trace")
     check_output(args.rrd, ".rrd", "--rrd")
+    check_out_dir(args.out)
     sc = scenario_from_args(args)
     cfg = hil_config(args, sc)
     if cfg is not None:
@@ -356,8 +378,17 @@ def _brake(args) -> int:
             progress(1, 1, f"writing {args.trace.name}")
             write_trace(res, args.trace)
         rerun_outputs(args, viewer, {res.summary["controller"]: res})
+        figure = None
+        if args.out is not None:
+            progress(1, 1, "writing brake.png")
+            # lazy: start-up time (matplotlib only for a figure)
+            from mjcoop.outputs.figures import plot_runs, save_png, title_of
+
+            runs = {res.summary["controller"]: res}
+            figure = save_png(plot_runs(runs, title=title_of(runs)),
+                              outputs.make_out_dir(args.out) / "brake.png")
     wrote = list(cfg.log) if cfg is not None else []
-    wrote += [p for p in (args.trace, args.rrd) if p is not None]
+    wrote += [p for p in (args.trace, args.rrd, figure) if p is not None]
     say_wrote(args, wrote)
     print(dumps(res.summary) if args.json else format_summary(res.summary))
     return 0

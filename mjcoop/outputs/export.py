@@ -12,7 +12,7 @@ unit in the file's own metadata, and the scenario and summary beside the data:
   reads back to the same double. CSV has no place for the scenario and summary.
 * ``.parquet``: the same columns; each field's metadata holds ``unit``, ``description``,
   ``trace`` (the :class:`Result` key) and ``wheel``; the schema's metadata holds
-  ``mjcoop.inputs.scenario`` and ``mjcoop.sim.summary`` (JSON) and ``mjcoop.version``.
+  ``mjcoop.scenario`` and ``mjcoop.summary`` (JSON) and ``mjcoop.version``.
 * ``.mf4`` (ASAM MDF 4.10, through asammdf): one channel group per source and rate,
   each with its own time master: the plant at the physics step, the actuator blocks'
   outputs at their period, the controller's signals and commands at the controller's
@@ -146,8 +146,8 @@ def write_parquet(res: Result, path: str | Path) -> None:
         arrays.append(pa.array(c.values, type=pa.float64()))
     schema = pa.schema(fields, metadata={
         "mjcoop.version": _version(),
-        "mjcoop.inputs.scenario": _json(res.scenario.to_dict()),
-        "mjcoop.sim.summary": _json(res.summary),
+        "mjcoop.scenario": _json(res.scenario.to_dict()),
+        "mjcoop.summary": _json(res.summary),
     })
     table = pa.Table.from_arrays(arrays, schema=schema)
     with atomic_open(Path(path), "wb") as fh:
@@ -305,3 +305,158 @@ def write_mat(res: Result, path: str | Path) -> None:
     with atomic_open(Path(path), "wb") as fh:  # a file object: savemat would add ".mat"
         scipy.io.savemat(fh, doc, long_field_names=True, do_compression=True,
                          oned_as="column")
+
+
+# ------------------------------------------------------------------ reading back
+
+
+@dataclass
+class TraceFile:
+    """A trace file read back: what a figure needs of a run (``traces``, the controller's
+    ``controller_traces``, ``units``, and the ``summary`` and ``scenario`` dicts the file
+    carries; empty for a CSV file, which holds the series only)."""
+
+    path: Path
+    traces: dict
+    controller_traces: dict
+    units: dict
+    summary: dict
+    scenario: dict
+
+
+def _regroup(series: dict[str, np.ndarray], units: dict[str, str]) -> tuple[dict, dict, dict]:
+    """Flat series ("slip_fl" .. "slip_rr", "controller_mu_est_fl", ...) back into the
+    traces of a Result: per-wheel ones as (n, 4)."""
+    plant, ctrl, out_units = {}, {}, {}
+    names = list(series)
+    done = set()
+    for name in names:
+        if name in done:
+            continue
+        stem, _, wheel = name.rpartition("_")
+        if wheel in WHEELS and all(f"{stem}_{w}" in series for w in WHEELS):
+            arr = np.column_stack([series[f"{stem}_{w}"] for w in WHEELS])
+            done.update(f"{stem}_{w}" for w in WHEELS)
+            key, unit = stem, units.get(f"{stem}_fl", "")
+        else:
+            arr, key, unit = series[name], name, units.get(name, "")
+            done.add(name)
+        out_units[key] = unit
+        if key.startswith("controller_") and key not in PLANT_CHANNELS:
+            ctrl[key[len("controller_"):]] = arr
+        else:
+            plant[key] = arr
+    return plant, ctrl, out_units
+
+
+def read_trace(path: str | Path) -> TraceFile:
+    """Read a trace file that :func:`write_trace` wrote (by its suffix), or
+    :class:`InputError` saying why it cannot be read."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise InputError(f"trace: {path.name}: the file name must end in .csv, .parquet, "
+                         f".mf4 or .mat")
+    if not path.is_file():
+        raise InputError(f"trace: {path} does not exist")
+    try:
+        series, units, summary, scenario = _READERS[suffix](path)
+    except InputError:
+        raise
+    except Exception as exc:  # the format libraries raise their own kinds on a bad file
+        raise InputError(f"trace: cannot read {path} as {suffix[1:]}: {exc}") from None
+    if "time_s" not in series:
+        raise InputError(f"trace: {path} has no time_s series (not an mjcoop trace file)")
+    plant, ctrl, out_units = _regroup(series, units)
+    return TraceFile(path, plant, ctrl, out_units, summary, scenario)
+
+
+def _read_csv(path: Path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if len(rows) < 3:
+        raise InputError(f"trace: {path} has no samples (names, units, then rows)")
+    names, unit_row = rows[0], rows[1]
+    data = np.array(rows[2:], dtype=np.float64)
+    return ({n: data[:, i] for i, n in enumerate(names)}, dict(zip(names, unit_row)), {}, {})
+
+
+def _read_parquet(path: Path):
+    import pyarrow.parquet as pq  # lazy: start-up time
+
+    table = pq.read_table(path)
+    series, units = {}, {}
+    for f in table.schema:
+        series[f.name] = table.column(f.name).to_numpy()
+        units[f.name] = (f.metadata or {}).get(b"unit", b"").decode()
+    meta = table.schema.metadata or {}
+    summary = json.loads(meta.get(b"mjcoop.summary", b"{}"))
+    scenario = json.loads(meta.get(b"mjcoop.scenario", b"{}"))
+    return series, units, summary, scenario
+
+
+def _read_mf4(path: Path):
+    from asammdf import MDF  # lazy: start-up time
+
+    series, units = {}, {}
+    with MDF(str(path)) as mdf:
+        summary, scenario = _header_json(mdf.header.comment)
+        time_s = None
+        for group_index, group in enumerate(mdf.groups):
+            for ch_index, ch in enumerate(group.channels):
+                if ch.name == "time_s":
+                    continue
+                sig = mdf.get(ch.name, group_index, ch_index)
+                if time_s is None or len(sig.timestamps) > len(time_s):
+                    time_s = np.asarray(sig.timestamps, dtype=np.float64)
+                series[ch.name] = (np.asarray(sig.timestamps), np.asarray(sig.samples, float))
+                units[ch.name] = sig.unit
+    if time_s is None:
+        raise InputError(f"trace: {path} holds no channels")
+    # the slower groups are held between their samples: back onto the fastest time base
+    out = {"time_s": time_s}
+    for name, (ts, values) in series.items():
+        idx = np.clip(np.searchsorted(ts, time_s + 1e-12, side="right") - 1, 0, len(ts) - 1)
+        out[name] = values[idx]
+    units["time_s"] = "s"
+    return out, units, summary, scenario
+
+
+def _header_json(comment: str) -> tuple[dict, dict]:
+    """The summary and scenario JSON of :func:`_header_xml`'s common properties."""
+    import xml.etree.ElementTree as ET  # lazy: start-up time
+
+    try:
+        root = ET.fromstring(comment)
+    except ET.ParseError:
+        return {}, {}
+    props = {e.get("name"): e.text or "" for e in root.iter("e")}
+    try:
+        return json.loads(props.get("summary", "{}")), json.loads(props.get("scenario", "{}"))
+    except ValueError:
+        return {}, {}
+
+
+def _read_mat(path: Path):
+    import scipy.io  # lazy: start-up time
+
+    doc = scipy.io.loadmat(path, squeeze_me=True, struct_as_record=False)
+    series, units = {}, {}
+    for group, prefix in (("traces", ""), ("controller_traces", "controller_")):
+        st = doc.get(group)
+        ust = getattr(doc.get("units"), group, None)
+        for name in getattr(st, "_fieldnames", []) or []:
+            arr = np.asarray(getattr(st, name), dtype=np.float64)
+            unit = str(getattr(ust, name, "")) if ust is not None else ""
+            if arr.ndim == 2 and arr.shape[1] == 4:
+                for i, w in enumerate(WHEELS):
+                    series[f"{prefix}{name}_{w}"] = arr[:, i]
+                    units[f"{prefix}{name}_{w}"] = unit
+            else:
+                series[f"{prefix}{name}"] = arr.ravel()
+                units[f"{prefix}{name}"] = unit
+    scenario = json.loads(str(doc.get("scenario_json", "{}")))
+    return series, units, {}, scenario
+
+
+_READERS = {".csv": _read_csv, ".parquet": _read_parquet, ".mf4": _read_mf4, ".mat": _read_mat}

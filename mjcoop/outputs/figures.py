@@ -1,0 +1,235 @@
+"""Figures of runs: the panels that ``mjcoop plot``, ``brake --out`` and ``compare`` draw.
+
+One style for every figure the project writes: the Okabe-Ito palette (distinguishable
+with the common colour-vision deficiencies), wheels by colour within one run and runs by
+colour across an overlay (wheels then by line style), legends beside the axes rather than
+over the data, all four wheels wherever a quantity is per wheel (a split road is the
+point of a left/right difference), and robust axis limits: a spike (an ABS or a
+controller hand-back for one step) does not set the scale, and the panel says so.
+
+A run here is anything with ``traces``, ``controller_traces``, ``units`` and ``summary``:
+a :class:`~mjcoop.sim.result.Result`, or a trace file read back
+(:func:`mjcoop.outputs.export.read_trace`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from mjcoop.channels import WHEELS
+from mjcoop.outputs.files import atomic_path
+
+OKABE_ITO = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9",
+             "#F0E442")
+"""Okabe and Ito's colour-blind-safe palette (black first)."""
+WHEEL_COLORS = {"fl": "#0072B2", "fr": "#56B4E9", "rl": "#D55E00", "rr": "#E69F00"}
+"""Front blues, rear oranges; left dark, right light."""
+WHEEL_LINES = {"fl": "-", "fr": (0, (5, 2)), "rl": (0, (1, 1.5)), "rr": (0, (5, 1.5, 1, 1.5))}
+"""Wheels by line style when colours stand for runs."""
+KMH, BAR, DEG = 3.6, 1e-5, 180.0 / math.pi
+ROBUST_QUANTILE = 0.005
+"""Axis limits cover the samples between this quantile and its complement, plus a margin;
+a panel with samples beyond them says so."""
+
+
+def robust_limits(values: list[np.ndarray], pad: float = 0.08,
+                  include_zero: bool = False) -> tuple[float, float, bool]:
+    """``(lo, hi, clipped)``: limits that hold all but the extreme 0.5 % at each end, unless
+    the extremes lie within a quarter of the span (then everything is shown)."""
+    data = np.concatenate([np.ravel(v)[np.isfinite(np.ravel(v))] for v in values] or [np.zeros(0)])
+    if data.size == 0:
+        return -1.0, 1.0, False
+    lo_all, hi_all = float(data.min()), float(data.max())
+    lo, hi = (float(x) for x in np.quantile(data, [ROBUST_QUANTILE, 1.0 - ROBUST_QUANTILE]))
+    span = max(hi - lo, 1e-12)
+    clipped = lo_all < lo - 0.25 * span or hi_all > hi + 0.25 * span
+    if not clipped:
+        lo, hi = lo_all, hi_all
+    if include_zero:
+        lo, hi = min(lo, 0.0), max(hi, 0.0)
+    span = hi - lo
+    if span <= 1e-9 * max(1.0, abs(hi), abs(lo)):  # a constant: a unit band around it
+        return lo - 1.0, hi + 1.0, clipped
+    return lo - pad * span, hi + pad * span, clipped
+
+
+# -- what each panel shows ---------------------------------------------------------------
+# name -> (y label, [(label, getter(run) -> (n,) or (n, 4) array in display units)], zero)
+
+def _tr(name: str, scale: float = 1.0) -> Callable:
+    return lambda run: None if name not in run.traces else np.asarray(run.traces[name]) * scale
+
+
+def _ctr(name: str, scale: float = 1.0) -> Callable:
+    return lambda run: (None if name not in run.controller_traces
+                        else np.asarray(run.controller_traces[name]) * scale)
+
+
+def _decel(run):
+    tr = run.traces
+    t, v = np.asarray(tr["time_s"]), np.asarray(tr["ground_speed_mps"])
+    if len(t) < 3:
+        return None
+    a = -np.gradient(v, t)
+    n = max(1, int(round(0.02 / float(np.median(np.diff(t))))))
+    return np.convolve(a, np.ones(n) / n, mode="same") / 9.81  # 20 ms mean, in g
+
+
+def _lateral(run):
+    tr = run.traces
+    if "y_m" not in tr:
+        return None
+    return np.asarray(tr["y_m"]) - np.asarray(tr["y_m"])[0]  # from where the car started
+
+
+PANELS: dict[str, tuple[str, list[tuple[str, Callable]], bool]] = {
+    "speed": ("speed [km/h]", [("vehicle", _tr("ground_speed_mps", KMH)),
+                               ("wheel r w", _tr("wheel_linear_speed_mps", KMH)),
+                               ("estimate", _ctr("speed_est_mps", KMH))], True),
+    "slip": ("slip [%]", [("slip", _tr("slip", 100.0))], True),
+    "pressure": ("pressure [bar]", [("booster", _tr("booster_pressure_pa", BAR)),
+                                    ("booster cmd", _tr("booster_pressure_cmd_pa", BAR)),
+                                    ("caliper", _tr("caliper_pressure_pa", BAR))], True),
+    "brake_torque": ("friction brake torque [N m]", [("T_fb", _tr("brake_torque_nm"))], True),
+    "motor_torque": ("motor torque at rotor [N m]", [("T_m", _tr("motor_torque_nm")),
+                                                     ("T_m cmd", _tr("motor_torque_cmd_nm"))],
+                     True),
+    "mu": ("friction coefficient [-]", [("mu_est", _ctr("mu_est")),
+                                        ("road peak", _tr("road_mu"))], True),
+    "t_limit": ("torque limit [N m]", [("T_limit", _ctr("t_limit_nm"))], True),
+    "decel": ("deceleration [g]", [("20 ms mean", _decel),
+                                   ("demand", _tr("demand_decel_mps2", 1 / 9.81))], True),
+    "yaw": ("yaw [deg]", [("yaw", _tr("yaw_rad", DEG))], True),
+    "yaw_rate": ("yaw rate [deg/s]", [("yaw rate", _tr("yaw_rate_rad_s", DEG))], True),
+    "lateral": ("lateral offset [m]", [("from the start line", _lateral)], True),
+    "handwheel": ("hand-wheel [deg]", [("angle", _tr("handwheel_angle_rad", DEG))], True),
+    "fz": ("normal load [N]", [("F_z", _tr("fz_n"))], True),
+    "regen": ("regen limit per motor [kW]", [("limit", _tr("regen_limit_w", 1e-3))], True),
+}
+
+
+def default_panels(runs: Mapping[str, object]) -> list[str]:
+    """The paper-style set (Figs 17, 18), plus yaw, lateral offset and hand-wheel when a
+    run steers, yaws or brakes on a split road."""
+    names = ["speed", "slip", "pressure", "brake_torque", "motor_torque", "decel"]
+    if any("mu_est" in r.controller_traces for r in runs.values()):
+        names.insert(5, "mu")
+    if any("t_limit_nm" in r.controller_traces for r in runs.values()):
+        names.insert(6, "t_limit")
+
+    def lateral_case(r):
+        tr = r.traces
+        split = "road_mu" in tr and np.ptp(np.asarray(tr["road_mu"]), axis=1).max(initial=0) > 1e-9
+        steer = "handwheel_angle_rad" in tr and np.abs(tr["handwheel_angle_rad"]).max(initial=0) > 0
+        yawed = "yaw_rad" in tr and np.abs(tr["yaw_rad"]).max(initial=0) > math.radians(1.0)
+        return split or steer or yawed
+
+    if any(lateral_case(r) for r in runs.values()):
+        names += ["yaw", "lateral", "handwheel"]
+    return names
+
+
+def brake_start_s(run) -> float | None:
+    """When the driver braked: from the run's scenario (a Result's, or the JSON a trace
+    file carries); None when not known (a CSV file)."""
+    sc = getattr(run, "scenario", None)
+    if isinstance(sc, Mapping):
+        value = sc.get("brake_start_s")
+    else:
+        value = getattr(sc, "brake_start_s", None)
+    return float(value) if isinstance(value, (int, float)) else None
+
+
+def _time(run) -> np.ndarray:
+    t = np.asarray(run.traces["time_s"], dtype=float)
+    start = brake_start_s(run)
+    return t - start if start is not None else t
+
+
+def draw_panel(ax, name: str, runs: Mapping[str, object]) -> None:
+    """Draw one panel of :data:`PANELS` for every run, with its legend beside the axes."""
+    ylabel, series, zero = PANELS[name]
+    multi = len(runs) > 1
+    shown: list[np.ndarray] = []
+    for r_i, (label, run) in enumerate(runs.items()):
+        t = _time(run)
+        run_color = OKABE_ITO[r_i % len(OKABE_ITO)]
+        for s_i, (what, get) in enumerate(series):
+            y = get(run)
+            if y is None:
+                continue
+            y = np.asarray(y, dtype=float)
+            prefix = f"{label} " if multi else ""
+            if y.ndim == 2:
+                for w_i, w in enumerate(WHEELS):
+                    color = run_color if multi else WHEEL_COLORS[w]
+                    ls = WHEEL_LINES[w] if multi else ("-" if s_i == 0 else (0, (3, 2)))
+                    ax.plot(t, y[:, w_i], color=color, ls=ls, lw=0.9,
+                            label=f"{prefix}{what} {w}")
+                shown.append(y)
+            else:
+                color = run_color if multi else OKABE_ITO[s_i % len(OKABE_ITO)]
+                ls = ("-", (0, (4, 2)), (0, (1, 1)))[s_i % 3]
+                ax.plot(t, y, color=color, ls=ls, lw=1.3 if s_i == 0 else 1.0,
+                        label=f"{prefix}{what}")
+                shown.append(y)
+    lo, hi, clipped = robust_limits(shown, include_zero=zero)
+    ax.set_ylim(lo, hi)
+    if clipped:
+        ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=6, color="#666666")
+    ax.ticklabel_format(axis="y", useOffset=False)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.tick_params(labelsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False,
+                  ncol=1 if len(ax.lines) <= 10 else 2, borderaxespad=0.0)
+
+
+def plot_runs(runs: Mapping[str, object], panels: list[str] | None = None, title: str = ""):
+    """A figure of ``panels`` (default :func:`default_panels`) stacked over a shared time
+    axis, the runs overlaid. Returns the matplotlib Figure (not shown)."""
+    from matplotlib.figure import Figure  # lazy: start-up time (no pyplot: no GUI backend)
+
+    names = panels or default_panels(runs)
+    unknown = [p for p in names if p not in PANELS]
+    if unknown:
+        from mjcoop.errors import InputError  # lazy: only on a bad name
+
+        raise InputError(f"--signals: unknown panel {unknown[0]!r}; allowed: {', '.join(PANELS)}")
+    fig = Figure(figsize=(11, 1.9 * len(names) + 0.8))
+    axs = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, name in zip(axs, names):
+        draw_panel(ax, name, runs)
+    starts = {brake_start_s(r) is not None for r in runs.values()}
+    axs[-1].set_xlabel("time after brake application [s]" if starts == {True} else "time [s]")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.98 if title else 1))
+    return fig
+
+
+def title_of(runs: Mapping[str, object]) -> str:
+    parts = []
+    for label, run in runs.items():
+        s = run.summary or {}
+        if "outcome" in s:
+            verdict = ("" if s.get("valid") else "INVALID ") + str(s["outcome"])
+            t = s.get("stopping_time_s")
+            stop = f", {t:.2f} s" if isinstance(t, float) and math.isfinite(t) else ""
+            parts.append(f"{label}: {verdict}{stop}")
+        else:
+            parts.append(label)
+    return "; ".join(parts)
+
+
+def save_png(fig, path: Path, dpi: int = 110) -> Path:
+    """Write whole or not at all."""
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, dpi=dpi, format="png")
+    return Path(path)
