@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mjcoop.outputs.figures import WHEEL_COLORS, robust_limits
 from mjcoop.outputs.files import atomic_path, make_out_dir
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import SCORING_SPEED_MPS
@@ -130,6 +131,12 @@ def format_table(metrics: dict, scenario) -> str:
         lambda c: PAPER[c]["mu_rear"] or "")
     add("energy recovered", lambda m: _f(m["energy_recovered_kj"], "{:.0f} kJ"))
     add("wheel locked", lambda m: ", ".join(w for w in WHEELS if m["wheel_locked"][w]) or "none")
+    if _lateral_case(scenario):  # split road or steering: the stability figures too
+        add("max |yaw|", lambda m: _f(m["max_abs_yaw_deg"], "{:.1f} deg"))
+        add("max |yaw rate|", lambda m: _f(m["max_abs_yaw_rate_deg_s"], "{:.1f} deg/s"))
+        add("max |lateral offset|", lambda m: _f(m["max_abs_lateral_offset_m"], "{:.2f} m"))
+        add("hand-wheel first 2 s", lambda m: _f(m.get("max_handwheel_deg_first_2s"), "{:.0f} deg"))
+        add("hand-wheel max", lambda m: _f(m.get("max_handwheel_deg"), "{:.0f} deg"))
     add("real-time factor", lambda m: _f(m["real_time_factor"], "{:.1f}"))
     widths = [22] + [max(12, max(len(r[1][k]) for r in rows) + 2) for k in range(2 * len(cols))]
     names = []
@@ -145,6 +152,12 @@ def format_table(metrics: dict, scenario) -> str:
                          f"{4.9 / 6.8:.3f}; the paper's 4.9 s beats an ideal stop on mu = 0.5, "
                          f"so compare ratios and efficiencies)")
     return "\n".join(lines)
+
+
+def _lateral_case(scenario) -> bool:
+    """A road whose sides differ somewhere, or a driver who steers."""
+    split = any(p.get("side") != "both" for p in scenario.road.to_dicts())
+    return split or bool(scenario.steering) or scenario.driver.mode != "open_loop"
 
 
 # ------------------------------------------------------------------ figures
@@ -167,10 +180,24 @@ def _time(res: Result):
 
 
 def _style(i: int) -> dict:
-    """Front blue, rear red; left wheels solid, right wheels dashed (they coincide on a
-    straight uniform road)."""
-    return {"color": "tab:blue" if i < 2 else "tab:red", "lw": 1.0,
+    """The figures' wheel colours (mjcoop.outputs.figures: Okabe-Ito, front blues, rear
+    oranges); left wheels solid, right wheels dashed (they coincide on a straight uniform
+    road)."""
+    return {"color": WHEEL_COLORS[WHEELS[i]], "lw": 1.0,
             "ls": "-" if i % 2 == 0 else (0, (4, 3))}
+
+
+def _legend(ax) -> None:
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
+              borderaxespad=0.0)
+
+
+def _robust(ax, arrays, include_zero=True) -> None:
+    lo, hi, clipped = robust_limits(arrays, include_zero=include_zero)
+    ax.set_ylim(lo, hi)
+    if clipped:
+        ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=6, color="#666666")
 
 
 def _decel(ax, res, title):
@@ -182,12 +209,12 @@ def _decel(ax, res, title):
     n = max(1, int(round(0.02 / float(np.median(dt)))))
     a = np.convolve(a, np.ones(n) / n, mode="same")
     ax.plot(t[k], a[k], color="black", lw=1.0, label="deceleration (20 ms mean)")
-    mu = res.traces["road_mu"][:, 0]
-    ax.plot(t[k], mu[k] * 9.81, color="grey", ls=":", lw=1.0, label="peak mu g")
+    mu = res.traces["road_mu"].mean(axis=1)  # the four wheels' mean: a split road's too
+    ax.plot(t[k], mu[k] * 9.81, color="grey", ls=":", lw=1.0, label="mean peak mu x g")
     ax.set_ylabel("deceleration [m/s^2]")
     ax.set_ylim(bottom=0.0)
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="lower right")
+    _legend(ax)
 
 
 def _speeds(ax, res, cols, title):
@@ -198,11 +225,11 @@ def _speeds(ax, res, cols, title):
         ax.plot(t[k], tr["wheel_linear_speed_mps"][k, i] * KMH, **_style(i),
                 label=f"V_w {WHEELS[i]} (r w)")
     if "speed_est_mps" in res.controller_traces:
-        ax.plot(t[k], res.controller_traces["speed_est_mps"][k] * KMH, color="tab:green",
+        ax.plot(t[k], res.controller_traces["speed_est_mps"][k] * KMH, color="#009E73",
                 lw=0.9, ls="--", label="V estimated")
     ax.set_ylabel("speed [km/h]")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    _legend(ax)
 
 
 def _slip(ax, res, title):
@@ -217,7 +244,7 @@ def _slip(ax, res, title):
     ax.set_ylabel("slip [%] (above 15 km/h)")
     ax.set_ylim(bottom=min(-2.0, ax.get_ylim()[0]))
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right", ncol=2)
+    _legend(ax)
 
 
 def _pressures(ax, res, title):
@@ -228,13 +255,13 @@ def _pressures(ax, res, title):
     if "p_cmd_pa" in res.controller_traces:
         ax.plot(t[k], res.controller_traces["p_cmd_pa"][k] * BAR, color="grey", lw=0.8,
                 ls="--", label="command")
-    ax.plot(t[k], tr["caliper_pressure_pa"][k, 0] * BAR, color="tab:blue", lw=0.9,
-            label="P_fb front (fl)")
-    ax.plot(t[k], tr["caliper_pressure_pa"][k, 2] * BAR, color="tab:red", lw=0.9,
-            label="P_fb rear (rl)")
+    for i in range(4):  # all four: on a split road left and right differ
+        ax.plot(t[k], tr["caliper_pressure_pa"][k, i] * BAR, **_style(i),
+                label=f"P_fb {WHEELS[i]}")
+    _robust(ax, [tr["booster_pressure_pa"][k] * BAR, tr["caliper_pressure_pa"][k] * BAR])
     ax.set_ylabel("pressure [bar]")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    _legend(ax)
 
 
 def _friction_torque(ax, res, title):
@@ -242,9 +269,10 @@ def _friction_torque(ax, res, title):
     t, k = _time(res)
     for i in range(4):
         ax.plot(t[k], tr["brake_torque_nm"][k, i], **_style(i), label=f"T_fb {WHEELS[i]}")
+    _robust(ax, [tr["brake_torque_nm"][k]])
     ax.set_ylabel("friction brake torque [N m]")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    _legend(ax)
 
 
 def _mu(ax, res, title):
@@ -257,7 +285,7 @@ def _mu(ax, res, title):
     ax.set_ylabel("mu [-]")
     ax.set_ylim(0.0, max(1.0, 1.2 * float(np.nanmax(mu[k])) if k.any() else 1.0))
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="lower right", ncol=2)
+    _legend(ax)
 
 
 def _tlimit(ax, res, title):
@@ -265,9 +293,10 @@ def _tlimit(ax, res, title):
     tl = res.controller_traces["t_limit_nm"]
     for i in range(4):
         ax.plot(t[k], tl[k, i], **_style(i), label=f"T_limit {WHEELS[i]}")
+    _robust(ax, [tl[k]])
     ax.set_ylabel("torque limit (wheel) [N m]")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    _legend(ax)
 
 
 def _motor(ax, res, title):
@@ -281,9 +310,10 @@ def _motor(ax, res, title):
         ax.plot(t[k], res.controller_traces["regen_avail_nm"][k, 0], color="grey", lw=0.8,
                 ls="--", label="regen limit (16 kW / 125 N m)")
     ax.axhline(0.0, color="black", lw=0.5)
+    _robust(ax, [-gear * tr["motor_torque_nm"][k]])
     ax.set_ylabel("motor torque at wheel [N m]")
     ax.set_title(title)
-    ax.legend(fontsize=7, loc="upper right")
+    _legend(ax)
 
 
 def figures(results: dict, out_dir) -> list[Path]:
@@ -318,7 +348,7 @@ def figures(results: dict, out_dir) -> list[Path]:
         written.append(p)
     if results.get("abs") is not None and results.get("coop") is not None:
         fig, ax = plt.subplots(figsize=(8, 4.5))
-        for name, c in (("abs", "tab:red"), ("coop", "tab:blue")):
+        for name, c in (("abs", "#D55E00"), ("coop", "#0072B2")):
             r = results[name]
             t, k = _time(r)
             ax.plot(t[k], r.traces["vehicle_speed_mps"][k] * KMH, color=c, lw=1.5,

@@ -154,3 +154,22 @@ def test_results_table_markdown_rows():
     assert "n/a" in md[5] and md[5].endswith("| yes |")
     plain = format_rows(rows, markdown=False)
     assert "|" not in plain and "coop" in plain
+
+
+def test_compare_on_a_split_road_shows_the_stability_figures(tmp_path, capsys):
+    """A split road (issue 11): the table gives yaw, yaw rate, lateral offset and the
+    hand-wheel, each the run's own summary figure; a straight uniform stop does not."""
+    f = tmp_path / "split.toml"
+    f.write_text('speed_kmh = 30.0\n[[road]]\nleft = "dry_asphalt"\nright = "mu=0.25"\n'
+                 '[driver]\nmode = "lane_keep"\n')
+    assert main(["compare", "--scenario", str(f), "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert main(["compare", "--scenario", str(f)]) == 0
+    text = capsys.readouterr().out
+    for row in ("max |yaw|", "max |yaw rate|", "max |lateral offset|", "hand-wheel first 2 s"):
+        assert row in text
+    coop = metrics["coop"]
+    assert f"{coop['max_abs_yaw_deg']:.1f} deg" in text
+    assert f"{coop['max_abs_lateral_offset_m']:.2f} m" in text
+    plain = Scenario(speed_kmh=30.0)
+    assert "max |yaw|" not in format_table({"coop": coop}, plain)
