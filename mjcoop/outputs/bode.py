@@ -178,6 +178,12 @@ def _db_arr(model: DelayedLTI, w: np.ndarray) -> np.ndarray:
     return 20.0 * np.log10(model.magnitude(w))
 
 
+def _phase_without_delay(model: DelayedLTI, w: np.ndarray) -> np.ndarray:
+    """The rational part's unwrapped phase (the response times e^{+j w tau})."""
+    h = np.asarray(model.frequency_response(w)) * np.exp(1j * w * model.delay_s)
+    return np.degrees(np.unwrap(np.angle(h)))
+
+
 def _save(fig, path: Path) -> None:
     with atomic_path(path) as tmp:  # a temporary file beside path, renamed into place
         fig.savefig(tmp, format="png")
@@ -198,22 +204,28 @@ def write_figures(out_dir, params=None) -> list[Path]:
     # Fig 4: motor vs in-wheel system, 1 .. 1e4 rad/s.
     w = np.logspace(0.0, 4.0, 4001)
     fig, ax_mag, ax_ph = _new_figure("Frequency response of the in-wheel motor and the in-wheel system")
-    ax_mag.plot(w, _db_arr(motor, w), "--", color="tab:blue", lw=1.6, label="In-wheel motor G_motor")
-    ax_mag.plot(w, _db_arr(in_wheel, w), "-", color="tab:red", lw=1.6,
+    ax_mag.plot(w, _db_arr(motor, w), "--", color="#0072B2", lw=1.6, label="In-wheel motor G_motor")
+    ax_mag.plot(w, _db_arr(in_wheel, w), "-", color="#D55E00", lw=1.6,
                 label="In-wheel system G_in-wheel = G_motor G_mech")
-    ax_ph.plot(w, motor.phase_deg(w), "--", color="tab:blue", lw=1.6, label="In-wheel motor")
-    ax_ph.plot(w, in_wheel.phase_deg(w), "-", color="tab:red", lw=1.6, label="In-wheel system")
+    # the delay's -w tau (-1146 deg at 1e4 rad/s for 2 ms) would dwarf the rest: drawn
+    # without it, and labelled so
+    ax_ph.plot(w, _phase_without_delay(motor, w), "--", color="#0072B2", lw=1.6,
+               label="In-wheel motor")
+    ax_ph.plot(w, _phase_without_delay(in_wheel, w), "-", color="#D55E00", lw=1.6,
+               label="In-wheel system")
+    ax_ph.set_ylabel("phase without the delay [deg]")
     for wr, gr in zip(res, res_db):
         ax_mag.plot([wr], [gr], "o", color="k", ms=4)
         ax_mag.annotate(f"{wr:.1f} rad/s", (wr, gr), textcoords="offset points", xytext=(6, 6))
-    ax_mag.axvspan(10.0, 200.0, color="tab:green", alpha=0.08)
-    ax_mag.text(13.0, -100.0, "Region A", color="tab:green")
+    ax_mag.axvspan(10.0, 200.0, color="#009E73", alpha=0.08)
+    ax_mag.text(13.0, -100.0, "Region A", color="#009E73")
     ax_mag.set_ylim(-140.0, 20.0)
     ax_mag.set_xlim(w[0], w[-1])
     ax_mag.legend(loc="lower left")
     ax_ph.legend(loc="lower left")
     ax_ph.text(1.2, ax_ph.get_ylim()[0] * 0.55,
-               f"phase includes the exact {1000 * motor.delay_s:.0f} ms delay", fontsize=8)
+               f"delay-compensated: the exact {1000 * motor.delay_s:.0f} ms delay adds "
+               f"-w x {1000 * motor.delay_s:.0f} ms", fontsize=8)
     p = out / "fig4_in_wheel_bode.png"
     _save(fig, p)
     paths.append(p)
@@ -221,19 +233,19 @@ def write_figures(out_dir, params=None) -> list[Path]:
     # Fig 5: region A, 10 .. 200 rad/s.
     w = np.logspace(1.0, math.log10(200.0), 2001)
     fig, ax_mag, ax_ph = _new_figure("Frequency response in Region A")
-    ax_mag.plot(w, _db_arr(motor, w), "--", color="tab:blue", lw=1.6, label="In-wheel motor G_motor")
-    ax_mag.plot(w, _db_arr(in_wheel, w), "-", color="tab:red", lw=1.6, label="In-wheel system G_in-wheel")
-    ax_ph.plot(w, motor.phase_deg(w), "--", color="tab:blue", lw=1.6, label="In-wheel motor")
-    ax_ph.plot(w, in_wheel.phase_deg(w), "-", color="tab:red", lw=1.6, label="In-wheel system")
+    ax_mag.plot(w, _db_arr(motor, w), "--", color="#0072B2", lw=1.6, label="In-wheel motor G_motor")
+    ax_mag.plot(w, _db_arr(in_wheel, w), "-", color="#D55E00", lw=1.6, label="In-wheel system G_in-wheel")
+    ax_ph.plot(w, motor.phase_deg(w), "--", color="#0072B2", lw=1.6, label="In-wheel motor")
+    ax_ph.plot(w, in_wheel.phase_deg(w), "-", color="#D55E00", lw=1.6, label="In-wheel system")
     for level in (3.0, -3.0):
         ax_mag.axhline(level, color="gray", lw=0.9, ls=":")
         ax_mag.text(10.5, level + 0.4, f"{level:+.0f} dB", color="gray", fontsize=8)
     w3 = d["in_wheel_plus3db_rad_s"]
     wb = d["motor_bandwidth_rad_s"]
-    ax_mag.plot([w3], [_db(_SQRT2)], "s", color="tab:red", ms=5)
+    ax_mag.plot([w3], [_db(_SQRT2)], "s", color="#D55E00", ms=5)
     ax_mag.annotate(f"+3 dB at {w3:.1f} rad/s", (w3, _db(_SQRT2)), textcoords="offset points",
                     xytext=(-120, 14), arrowprops={"arrowstyle": "->", "lw": 0.8})
-    ax_mag.plot([wb], [_db(1 / _SQRT2)], "s", color="tab:blue", ms=5)
+    ax_mag.plot([wb], [_db(1 / _SQRT2)], "s", color="#0072B2", ms=5)
     ax_mag.annotate(f"motor bandwidth {wb:.1f} rad/s", (wb, _db(1 / _SQRT2)),
                     textcoords="offset points", xytext=(-150, -22),
                     arrowprops={"arrowstyle": "->", "lw": 0.8})
@@ -243,7 +255,7 @@ def write_figures(out_dir, params=None) -> list[Path]:
             ax_mag.annotate(f"resonance {wr:.1f} rad/s", (wr, gr), textcoords="offset points",
                             xytext=(8, 4))
     for ax in (ax_mag, ax_ph):
-        ax.axvline(w3, color="tab:red", lw=0.8, ls="--", alpha=0.6)
+        ax.axvline(w3, color="#D55E00", lw=0.8, ls="--", alpha=0.6)
     ax_mag.set_xlim(w[0], w[-1])
     ax_mag.set_ylim(-10.0, 12.0)
     ax_mag.legend(loc="lower left")
@@ -255,10 +267,10 @@ def write_figures(out_dir, params=None) -> list[Path]:
     # Fig 8: electric booster.
     w = np.logspace(0.0, 3.0, 3001)
     fig, ax_mag, ax_ph = _new_figure("Frequency response of the electric booster brake (model)")
-    ax_mag.plot(w, _db_arr(booster, w), "-", color="tab:purple", lw=1.6,
+    ax_mag.plot(w, _db_arr(booster, w), "-", color="#CC79A7", lw=1.6,
                 label=f"G_booster: 2nd order, zeta = {d['booster_damping_ratio']:.2f},"
                       f" dead time {1000 * booster.delay_s:.0f} ms")
-    ax_ph.plot(w, booster.phase_deg(w), "-", color="tab:purple", lw=1.6, label="G_booster")
+    ax_ph.plot(w, booster.phase_deg(w), "-", color="#CC79A7", lw=1.6, label="G_booster")
     ax_mag.axhline(-3.0, color="gray", lw=0.9, ls=":")
     ax_mag.text(1.1, -5.5, "-3 dB", color="gray", fontsize=8)
     bb = d["booster_bandwidth_rad_s"]
