@@ -1,0 +1,99 @@
+"""Running a procedure's independent manoeuvres in parallel: one function,
+:func:`run_many`, so that the sweep engine can take its place later.
+
+Each run is a deterministic function of its scenario (the sensor noise has its own
+seed), so the results do not depend on the number of workers or on which worker ran
+what; they come back in the order of the scenarios.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Sequence
+
+from ..result import Result
+
+
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _run_one(scenario):
+    from ..errors import SimulationDiverged
+    from ..loop import run
+
+    try:
+        return run(scenario)
+    except SimulationDiverged as exc:  # its constructor's arguments do not pickle
+        return ("diverged", exc.time_s, exc.quantity, exc.value)
+
+
+def _checked(scenario, out):
+    if isinstance(out, tuple):
+        from ..errors import SimulationDiverged
+
+        _, t, quantity, value = out
+        raise SimulationDiverged(t, f"{quantity} (run {scenario.name})", value)
+    return out
+
+
+def _init_worker() -> None:
+    # a worker renders nothing and its matrices are tiny (see mjcoop.cli._as_process)
+    os.environ.setdefault("MUJOCO_GL", "disable")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    import signal
+
+    # Ctrl-C goes to the whole process group: the parent cancels the pool and reports
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _start_method() -> str:
+    """fork where it is safe (a POSIX parent with one thread: the workers start at once,
+    with everything imported, and a caller's script needs no ``__main__`` guard); spawn
+    otherwise (a thread, such as the progress bar's, may hold a lock at the fork)."""
+    import threading
+
+    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def run_many(scenarios: Sequence, workers: int | None = None,
+             progress: Callable[[int, int], None] | None = None) -> list[Result]:
+    """Run every scenario headless and return the results in the same order.
+    ``workers``: processes to use (default: the cores); 1 runs them here, one after
+    the other. ``progress(done, total)`` is called as runs finish."""
+    n = len(scenarios)
+    workers = default_workers() if workers is None else max(1, int(workers))
+    workers = min(workers, n)
+    if workers <= 1:
+        out = []
+        for i, sc in enumerate(scenarios):
+            out.append(_checked(sc, _run_one(sc)))
+            if progress:
+                progress(i + 1, n)
+        return out
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context(_start_method())
+    results: list[Result | None] = [None] * n
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=_init_worker) as pool:
+        futures = {pool.submit(_run_one, sc): i for i, sc in enumerate(scenarios)}
+        try:
+            done = 0
+            for fut in as_completed(futures):
+                i = futures[fut]
+                results[i] = _checked(scenarios[i], fut.result())
+                done += 1
+                if progress:
+                    progress(done, n)
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return results  # type: ignore[return-value]
