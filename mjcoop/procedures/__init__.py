@@ -13,10 +13,10 @@ from .base import Manoeuvre, Procedure, Requirement
 
 def registry() -> dict[str, Procedure]:
     """name -> procedure, in the order ``--list`` shows them."""
-    from . import r13h
+    from . import iso7975, iso14512, iso21994, r13h
 
-    return {p.name: p for p in (r13h.PROCEDURE,
-                                )}
+    return {p.name: p for p in (r13h.PROCEDURE, iso21994.PROCEDURE, iso14512.PROCEDURE,
+                                iso7975.PROCEDURE)}
 
 
 @dataclass
