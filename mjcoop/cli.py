@@ -165,6 +165,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--duration", type=float, default=5.0, metavar="S",
                    help="simulated seconds of the realtime HIL benchmark")
 
+    from .procedures.cli import add_parser as _add_procedure
+
+    _add_procedure(sub)
+
     h = sub.add_parser("hil", help="CAN tools: the emulated booster node, the loopback hub")
     h.add_argument("tool", choices=("booster-node", "hub"))
     h.add_argument("rest", nargs=argparse.REMAINDER, help="the tool's own options (--help)")
@@ -325,6 +329,10 @@ def _dispatch(args) -> int:
         return _bench(args)
     if args.command == "table":
         return _table(args)
+    if args.command == "procedure":
+        from .procedures.cli import main as _procedure
+
+        return _procedure(args)
     raise AssertionError(args.command)  # argparse allows no other
 
 

@@ -37,10 +37,10 @@ HIGH = "mu=0.8"
 LOW = "mu=0.3"
 SURFACES = {"high": (HIGH, 0.8), "low": (LOW, 0.3)}
 RIG_SPEED_KMH = 50.0
-RIG_COARSE = np.linspace(0.6, 1.25, 8)
+RIG_COARSE = np.linspace(0.6, 1.25, 7)
 """Coarse pressure steps: demanded braking rate as a share of the axle's nominal limit
 (the surface's nominal mu on the axle's dynamic load)."""
-RIG_FINE_STEPS = 8
+RIG_FINE_STEPS = 6
 Z_AL_SPEED_KMH = 55.0
 LOCK_SPEEDS_KMH = (40.0, 120.0)
 TRANSITION_KMH = 50.0
