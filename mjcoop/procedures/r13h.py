@@ -196,8 +196,9 @@ class R13H(Procedure):
             note = (f"z_AL {z_al_v[surf]:.3f} (t 45->15 {t45:.3f} s), k_f {ks['front']:.3f}, "
                     f"k_r {ks['rear']:.3f}, k_M {k_m[surf]:.3f}")
             if eps > 1.0:
-                note += ("; epsilon > 1: the regulation asks for k to be measured again "
-                         "(Appendix 2, 2.2; 10 % tolerance accepted)")
+                note += ("; epsilon > 1: the regulation asks for k to be measured again, "
+                         "a 10 % tolerance accepted (Appendix 2, 2.2): "
+                         + ("within it" if eps <= 1.10 else "beyond it"))
             reqs.append(Requirement(f"epsilon_{surf}", "Annex 6 5.2.1; App. 2 1.2",
                                     f"utilisation of adhesion epsilon = z_AL / k_M, {surf} surface",
                                     ">=", EPSILON_MIN, eps, "", note, f"zal_{surf}"))
