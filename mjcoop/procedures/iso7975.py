@@ -110,7 +110,7 @@ class ISO7975(Procedure):
                                 "full pedal: no wheel locked above 15 km/h", "<=", 0, len(locked),
                                 "wheels", ", ".join(locked), "full"))
         reqs.append(Requirement("full_not_spun", "ISO 7975 (mjcoop verdict)",
-                                "full pedal: the car did not spin or roll over", "==", True,
+                                "full pedal: a valid run (no spin, roll-over or wheel lift)", "==", True,
                                 full.summary["outcome"] in ("stopped", "not_stopped"), "",
                                 full.summary["outcome"], "full"))
         return reqs, {"quantities": table, "time_points_s": [0.0, EVAL_AFTER_S]}
