@@ -99,7 +99,7 @@ def r13h_figure(done, reqs, extra, path: Path) -> Path:
 def iso21994_figure(done, reqs, extra, path: Path) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(13, 4.8))
-    for mn, r in done.values():
+    for _, r in done.values():
         path_m = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(r.traces["x_m"]),
                                                            np.diff(r.traces["y_m"])))))
         k0 = int(np.searchsorted(r.traces["time_s"], r.scenario.brake_start_s))
