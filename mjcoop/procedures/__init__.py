@@ -52,9 +52,10 @@ class ProcedureResult:
 
 
 def run_procedure(proc: Procedure, base, controller: str, workers: int | None = None,
-                  progress=None) -> ProcedureResult:
+                  progress=None, pool=None) -> ProcedureResult:
     """Plan, run (in parallel, stage by stage) and score ``proc`` for the car of scenario
-    ``base`` and ``controller``. ``progress(done, total, label)`` as runs finish."""
+    ``base`` and ``controller``. ``progress(done, total, label)`` as runs finish;
+    ``pool``: a :func:`mjcoop.procedures.pool.worker_pool` to run them in."""
     from .pool import run_many
 
     t0 = time.perf_counter()
@@ -69,7 +70,7 @@ def run_procedure(proc: Procedure, base, controller: str, workers: int | None = 
             if progress:
                 progress(k, n, label)
 
-        results = run_many([m.scenario for m in mans], workers, tick)
+        results = run_many([m.scenario for m in mans], workers, tick, pool=pool)
         for m, r in zip(mans, results):
             if m.name in done:
                 raise AssertionError(f"duplicate manoeuvre {m.name}")

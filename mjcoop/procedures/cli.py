@@ -107,10 +107,14 @@ def main(args: argparse.Namespace) -> int:
     controller = args.controller or (base.controller if args.scenario else "abs")
     base = Scenario(vehicle=base.vehicle, sensors=base.sensors, controller=controller)
     chosen = list(procs.values()) if args.name == "all" else [procs[args.name]]
+    from .pool import worker_pool
+
     results = []
-    with _cli.Progress(args) as progress:
+    # the workers start before the progress bar's thread does (forked from one thread)
+    with worker_pool(args.workers) as pool, _cli.Progress(args) as progress:
         for proc in chosen:
-            results.append(run_procedure(proc, base, controller, args.workers, progress))
+            results.append(run_procedure(proc, base, controller, args.workers, progress,
+                                         pool))
         wrote = []
         if args.out is not None:
             from ..outputs import atomic_open, make_out_dir

@@ -8,6 +8,7 @@ what; they come back in the order of the scenarios.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
@@ -63,37 +64,69 @@ def _start_method() -> str:
     return "spawn"
 
 
+def _noop(i: int) -> int:
+    return i
+
+
+@contextlib.contextmanager
+def worker_pool(workers: int | None = None):
+    """A pool of ``workers`` processes (default: the cores) for several
+    :func:`run_many` calls, started at once: enter it before any thread starts (a
+    progress bar's), so that the workers are forked from a one-thread process. Yields
+    None for one worker (the runs then go in this process)."""
+    workers = default_workers() if workers is None else max(1, int(workers))
+    if workers <= 1:
+        yield None
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context(_start_method())
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                             initializer=_init_worker) as pool:
+        # the first submit forks every worker (the fork start method launches them all
+        # before the pool's manager thread starts)
+        pool.submit(_noop, 0).result()
+        try:
+            yield pool
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
 def run_many(scenarios: Sequence, workers: int | None = None,
-             progress: Callable[[int, int], None] | None = None) -> list[Result]:
+             progress: Callable[[int, int], None] | None = None, pool=None) -> list[Result]:
     """Run every scenario headless and return the results in the same order.
     ``workers``: processes to use (default: the cores); 1 runs them here, one after
-    the other. ``progress(done, total)`` is called as runs finish."""
+    the other. ``pool``: a :func:`worker_pool` to use instead of a new one.
+    ``progress(done, total)`` is called as runs finish."""
     n = len(scenarios)
-    workers = default_workers() if workers is None else max(1, int(workers))
-    workers = min(workers, n)
-    if workers <= 1:
+    if pool is None:
+        workers = default_workers() if workers is None else max(1, int(workers))
+        workers = min(workers, n)
+    if pool is None and workers <= 1:
         out = []
         for i, sc in enumerate(scenarios):
             out.append(_checked(sc, _run_one(sc)))
             if progress:
                 progress(i + 1, n)
         return out
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    if pool is None:
+        with worker_pool(workers) as own:
+            return run_many(scenarios, progress=progress, pool=own)
+    from concurrent.futures import as_completed
 
-    ctx = multiprocessing.get_context(_start_method())
     results: list[Result | None] = [None] * n
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                             initializer=_init_worker) as pool:
-        futures = {pool.submit(_run_one, sc): i for i, sc in enumerate(scenarios)}
-        try:
-            done = 0
-            for fut in as_completed(futures):
-                i = futures[fut]
-                results[i] = _checked(scenarios[i], fut.result())
-                done += 1
-                if progress:
-                    progress(done, n)
-        except BaseException:
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    futures = {pool.submit(_run_one, sc): i for i, sc in enumerate(scenarios)}
+    try:
+        done = 0
+        for fut in as_completed(futures):
+            i = futures[fut]
+            results[i] = _checked(scenarios[i], fut.result())
+            done += 1
+            if progress:
+                progress(done, n)
+    except BaseException:
+        for fut in futures:
+            fut.cancel()
+        raise
     return results  # type: ignore[return-value]
