@@ -1,6 +1,6 @@
 """The data model of a test procedure: manoeuvres to run, requirements to score.
 
-A :class:`Procedure` is data plus two functions: :meth:`Procedure.manoeuvres` says which
+A :class:`Procedure` is data plus two functions: :meth:`Procedure.plan` says which
 independent runs it needs (a list of :class:`Manoeuvre`, each a scenario), and
 :meth:`Procedure.evaluate` turns their results into :class:`Requirement` rows (quantity,
 clause, threshold, measured value, pass/fail). The evaluation itself is done by the
@@ -83,7 +83,7 @@ class Manoeuvre:
 
 class Procedure:
     """A standard's procedure. Subclasses set the class attributes and implement
-    :meth:`manoeuvres` and :meth:`evaluate` (and may add :meth:`figures`)."""
+    :meth:`plan` and :meth:`evaluate` (and may add :meth:`figures`)."""
 
     name: str = ""
     title: str = ""
