@@ -217,17 +217,17 @@ class R13H(Procedure):
                               f"high-to-low at {_passage_kmh(*hl):.0f} km/h"))
         lh_m, lh = done["low_to_high"]
         rise = _rise_time(lh_m, lh, base.vehicle, RISE_SHARE * z_al_v["high"])
-        reqs.append(Requirement("low_to_high_rise", "Annex 6 5.3.3",
+        reqs.append(Requirement("low_to_high_rise", "Annex 6 5.3.3 (mjcoop)",
                                 f"low-to-high at {_passage_kmh(lh_m, lh):.0f} km/h: "
                                 f"deceleration rises to {RISE_SHARE:g} z_AL(high) "
                                 f"({RISE_SHARE * z_al_v['high']:.2f} g) after the rear axle "
                                 f"meets the high surface", "<=", RISE_TIME_MAX_S, rise, "s",
                                 "the regulation: 'within a reasonable time'; the 1 s is "
                                 "mjcoop's", "low_to_high"))
-        reqs.append(Requirement("low_to_high_course", "Annex 6 5.3.3",
+        reqs.append(Requirement("low_to_high_course", "Annex 6 5.3.3 (mjcoop)",
                                 "low-to-high: the car keeps its course (wheel centres in "
                                 "the 3.5 m lane)", "<=", 1.75, common.lane_offset_max_m(lh), "m",
-                                "no steering input", "low_to_high"))
+                                "no steering input; the 3.5 m lane is mjcoop's reading", "low_to_high"))
         # split-mu
         sm, sr = done["split"]
         tr = sr.traces
@@ -249,10 +249,11 @@ class R13H(Procedure):
         reqs.append(Requirement("split_handwheel_total", "Annex 6 5.3.5",
                                 "split-mu: total hand-wheel correction", "<=",
                                 HANDWHEEL_TOTAL_DEG, s["max_handwheel_deg"], "deg", "", "split"))
-        reqs.append(Requirement("split_lane", "Annex 6 5.3.5",
+        reqs.append(Requirement("split_lane", "Annex 6 5.3.5 (mjcoop)",
                                 "split-mu: wheel centres stay in the 3.5 m lane", "<=", 1.75,
                                 common.lane_offset_max_m(sr), "m",
-                                f"verdict: {s['outcome']}", "split"))
+                                f"verdict: {s['outcome']}; the 3.5 m lane is mjcoop's reading "
+                                f"of 'shall not deviate from its course'", "split"))
         reqs.append(Requirement("split_yaw", "Annex 6 5.3.4 (mjcoop)",
                                 "split-mu: |yaw angle| from the initial heading", "<=",
                                 YAW_MAX_DEG, common.yaw_max_deg(sr), "deg",
