@@ -1,5 +1,5 @@
-"""Running a procedure's independent manoeuvres in parallel: one function,
-:func:`run_many`, so that the sweep engine can take its place later.
+"""Running a procedure's independent manoeuvres in parallel: :func:`run_many` (and the
+:func:`worker_pool` it runs in), the one place the sweep engine can take over later.
 
 Each run is a deterministic function of its scenario (the sensor noise has its own
 seed), so the results do not depend on the number of workers or on which worker ran
