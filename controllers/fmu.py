@@ -216,12 +216,8 @@ class FmuController(Controller):
     def _prepare_buffers(self) -> None:
         """ctypes buffers for every FMI call of a step, with numpy views on them, and the
         index of each input in :meth:`_gather`'s vector."""
-        from fmpy.fmi2 import (  # lazy: start-up time
-            fmi2Boolean,
-            fmi2Integer,
-            fmi2Real,
-            fmi2ValueReference,
-        )
+        # lazy: start-up time
+        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
         def buffers(ctype, vrs):
             vr = (fmi2ValueReference * max(1, len(vrs)))(*vrs)

@@ -367,10 +367,14 @@ def make_can_booster(scenario, cfg: HilConfig | None = None):
     or call ``close()``: it owns the buses, node thread, hub and child process."""
     # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
     from .can_booster import CanBooster
+
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
     from .hub import SocketcandHub
 
     # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
     from .node import BoosterNode
+
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
     from .secoc import load_key
 
     if cfg is None:  # the scenario's own [hil] table, checked here for a Python caller
@@ -443,10 +447,8 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
     """Run ``scenario`` with the booster over CAN. Returns ``(result, report)``:
     ``result.summary`` gains the ``hil_*`` keys of :meth:`CanBooster.summary_keys`;
     ``report`` is :meth:`CanBooster.report` (plus ``node_process_stderr`` on failure)."""
-    from mjcoop.sim.loop import (  # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
-        RunOptions,
-        run,
-    )
+    # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+    from mjcoop.sim.loop import RunOptions, run
 
     # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
     from .can_booster import RealtimePacer

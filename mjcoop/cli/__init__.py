@@ -36,6 +36,7 @@ from mjcoop.cli.common import (
     say_wrote,
     scenario_from_args,
 )
+from mjcoop.cli.procedure import add_parser as add_procedure_parser
 from mjcoop.errors import InputError, Interrupted, SimulationDiverged
 from mjcoop.outputs import files as outputs
 from mjcoop.outputs.text import dumps
@@ -179,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--hil-node", choices=("local", "process"), default="local")
     g.add_argument("--duration", type=float, default=5.0, metavar="S",
                    help="simulated seconds of the realtime HIL benchmark")
+
+
+    add_procedure_parser(sub)
 
     h = sub.add_parser("hil", help="CAN tools: the emulated booster node, the loopback hub")
     h.add_argument("tool", choices=("booster-node", "hub"))
@@ -333,11 +337,14 @@ def _dispatch(args) -> int:
     if args.command == "table":
         return _table(args)
     if args.command == "plot":
-        from mjcoop.cli.plot import (
-            run_plot,  # lazy: start-up time (each command loads what it uses)
-        )
+        # lazy: start-up time (each command loads what it uses)
+        from mjcoop.cli.plot import run_plot
 
         return run_plot(args)
+    if args.command == "procedure":
+        from mjcoop.cli.procedure import main as procedure  # lazy: start-up time
+
+        return procedure(args)
     raise AssertionError(args.command)  # argparse allows no other
 
 
@@ -358,11 +365,12 @@ def _brake(args) -> int:
     viewer = check_viewer(args)
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.outputs.export import write_trace
+
+    # lazy: start-up time (each command loads what it uses)
     from mjcoop.outputs.text import format_summary
-    from mjcoop.sim.loop import (  # lazy: start-up time (each command loads what it uses)
-        RunOptions,
-        run,
-    )
+
+    # lazy: start-up time (each command loads what it uses)
+    from mjcoop.sim.loop import RunOptions, run
 
     opts = RunOptions()
     # one run: the bar shows only when it lasts (a realtime HIL run, a long stop)
@@ -414,7 +422,7 @@ def _bode(args) -> int:
 def _table(args) -> int:
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.inputs.scenario import _SPEED
-    from mjcoop.table import results_table
+    from mjcoop.table import results_table  # lazy: start-up time (each command loads what it uses)
 
     _SPEED.check("--speed", args.speed)
     with Progress(args) as progress:
@@ -424,17 +432,13 @@ def _table(args) -> int:
 
 
 def _bench(args) -> int:
-    from mjcoop.bench import (  # lazy: start-up time (each command loads what it uses)
-        format_bench,
-        run_bench,
-    )
-    from mjcoop.errors import Range
+    # lazy: start-up time (each command loads what it uses)
+    from mjcoop.bench import format_bench, run_bench
+    from mjcoop.errors import Range  # lazy: start-up time (each command loads what it uses)
 
     if args.hil == "realtime":
-        from hil.runner import (  # lazy: start-up time (each command loads what it uses)
-            bench_realtime,
-            format_bench_realtime,
-        )
+        # lazy: start-up time (each command loads what it uses)
+        from hil.runner import bench_realtime, format_bench_realtime
 
         Range(0.5, 120.0, "s").check("--duration", args.duration)
         with Progress(args) as progress:

@@ -60,6 +60,8 @@ def scenario_from_args(args, controller: str | None = None):
 
     # lazy: start-up time (a bad flag is refused before numpy loads)
     from mjcoop.inputs.road import Road
+
+    # lazy: start-up time (a bad flag is refused before numpy loads)
     from mjcoop.inputs.scenario import _DEMAND, _SPEED, Scenario, load_toml
 
     sc = load_toml(args.scenario) if args.scenario else Scenario()
@@ -87,10 +89,8 @@ def scenario_from_args(args, controller: str | None = None):
 def hil_config(args, sc, tag: str | None = None):
     """The HIL configuration of ``--hil*`` options over the scenario's ``[hil]`` table,
     or None for a run without CAN."""
-    from hil.runner import (  # lazy: start-up time (a bad flag is refused before numpy loads)
-        HilConfig,
-        config_from_args,
-    )
+    # lazy: start-up time (a bad flag is refused before numpy loads)
+    from hil.runner import HilConfig, config_from_args
 
     base = HilConfig.from_dict(sc.hil) if sc.hil is not None else None
     cfg = config_from_args(args, base)
