@@ -33,7 +33,7 @@ on high-mu roads); driver demand below the road's limit is met with regenerative
 first; below 2 m/s the slip, too uncertain, is no longer fed back.
 
 The whole step is one compiled kernel working in preallocated arrays: no allocation per
-call. The controller never reads simulator truth; tests/test_coop.py replays recorded
+call. The controller never reads simulator truth; tests/controllers/test_coop.py replays recorded
 sensor data into a fresh controller outside the simulator to check that.
 """
 

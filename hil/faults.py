@@ -201,7 +201,7 @@ class FaultSchedule:
 
 
 # What the simulation side detects and within how many cycles (documented in docs/hil.md
-# and checked by tests/test_hil.py): "the k-th affected cycle" (1 = the first).
+# and checked by tests/hil/test_hil.py): "the k-th affected cycle" (1 = the first).
 DETECTION_CYCLES = {
     "drop": ("missing", 1),
     "delay": ("missing", 1),

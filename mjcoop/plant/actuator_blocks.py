@@ -3,7 +3,7 @@
 Each block discretises its continuous model (:mod:`mjcoop.plant.actuators`) exactly for
 inputs held over a period (zero-order hold) once, in its constructor, with the plain
 numpy matrix exponential of :mod:`mjcoop.plant.zoh`: the same matrices as
-``control.c2d(..., "zoh")`` to round-off (tests/test_blocks.py), without importing
+``control.c2d(..., "zoh")`` to round-off (tests/plant/test_blocks.py), without importing
 python-control on a run's path. A pure delay must be a whole number of periods and is an exact sample
 buffer. ``step()`` does plain float or preallocated-numpy arithmetic only: no
 python-control call, no new arrays.

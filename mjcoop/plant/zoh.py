@@ -14,7 +14,7 @@ Appl. 31(3), Algorithm 5.1 (the one ``scipy.linalg.expm`` implements), with the 
 degree m in {3, 5, 7, 9, 13} and the number of squarings come from ``||A^k||^(1/k)``,
 not from ``||A||``: the drivetrain's model is badly scaled (``||A T||_1`` ~ 650 at 1 ms
 while its fastest mode turns 1.5 rad per step), and bounding by ``||A||`` would square
-the result 7 times instead of none and lose 3 digits. ``tests/test_blocks.py`` checks
+the result 7 times instead of none and lose 3 digits. ``tests/plant/test_blocks.py`` checks
 each block's ``(Ad, Bd)`` against ``control.c2d`` and this function against
 ``scipy.linalg.expm``.
 """

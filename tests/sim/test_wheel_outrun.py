@@ -62,7 +62,7 @@ def scenario(case: str, controller: str) -> Scenario:
     if case in EXAMPLES:
         from pathlib import Path
 
-        path = Path(__file__).resolve().parent.parent / "examples" / f"{case}.toml"
+        path = Path(__file__).resolve().parents[2] / "examples" / f"{case}.toml"
         sc = load_toml(path)
     else:
         sc = Scenario(speed_kmh=100.0, road=case)

@@ -348,10 +348,10 @@ def test_telemetry_disabled():
 
 @pytest.mark.skipif(shutil.which("strace") is None, reason="needs strace")
 def test_save_rrd_opens_no_inet_socket(tmp_path):
-    tests_dir, repo_dir = Path(__file__).resolve().parent, Path(__file__).resolve().parents[1]
+    tests_dir, repo_dir = Path(__file__).resolve().parent, Path(__file__).resolve().parents[2]
     script = textwrap.dedent(
         f"""
-        import sys; sys.path[:0] = [{str(tests_dir)!r}, {str(repo_dir)!r}]
+        import sys; sys.path[:0] = [{str(tests_dir)!r}, {str(repo_dir / "tests")!r}, {str(repo_dir)!r}]
         from test_rerun_log import make_result
         from mjcoop.outputs import rerun as rerun_log
         rerun_log.save_rrd(make_result(n=500), {str(tmp_path / "net.rrd")!r})

@@ -60,7 +60,7 @@ def test_a_split_road_gets_the_lateral_panels(coop_run):
     from mjcoop.inputs.scenario import load_toml
 
     assert "yaw" not in default_panels({"coop": coop_run})  # straight, uniform: none
-    split = load_toml(Path(__file__).resolve().parent.parent / "examples" / "split_mu.toml")
+    split = load_toml(Path(__file__).resolve().parents[2] / "examples" / "split_mu.toml")
     res = run(dataclasses.replace(split, max_time_s=3.0))  # onto the split patch at 40 m
     assert {"yaw", "lateral", "handwheel"} <= set(default_panels({"split": res}))
 

@@ -230,7 +230,7 @@ FORBIDDEN = ("mujoco", "numba", "mjcoop.plant.tire", "mjcoop.inputs.road", "mjco
 
 
 def test_module_imports_nothing_of_the_simulator():
-    src = Path(__file__).resolve().parent.parent / "controllers" / "abs.py"
+    src = Path(__file__).resolve().parents[2] / "controllers" / "abs.py"
     tree = ast.parse(src.read_text())
     names = set()
     for node in ast.walk(tree):

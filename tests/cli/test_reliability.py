@@ -26,7 +26,7 @@ from scenario_fields import numeric_fields, set_path, to_toml
 from mjcoop.cli import main
 from mjcoop.errors import InputError, Range
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 BIG = 10**400  # a 400-digit integer: too big for a float
 SHORT = "max_time_s = 0.3\n"
 

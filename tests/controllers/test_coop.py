@@ -20,7 +20,7 @@ from mjcoop.inputs.scenario import Scenario
 from mjcoop.sim.controller import Commands, ControllerContext, Sensors
 from mjcoop.sim.loop import RunOptions, run
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 P = VehicleParams()
 SURFACES = tuple(BURCKHARDT) + ("mu=0.5",)
 FAST_KMH = 15.0

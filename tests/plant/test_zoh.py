@@ -26,7 +26,7 @@ from mjcoop.plant.actuator_blocks import BoosterBlock, DrivetrainBlock, MotorBlo
 from mjcoop.plant.actuators import booster_state_space, mech_model, motor_model
 from mjcoop.plant.zoh import expm, zoh
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 PERIODS = [0.0005, 0.001, 0.002, 0.005, 0.01]
 
 
