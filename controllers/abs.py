@@ -154,6 +154,14 @@ class AbsParams:
     minus ``settled_a_rel_mps2``) -> more dump; otherwise rebuild."""
     settled_a_rel_mps2: float = 0.1 * GRAVITY_MPS2
     slip_unstable: float = 0.06
+    stalled_spin_up_mps2: float = 1.2 * GRAVITY_MPS2
+    stalled_slip: float = 0.55
+    """A wheel beyond this slip that did not spin up by more than +a over the last ECU
+    tick (its unfiltered speed difference) has not recovered from the dump, whatever its
+    acceleration signals say: a stopped wheel's ``a_rel`` is the car's deceleration, which
+    reads as recovery, and the filtered ``a`` rings past +a after the wheel's sudden stop. Such a wheel goes on dumping (the dump
+    does not end, and a hold after the dump dumps again): the pressure is still above
+    what the road takes (a step from high to low mu)."""
 
     # --- rebuild
     restore_fraction: float = 0.6
@@ -405,6 +413,7 @@ class AbsController(Controller):
         self._seen_plus_a = [False] * 4
         self._dv0 = [0.0] * 4
         self._arel_prev = [0.0] * 4
+        self._v_prev_tick = [0.0] * 4
         self._p_unstable = [0.0] * 4
         self._quiet = [0] * 4
         self._behind = [False] * 4  # rear channel slower than its front wheel
@@ -440,7 +449,7 @@ class AbsController(Controller):
         self._master = 0.0
         for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
                     self._acc, self._slip, self._dv, self._dv0, self._arel_prev,
-                    self._p_unstable):
+                    self._v_prev_tick, self._p_unstable):
             for i in range(len(lst)):
                 lst[i] = 0.0
         for i in range(4):
@@ -693,6 +702,13 @@ class AbsController(Controller):
         a_rel_prev = self._arel_prev[c]
         self._arel_prev[c] = a_rel
         slip_ok = dv > p.dv_min_mps
+        # the wheel's own spin-up over the last tick, unfiltered (the filter rings past +a
+        # after a wheel stops dead): a wheel deep in slip that does not spin up faster than
+        # +a has not recovered
+        v = self._ref - dv
+        stalled = slip_ok and slip > p.stalled_slip \
+            and v - self._v_prev_tick[c] < p.stalled_spin_up_mps2 * self._ecu_dt
+        self._v_prev_tick[c] = v
         if st == S_NORMAL or st == S_PULSE:
             if slip_ok and slip > p.slip_max:
                 self._enter(c, S_DUMP)
@@ -730,11 +746,13 @@ class AbsController(Controller):
                 self._ticks[c] = 0
         elif st == S_DUMP:
             a_pred = a_rel + p.dump_end_lead_s * (a_rel - a_rel_prev) / self._ecu_dt
-            if a_pred > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2:
+            if a_pred > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2 and not stalled:
                 self._enter(c, S_HOLD_2)
         elif st == S_HOLD_2:
             slipping = (slip_ok and slip > p.slip_unstable) or self._behind[c]
-            if a > p.plus_A_mps2:
+            if stalled:
+                self._enter(c, S_DUMP)  # not recovering: the road takes less than this
+            elif a > p.plus_A_mps2:
                 self._enter(c, S_FAST)
             elif a > p.plus_a_mps2:
                 self._seen_plus_a[c] = True
