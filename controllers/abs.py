@@ -147,6 +147,15 @@ class AbsParams:
     """...judged on a_rel extrapolated this far ahead with its rate of change (the filter
     and the valves lag: stop while the wheel is still recovering)."""
 
+    low_mode_speed_mps: float = 5.0
+    low_mode_hold_fraction: float = 0.9
+    low_mode_back_off: float = 0.9
+    low_mode_deep_back_off: float = 0.7
+    low_mode_dump_ms: int = 1
+    low_mode_rise_s: float = 0.3
+    low_mode_rise_fraction: float = 0.03
+    low_mode_tol_pa: float = 0.3 * BAR
+
     # --- hold after the dump
     hold_wait_s: float = 0.030
     """A wheel that has not re-accelerated past +a within this after a dump is judged:
@@ -414,6 +423,11 @@ class AbsController(Controller):
         self._dv0 = [0.0] * 4
         self._arel_prev = [0.0] * 4
         self._v_prev_tick = [0.0] * 4
+        self._p_target = [0.0] * 4
+        self._in_low = [False] * 4
+        self._low_wait = [0] * 4
+        self._low_fast = [False] * 4
+        self._low_quiet = [0] * 4
         self._p_unstable = [0.0] * 4
         self._quiet = [0] * 4
         self._behind = [False] * 4  # rear channel slower than its front wheel
@@ -449,7 +463,7 @@ class AbsController(Controller):
         self._master = 0.0
         for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
                     self._acc, self._slip, self._dv, self._dv0, self._arel_prev,
-                    self._v_prev_tick, self._p_unstable):
+                    self._v_prev_tick, self._p_target, self._p_unstable):
             for i in range(len(lst)):
                 lst[i] = 0.0
         for i in range(4):
@@ -462,6 +476,12 @@ class AbsController(Controller):
             self._quiet[i] = 0
             self._behind[i] = False
             self._too_deep[i] = False
+            self._in_low[i] = False
+            self._low_wait[i] = 0
+            self._low_fast[i] = False
+            self._low_quiet[i] = 0
+        self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
+        self._low_rise_ticks = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
         self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
         self._decel_lp = p.ref_decel_max_mps2
         self._gma_limit = p.gma_free_pa
@@ -516,7 +536,10 @@ class AbsController(Controller):
             if st == S_NORMAL or st == S_FAST:
                 i_open, o_open = True, False
             elif st == S_DUMP:
-                i_open, o_open = False, True
+                i_open = False
+                # the low-speed mode dumps in short openings (a slower dump)
+                o_open = not self._in_low[c] or self._low_fast[c] \
+                    or self._count < self.params.low_mode_dump_ms
             elif st == S_PULSE:
                 o_open = False
                 left = self._pulse_ms[c]
@@ -632,11 +655,14 @@ class AbsController(Controller):
                 self._behind[c] = low_mu and ex > max(p.rear_excess * ref, p.rear_excess_min_mps)
                 self._too_deep[c] = low_mu and ex > max(p.rear_excess_dump * ref,
                                                         p.rear_excess_dump_min_mps)
-            if active:
+            if active and (self._in_low[c] or ref < p.low_mode_speed_mps):
+                self._low_logic(c, acc[j] + decel, self._slip[j], self._dv[j])
+            elif active:
                 self._logic(c, acc[j], acc[j] + decel, self._slip[j], self._dv[j])
             else:
                 self._state[c] = S_NORMAL
                 self._ticks[c] = 0
+                self._in_low[c] = False
 
         sig = self.signals
         mod = self.modulator
@@ -692,6 +718,63 @@ class AbsController(Controller):
         t = 2.0 * (math.sqrt(src - now) - math.sqrt(src - target)) / mdl.k_in
         self._pulse_ms[c] = max(1, int(t / self.period_s + 0.5))
         self._pulses[c] += 1
+
+    def _low_logic(self, c: int, a_rel: float, slip: float, dv: float) -> None:
+        """One ECU tick of channel ``c`` in the low-speed mode: the pressure is held at a
+        target below the last instability pressure, and the target only steps down."""
+        p = self.params
+        mdl = self.model
+        pm = mdl.pressure[c]
+        if not self._in_low[c]:
+            self._in_low[c] = True
+            self._low_wait[c] = 0
+            self._low_fast[c] = False
+            self._low_quiet[c] = 0
+            pu = self._p_unstable[c]
+            if self._state[c] == S_NORMAL or pu <= 0.0:
+                self._p_target[c] = self._master * mdl.source_ratio[c]
+            else:
+                self._p_target[c] = p.low_mode_hold_fraction * pu
+        v = self._ref - dv
+        stalled = dv > p.dv_min_mps and slip > p.stalled_slip \
+            and v - self._v_prev_tick[c] < p.stalled_spin_up_mps2 * self._ecu_dt
+        self._v_prev_tick[c] = v
+        deep = stalled or (dv > p.dv_min_mps and slip > p.slip_max)
+        unstable = deep or a_rel < p.minus_a_rel_mps2
+        if deep:
+            # a wheel near lock: release it at the full dump rate
+            self._p_target[c] = min(self._p_target[c], p.low_mode_deep_back_off * pm)
+            self._low_fast[c] = True
+        elif self._low_wait[c] > 0:
+            self._low_wait[c] -= 1
+        elif unstable:
+            self._p_target[c] = min(self._p_target[c], p.low_mode_back_off * pm)
+            self._low_wait[c] = self._hold_wait
+            self._low_fast[c] = False
+            self._low_quiet[c] = 0
+        else:
+            # stable for a while at the target: the road may take more, try a step up
+            self._low_quiet[c] += 1
+            if self._low_quiet[c] >= self._low_rise_ticks and pm >= self._p_target[c] \
+                    - p.low_mode_tol_pa:
+                self._low_quiet[c] = 0
+                self._p_target[c] += max(p.low_mode_rise_fraction * self._p_target[c],
+                                         p.step_min_pa)
+        target = self._p_target[c]
+        if pm > target + p.low_mode_tol_pa:
+            self._state[c] = S_DUMP
+            self._pulse_ms[c] = 0
+        elif pm < target - p.low_mode_tol_pa and not unstable:
+            if self._state[c] != S_PULSE:
+                self._state[c] = S_PULSE
+                self._ticks[c] = 0
+            self._ticks[c] += 1
+            if self._pulse_ms[c] == 0 and self._ticks[c] % self._pulse_every == 1:
+                step = max(p.step_fraction * target, p.step_min_pa)
+                self._pulse_to(c, min(target, pm + step))
+        else:
+            self._state[c] = S_HOLD_1
+            self._pulse_ms[c] = 0
 
     def _logic(self, c: int, a: float, a_rel: float, slip: float, dv: float) -> None:
         """One ECU tick of channel ``c``: wheel acceleration ``a``, the same relative to
