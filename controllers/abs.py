@@ -182,6 +182,9 @@ class AbsParams:
     """...at least this much (and at least one 1 ms valve opening)."""
     pulse_period_s: float = 0.015
     """One build pulse every this (a multiple of ecu_period_s)."""
+    step_growth: float = 2.0
+    step_growth_above: float = 1.2
+    step_gain_max: float = 16.0
     max_pulses: int = 60
     """After this many pulses in one build the wheel is taken as stable: back to normal
     (inlet open), as when the modelled pressure reaches the master's."""
@@ -428,6 +431,7 @@ class AbsController(Controller):
         self._low_wait = [0] * 4
         self._low_fast = [False] * 4
         self._low_quiet = [0] * 4
+        self._step_gain = [1.0] * 4
         self._p_unstable = [0.0] * 4
         self._quiet = [0] * 4
         self._behind = [False] * 4  # rear channel slower than its front wheel
@@ -687,6 +691,7 @@ class AbsController(Controller):
                 self._p_unstable[c] = self.model.pressure[c]
         elif state == S_PULSE:
             self._pulses[c] = 0
+            self._step_gain[c] = 1.0
             # restore most of the dumped pressure in one pulse
             pu = self._p_unstable[c]
             now = self.model.pressure[c]
@@ -807,6 +812,12 @@ class AbsController(Controller):
                 else:
                     step = p.step_fraction * self._gentle() * self._p_unstable[c]
                     step = max(step, p.step_min_pa)
+                    if pm > p.step_growth_above * self._p_unstable[c]:
+                        # past the pressure that last made the wheel unstable and still
+                        # stable: the road takes more (low to high mu), each step larger
+                        self._step_gain[c] = min(self._step_gain[c] * p.step_growth,
+                                                 p.step_gain_max)
+                        step *= self._step_gain[c]
                     self._pulse_to(c, pm + step)
         elif st == S_HOLD_1:
             ref = self._ref
