@@ -225,10 +225,10 @@ class AbsParams:
     """Difference allowed at once (front: 23.5 N m/bar over a 0.31 m tyre radius and half
     the 1.5 m track: ~57 N m of yaw moment per bar, so 5 bar is ~0.3 kN m, a yaw
     acceleration of ~8 deg/s^2 on the 2100 kg m^2 car)..."""
-    gma_rate_pa_s: float = 50.0 * BAR
+    gma_rate_pa_s: float = 30.0 * BAR
     """...and the rate the limit rises at: the ~50 bar a dry-asphalt wheel holds over a
-    low-mu one is reached in ~1 s, the time a driver needs to see the yaw and
-    countersteer (reaction ~0.5-1 s)."""
+    low-mu one is reached in ~1.7 s, so that a lane-keeping driver countersteers in time
+    (with 50 bar/s, ~1 s, the car yawed 14-42 deg and left the 3.5 m lane at 50 km/h)."""
 
     # --- rear axle no deeper in slip than the front on low mu (stability)
     rear_follows_front: bool = True
