@@ -147,7 +147,7 @@ class AbsParams:
     """...judged on a_rel extrapolated this far ahead with its rate of change (the filter
     and the valves lag: stop while the wheel is still recovering)."""
 
-    low_mode_speed_mps: float = 5.0
+    low_mode_speed_mps: float = 8.0
     low_mode_hold_fraction: float = 0.9
     low_mode_back_off: float = 0.9
     low_mode_deep_back_off: float = 0.7

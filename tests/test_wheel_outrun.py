@@ -1,31 +1,32 @@
-"""A braked wheel does not run ahead of its car (issue 10, item 4).
+"""A braked wheel does not run ahead of its car (issue 10, item 4 and its acceptance).
 
-A braked wheel on a level road can turn faster than the road passes under it only while
-its tyre's carcass unwinds: the rim then runs ahead of the contact patch by at most the
-deflection the carcass had stored, and that deflection cannot exceed what the curve's
-peak force needs, ``F_peak / k_carcass = relaxation_length * mu_peak / (d mu / d s)(0)``
-(a few mm; the curve's numbers from the Burckhardt coefficients here, not from mjcoop's
-Surface class). So, in every shipped scenario (examples/*.toml) and in the straight stop
-from 100 km/h on every surface of the results table, with every controller: the rim's
-lead over the road in one stretch of running ahead never exceeds that deflection.
+The acceptance: no braked wheel faster than the car by more than 1 % of its speed above
+2 m/s, in any shipped scenario (examples/*.toml, and the straight stop from 100 km/h on
+every surface of the results table), with any shipped controller (none, abs, coop). A
+braked wheel on a level road takes a braking force from the road, so in steady state it
+turns slower than the road passes under it; the 1 % leaves room for the tyre's transient
+(its carcass unwinds after a pressure step) but not for a controller whose dumps swing
+the wheel past the car.
 
 Speeds, as the tyre sees them: the wheel centre's speed over the road along the wheel's
-heading (from the recorded path and yaw, steering added for the front wheels), against
-the circumferential speed ``h w`` with the loaded radius ``h`` (from the recorded load and
-the tyre's vertical stiffness), the radius at which this tyre rolls without force
-(checked below). The recorded ``wheel_linear_speed_mps`` uses one fixed rolling radius,
-the mean static loaded radius a wheel-speed sensor would be calibrated with; a heavily
-loaded front wheel then reads up to 2 % fast while it rolls free, which is not running
-ahead. A braked wheel here is one with more brake than motor torque (10 N m margin),
-on the ground (some load over the last 0.1 s) and not sliding sideways (slip angle under
-0.1 rad over the last 0.1 s: a wheel of a spinning car turns as its heading swings,
-whatever its speed along that heading), above 2 m/s.
+heading (from the recorded path and yaw, the recorded steering added for the front
+wheels: on a yawing car each wheel centre has its own speed, which the planar speed of
+the centre of mass is not), against the circumferential speed ``h w`` with the loaded
+radius ``h`` (from the recorded load and the tyre's vertical stiffness), the radius at
+which this tyre rolls without force (checked below). The recorded
+``wheel_linear_speed_mps`` uses one fixed rolling radius, the mean static loaded radius a
+wheel-speed sensor would be calibrated with; a heavily loaded front wheel then reads up to
+2 % fast while it rolls free, which is not running ahead. A braked wheel here is one with
+more brake than motor torque (10 N m margin), on the ground (some load over the last
+0.1 s) and not sliding sideways (slip angle under 0.1 rad over the last 0.1 s: a wheel of
+a spinning car turns as its heading swings, whatever its speed along that heading),
+above 2 m/s.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,34 +37,16 @@ from mjcoop.scenario import Scenario, load_toml
 from mjcoop.table import CONTROLLERS, SURFACES
 
 P = VehicleParams()
-BURCKHARDT = {
-    "dry_asphalt": (1.2801, 23.99, 0.52),
-    "wet_asphalt": (0.857, 33.822, 0.347),
-    "dry_cobblestone": (1.3713, 6.4565, 0.6691),
-    "wet_cobblestone": (0.4004, 33.708, 0.1204),
-    "snow": (0.1946, 94.129, 0.0646),
-    "ice": (0.05, 306.39, 0.0),
-}
 SPEED_MIN_MPS = 2.0
 STOP_KMH = 3.6 * SPEED_MIN_MPS  # nothing is scored below 2 m/s: the runs end there
-EXAMPLES = ("brake_in_turn", "mu_jump", "split_mu")
-
-
-def peak_over_slope(name: str) -> float:
-    """mu_peak / (d mu / d s)(0) of a surface; ``mu=X`` is the wet-asphalt curve scaled,
-    which leaves the ratio as it is."""
-    c1, c2, c3 = BURCKHARDT["wet_asphalt" if name.startswith("mu=") else name]
-    s_peak = 1.0 if c3 == 0.0 else min(1.0, math.log(c1 * c2 / c3) / c2)
-    peak = c1 * (1.0 - math.exp(-c2 * s_peak)) - c3 * s_peak
-    return peak / (c1 * c2 - c3)
+MAX_EXCESS = 0.01  # the issue's acceptance: 1 % of the car's speed
+EXAMPLE_DIR = Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = tuple(sorted(p.stem for p in EXAMPLE_DIR.glob("*.toml")))
 
 
 def scenario(case: str, controller: str) -> Scenario:
     if case in EXAMPLES:
-        from pathlib import Path
-
-        path = Path(__file__).resolve().parent.parent / "examples" / f"{case}.toml"
-        sc = load_toml(path)
+        sc = load_toml(EXAMPLE_DIR / f"{case}.toml")
     else:
         sc = Scenario(speed_kmh=100.0, road=case)
     return dataclasses.replace(sc, controller=controller, stop_speed_kmh=STOP_KMH)
@@ -81,18 +64,18 @@ def speeds(res):
     sc, tr, t = res.scenario, res.traces, res.time_s
     vx = np.gradient(tr["wheel_x_m"], t, axis=0)
     vy = np.gradient(tr["wheel_y_m"], t, axis=0)
-    st, sa = sc.steering_table()
     yaw = tr["yaw_rad"]
-    steer = np.interp(t, st, sa)
+    # the road-wheel angle the car had, from either driver mode
+    steer = tr["handwheel_angle_rad"] / sc.vehicle.steering.ratio
     heading = np.stack([yaw + steer, yaw + steer, yaw, yaw], axis=1)
     v = vx * np.cos(heading) + vy * np.sin(heading)
     h = P.tire.radius_m - tr["fz_n"] / P.tire.vertical_stiffness_npm
     return v, h * tr["wheel_speed_rad_s"]
 
 
-def longest_lead_m(res) -> tuple[float, float, float]:
-    """The rim's largest lead over the road in one stretch of running ahead, for braked
-    wheels as the module docstring defines them: (lead, time, largest (h w - v) / v)."""
+def largest_excess(res) -> tuple[float, float, int, float]:
+    """The largest ``(h w - v) / v`` of a braked wheel as the module docstring defines
+    them: (excess, time, wheel, v)."""
     sc, tr, t = res.scenario, res.traces, res.time_s
     v, hw = speeds(res)
     window = max(1, int(round(0.1 / (t[1] - t[0]))))
@@ -101,15 +84,9 @@ def longest_lead_m(res) -> tuple[float, float, float]:
     braked &= ~recent(tr["fz_n"] < 100.0, window)
     braked &= ~recent(np.abs(tr["slip_angle_rad"]) > 0.1, window)
     braked &= v > SPEED_MIN_MPS
-    ahead = np.where(braked, hw - v, 0.0)
-    step = np.where(ahead > 0.0, ahead, 0.0) * np.gradient(t)[:, None]
-    total = np.cumsum(step, axis=0)
-    # the running sum since the last row that was not ahead: the lead of this stretch
-    since = total - np.maximum.accumulate(np.where(step > 0.0, 0.0, total), axis=0)
-    k = np.unravel_index(np.argmax(since), since.shape)
-    lead, when = float(since[k]), float(t[k[0]])
-    ratio = float(np.max(np.where(braked, ahead, -np.inf) / np.where(braked, v, 1.0)))
-    return lead, when, ratio
+    excess = np.where(braked, (hw - v) / np.where(braked, v, 1.0), -np.inf)
+    k = np.unravel_index(np.argmax(excess), excess.shape)
+    return float(excess[k]), float(t[k[0]]), int(k[1]), float(v[k])
 
 
 CASES = [(c, k) for c in EXAMPLES for k in CONTROLLERS] + [(s, k) for s in SURFACES
@@ -117,15 +94,12 @@ CASES = [(c, k) for c in EXAMPLES for k in CONTROLLERS] + [(s, k) for s in SURFA
 
 
 @pytest.mark.parametrize("case,controller", CASES)
-def test_a_braked_wheel_runs_ahead_of_the_road_only_by_its_carcass_unwinding(case, controller):
-    sc = scenario(case, controller)
-    res = run(sc)
-    names = {s.name for p in sc.road.patches for s in (p.left, p.right)}
-    carcass_m = P.tire.relaxation_length_m * max(peak_over_slope(n) for n in names)
-    lead, when, ratio = longest_lead_m(res)
-    assert lead <= carcass_m, (
-        f"rim {lead * 1e3:.1f} mm ahead of the road at t = {when:.2f} s (carcass holds at "
-        f"most {carcass_m * 1e3:.1f} mm; largest excess speed {100 * ratio:.1f} %)")
+def test_no_braked_wheel_is_faster_than_the_car_by_more_than_1_percent(case, controller):
+    res = run(scenario(case, controller))
+    excess, when, wheel, v = largest_excess(res)
+    assert excess <= MAX_EXCESS, (
+        f"wheel {wheel} {100 * excess:.2f} % faster than the road at t = {when:.2f} s, "
+        f"{v:.2f} m/s")
 
 
 def test_a_free_rolling_tyre_rolls_at_its_loaded_radius():
