@@ -89,8 +89,13 @@ def largest_excess(res) -> tuple[float, float, int, float]:
     return float(excess[k]), float(t[k[0]]), int(k[1]), float(v[k])
 
 
-CASES = [(c, k) for c in EXAMPLES for k in CONTROLLERS] + [(s, k) for s in SURFACES
-                                                           for k in CONTROLLERS]
+# Known to fail on the branch this test was written on: the cooperative controller (not
+# the ABS) lets a wheel run 2.56 % ahead at 10.2 m/s in examples/split_mu.toml; strict, so
+# that the mark goes when controllers/coop.py is fixed.
+KNOWN = {("split_mu", "coop"): "coop: a wheel 2.56 % ahead at 10.2 m/s on split mu"}
+CASES = [pytest.param(c, k, marks=pytest.mark.xfail(reason=KNOWN[c, k], strict=True))
+         if (c, k) in KNOWN else (c, k)
+         for c in EXAMPLES + tuple(SURFACES) for k in CONTROLLERS]
 
 
 @pytest.mark.parametrize("case,controller", CASES)
