@@ -74,6 +74,13 @@ def test_adhesion_utilisation_meets_r13h(road):
     assert s["efficiency"] <= 1.02
 
 
+@pytest.mark.parametrize("road", SURFACES)
+def test_straight_stop_keeps_the_project_s_efficiency(road):
+    """Issue 11, item 4: the stability functions keep the straight-road result of the
+    README's table, ABS efficiency at least 0.80 on every surface from 100 km/h."""
+    assert abs_run(road).summary["efficiency"] >= 0.80
+
+
 @pytest.mark.parametrize("road", ["mu=0.5", "dry_asphalt", "snow"])
 def test_beats_locked_wheels(road):
     """A working ABS decelerates better than locked wheels can: its mean deceleration
