@@ -25,7 +25,11 @@ Two stability functions act across channels (``docs/abs.md`` 4.1, 4.2): on a low
 rear wheel may not run deeper in slip than the front wheel on its side (a rear axle deeper
 in slip than the front makes the car oversteer and its yaw diverge), and a yaw-moment
 build-up delay (GMA) lets the higher-pressure front wheel build only while the left/right
-difference is below a slowly rising limit (split mu).
+difference is below a slowly rising limit (split mu). A wheel that stands still after a
+dump keeps dumping (a step from high to low mu, 4.3); below 8 m/s each channel holds its
+pressure below the last instability pressure instead of cycling, so that no dump swings
+a wheel past the car (4.4); and a stable wheel whose pressure has passed the last
+instability pressure builds in growing steps (a step from low to high mu, 4.5).
 
 Phase codes published in ``abs_phase`` (per wheel): 0 off (not controlling: inlet open,
 outlet closed, the caliper follows the master), 1 build (restore pulse, stepped build or
@@ -147,15 +151,6 @@ class AbsParams:
     """...judged on a_rel extrapolated this far ahead with its rate of change (the filter
     and the valves lag: stop while the wheel is still recovering)."""
 
-    low_mode_speed_mps: float = 8.0
-    low_mode_hold_fraction: float = 0.9
-    low_mode_back_off: float = 0.9
-    low_mode_deep_back_off: float = 0.7
-    low_mode_dump_ms: int = 1
-    low_mode_rise_s: float = 0.3
-    low_mode_rise_fraction: float = 0.03
-    low_mode_tol_pa: float = 0.3 * BAR
-
     # --- hold after the dump
     hold_wait_s: float = 0.030
     """A wheel that has not re-accelerated past +a within this after a dump is judged:
@@ -163,14 +158,17 @@ class AbsParams:
     minus ``settled_a_rel_mps2``) -> more dump; otherwise rebuild."""
     settled_a_rel_mps2: float = 0.1 * GRAVITY_MPS2
     slip_unstable: float = 0.06
-    stalled_spin_up_mps2: float = 1.2 * GRAVITY_MPS2
     stalled_slip: float = 0.55
-    """A wheel beyond this slip that did not spin up by more than +a over the last ECU
-    tick (its unfiltered speed difference) has not recovered from the dump, whatever its
-    acceleration signals say: a stopped wheel's ``a_rel`` is the car's deceleration, which
-    reads as recovery, and the filtered ``a`` rings past +a after the wheel's sudden stop. Such a wheel goes on dumping (the dump
-    does not end, and a hold after the dump dumps again): the pressure is still above
-    what the road takes (a step from high to low mu)."""
+    """A wheel beyond this slip that did not spin up faster than ``stalled_spin_up_mps2``
+    over the last ECU tick (its unfiltered speed difference) has not recovered from the
+    dump, whatever its acceleration signals say: a stopped wheel's ``a_rel`` is the car's
+    deceleration, which reads as recovery, and the filtered ``a`` rings past +a after the
+    wheel's sudden stop. Such a wheel goes on dumping (the dump does not end, and a hold
+    after the dump dumps again): the pressure is still above what the road takes (a step
+    from high to low mu, docs/abs.md 4.3)."""
+    stalled_spin_up_mps2: float = 1.2 * GRAVITY_MPS2
+    """Twice +a: the dump goes on until the wheel recovers quickly (with +a itself a wheel
+    on snow stood still for 0.105 s after the step, beyond the 0.1 s lock rule)."""
 
     # --- rebuild
     restore_fraction: float = 0.6
@@ -183,8 +181,12 @@ class AbsParams:
     pulse_period_s: float = 0.015
     """One build pulse every this (a multiple of ecu_period_s)."""
     step_growth: float = 2.0
+    """Once the modelled pressure is ``step_growth_above`` times the last instability
+    pressure and the wheel is still stable, the road takes more than it did (low to high
+    mu): each further step is this many times the one before (docs/abs.md 4.5)..."""
     step_growth_above: float = 1.2
     step_gain_max: float = 16.0
+    """...up to this many times the normal step."""
     max_pulses: int = 60
     """After this many pulses in one build the wheel is taken as stable: back to normal
     (inlet open), as when the modelled pressure reaches the master's."""
@@ -193,6 +195,27 @@ class AbsParams:
     speed (down to ``low_speed_min_scale``): the tyre's lag grows as the car slows, and
     with it the wheel-speed swing that a pressure step causes."""
     low_speed_min_scale: float = 0.3
+
+    # --- low-speed mode (docs/abs.md 4.4)
+    low_mode_speed_mps: float = 8.0
+    """Below this reference speed a channel leaves the cycle for a pressure hold until the
+    stop ends: the tyre's lag sigma / V (0.03 s here, 0.1 s at 2.5 m/s) outlasts the ECU's
+    decisions, and a deep dump then swings the wheel past the car while its carcass
+    unwinds."""
+    low_mode_hold_fraction: float = 0.9
+    """The held target starts at this fraction of the last instability pressure."""
+    low_mode_back_off: float = 0.9
+    """A sign of instability (a_rel below -a relative) lowers the target to this fraction
+    of the present pressure, at most once per ``hold_wait_s``..."""
+    low_mode_deep_back_off: float = 0.7
+    """...a wheel beyond ``slip_max`` or stalled to this fraction, dumped at the full rate."""
+    low_mode_dump_ms: int = 1
+    """Otherwise the outlet opens this many ms of each ECU period (a slower dump)."""
+    low_mode_rise_s: float = 0.3
+    low_mode_rise_fraction: float = 0.03
+    """After ``low_mode_rise_s`` without instability the target rises by this fraction."""
+    low_mode_tol_pa: float = 0.3 * BAR
+    """Pressure band around the target in which the valves hold."""
 
     # --- reference speed
     ref_decel_margin_mps2: float = 0.15
