@@ -89,9 +89,10 @@ def largest_excess(res) -> tuple[float, float, int, float]:
     return float(excess[k]), float(t[k[0]]), int(k[1]), float(v[k])
 
 
-# Known to fail on the branch this test was written on: the cooperative controller (not
-# the ABS) lets a wheel run 2.56 % ahead at 10.2 m/s in examples/split_mu.toml; strict, so
-# that the mark goes when controllers/coop.py is fixed.
+# Known to fail on the branch this test was written on: with the cooperative controller
+# the yawed car's front right wheel, braked by its motor alone (10-50 N m), crosses from
+# ice onto dry asphalt in examples/split_mu.toml and swings 2.56 % past the road at
+# 10.2 m/s; strict, so that the mark goes when controllers/coop.py changes it.
 KNOWN = {("split_mu", "coop"): "coop: a wheel 2.56 % ahead at 10.2 m/s on split mu"}
 CASES = [pytest.param(c, k, marks=pytest.mark.xfail(reason=KNOWN[c, k], strict=True))
          if (c, k) in KNOWN else (c, k)
