@@ -25,7 +25,11 @@ Two stability functions act across channels (``docs/abs.md`` 4.1, 4.2): on a low
 rear wheel may not run deeper in slip than the front wheel on its side (a rear axle deeper
 in slip than the front makes the car oversteer and its yaw diverge), and a yaw-moment
 build-up delay (GMA) lets the higher-pressure front wheel build only while the left/right
-difference is below a slowly rising limit (split mu).
+difference is below a slowly rising limit (split mu). A wheel that stands still after a
+dump keeps dumping (a step from high to low mu, 4.3); below 8 m/s each channel holds its
+pressure below the last instability pressure instead of cycling, so that no dump swings
+a wheel past the car (4.4); and a stable wheel whose pressure has passed the last
+instability pressure builds in growing steps (a step from low to high mu, 4.5).
 
 Phase codes published in ``abs_phase`` (per wheel): 0 off (not controlling: inlet open,
 outlet closed, the caliper follows the master), 1 build (restore pulse, stepped build or
@@ -154,6 +158,17 @@ class AbsParams:
     minus ``settled_a_rel_mps2``) -> more dump; otherwise rebuild."""
     settled_a_rel_mps2: float = 0.1 * GRAVITY_MPS2
     slip_unstable: float = 0.06
+    stalled_slip: float = 0.55
+    """A wheel beyond this slip that did not spin up faster than ``stalled_spin_up_mps2``
+    over the last ECU tick (its unfiltered speed difference) has not recovered from the
+    dump, whatever its acceleration signals say: a stopped wheel's ``a_rel`` is the car's
+    deceleration, which reads as recovery, and the filtered ``a`` rings past +a after the
+    wheel's sudden stop. Such a wheel goes on dumping (the dump does not end, and a hold
+    after the dump dumps again): the pressure is still above what the road takes (a step
+    from high to low mu, docs/abs.md 4.3)."""
+    stalled_spin_up_mps2: float = 1.2 * GRAVITY_MPS2
+    """Twice +a: the dump goes on until the wheel recovers quickly (with +a itself a wheel
+    on snow stood still for 0.105 s after the step, beyond the 0.1 s lock rule)."""
 
     # --- rebuild
     restore_fraction: float = 0.6
@@ -165,6 +180,13 @@ class AbsParams:
     """...at least this much (and at least one 1 ms valve opening)."""
     pulse_period_s: float = 0.015
     """One build pulse every this (a multiple of ecu_period_s)."""
+    step_growth: float = 2.0
+    """Once the modelled pressure is ``step_growth_above`` times the last instability
+    pressure and the wheel is still stable, the road takes more than it did (low to high
+    mu): each further step is this many times the one before (docs/abs.md 4.5)..."""
+    step_growth_above: float = 1.2
+    step_gain_max: float = 16.0
+    """...up to this many times the normal step."""
     max_pulses: int = 60
     """After this many pulses in one build the wheel is taken as stable: back to normal
     (inlet open), as when the modelled pressure reaches the master's."""
@@ -173,6 +195,27 @@ class AbsParams:
     speed (down to ``low_speed_min_scale``): the tyre's lag grows as the car slows, and
     with it the wheel-speed swing that a pressure step causes."""
     low_speed_min_scale: float = 0.3
+
+    # --- low-speed mode (docs/abs.md 4.4)
+    low_mode_speed_mps: float = 8.0
+    """Below this reference speed a channel leaves the cycle for a pressure hold until the
+    stop ends: the tyre's lag sigma / V (0.03 s here, 0.1 s at 2.5 m/s) outlasts the ECU's
+    decisions, and a deep dump then swings the wheel past the car while its carcass
+    unwinds."""
+    low_mode_hold_fraction: float = 0.9
+    """The held target starts at this fraction of the last instability pressure."""
+    low_mode_back_off: float = 0.9
+    """A sign of instability (a_rel below -a relative) lowers the target to this fraction
+    of the present pressure, at most once per ``hold_wait_s``..."""
+    low_mode_deep_back_off: float = 0.7
+    """...a wheel beyond ``slip_max`` or stalled to this fraction, dumped at the full rate."""
+    low_mode_dump_ms: int = 1
+    """Otherwise the outlet opens this many ms of each ECU period (a slower dump)."""
+    low_mode_rise_s: float = 0.3
+    low_mode_rise_fraction: float = 0.03
+    """After ``low_mode_rise_s`` without instability the target rises by this fraction."""
+    low_mode_tol_pa: float = 0.3 * BAR
+    """Pressure band around the target in which the valves hold."""
 
     # --- reference speed
     ref_decel_margin_mps2: float = 0.15
@@ -205,10 +248,10 @@ class AbsParams:
     """Difference allowed at once (front: 23.5 N m/bar over a 0.31 m tyre radius and half
     the 1.5 m track: ~57 N m of yaw moment per bar, so 5 bar is ~0.3 kN m, a yaw
     acceleration of ~8 deg/s^2 on the 2100 kg m^2 car)..."""
-    gma_rate_pa_s: float = 50.0 * BAR
+    gma_rate_pa_s: float = 30.0 * BAR
     """...and the rate the limit rises at: the ~50 bar a dry-asphalt wheel holds over a
-    low-mu one is reached in ~1 s, the time a driver needs to see the yaw and
-    countersteer (reaction ~0.5-1 s)."""
+    low-mu one is reached in ~1.7 s, so that a lane-keeping driver countersteers in time
+    (with 50 bar/s, ~1 s, the car yawed 14-42 deg and left the 3.5 m lane at 50 km/h)."""
 
     # --- rear axle no deeper in slip than the front on low mu (stability)
     rear_follows_front: bool = True
@@ -405,6 +448,13 @@ class AbsController(Controller):
         self._seen_plus_a = [False] * 4
         self._dv0 = [0.0] * 4
         self._arel_prev = [0.0] * 4
+        self._v_prev_tick = [0.0] * 4
+        self._p_target = [0.0] * 4
+        self._in_low = [False] * 4
+        self._low_wait = [0] * 4
+        self._low_fast = [False] * 4
+        self._low_quiet = [0] * 4
+        self._step_gain = [1.0] * 4
         self._p_unstable = [0.0] * 4
         self._quiet = [0] * 4
         self._behind = [False] * 4  # rear channel slower than its front wheel
@@ -440,7 +490,7 @@ class AbsController(Controller):
         self._master = 0.0
         for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
                     self._acc, self._slip, self._dv, self._dv0, self._arel_prev,
-                    self._p_unstable):
+                    self._v_prev_tick, self._p_target, self._p_unstable):
             for i in range(len(lst)):
                 lst[i] = 0.0
         for i in range(4):
@@ -453,6 +503,12 @@ class AbsController(Controller):
             self._quiet[i] = 0
             self._behind[i] = False
             self._too_deep[i] = False
+            self._in_low[i] = False
+            self._low_wait[i] = 0
+            self._low_fast[i] = False
+            self._low_quiet[i] = 0
+        self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
+        self._low_rise_ticks = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
         self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
         self._decel_lp = p.ref_decel_max_mps2
         self._gma_limit = p.gma_free_pa
@@ -507,7 +563,10 @@ class AbsController(Controller):
             if st == S_NORMAL or st == S_FAST:
                 i_open, o_open = True, False
             elif st == S_DUMP:
-                i_open, o_open = False, True
+                i_open = False
+                # the low-speed mode dumps in short openings (a slower dump)
+                o_open = not self._in_low[c] or self._low_fast[c] \
+                    or self._count < self.params.low_mode_dump_ms
             elif st == S_PULSE:
                 o_open = False
                 left = self._pulse_ms[c]
@@ -623,11 +682,14 @@ class AbsController(Controller):
                 self._behind[c] = low_mu and ex > max(p.rear_excess * ref, p.rear_excess_min_mps)
                 self._too_deep[c] = low_mu and ex > max(p.rear_excess_dump * ref,
                                                         p.rear_excess_dump_min_mps)
-            if active:
+            if active and (self._in_low[c] or ref < p.low_mode_speed_mps):
+                self._low_logic(c, acc[j] + decel, self._slip[j], self._dv[j])
+            elif active:
                 self._logic(c, acc[j], acc[j] + decel, self._slip[j], self._dv[j])
             else:
                 self._state[c] = S_NORMAL
                 self._ticks[c] = 0
+                self._in_low[c] = False
 
         sig = self.signals
         mod = self.modulator
@@ -652,6 +714,7 @@ class AbsController(Controller):
                 self._p_unstable[c] = self.model.pressure[c]
         elif state == S_PULSE:
             self._pulses[c] = 0
+            self._step_gain[c] = 1.0
             # restore most of the dumped pressure in one pulse
             pu = self._p_unstable[c]
             now = self.model.pressure[c]
@@ -684,6 +747,63 @@ class AbsController(Controller):
         self._pulse_ms[c] = max(1, int(t / self.period_s + 0.5))
         self._pulses[c] += 1
 
+    def _low_logic(self, c: int, a_rel: float, slip: float, dv: float) -> None:
+        """One ECU tick of channel ``c`` in the low-speed mode: the pressure is held at a
+        target below the last instability pressure, and the target only steps down."""
+        p = self.params
+        mdl = self.model
+        pm = mdl.pressure[c]
+        if not self._in_low[c]:
+            self._in_low[c] = True
+            self._low_wait[c] = 0
+            self._low_fast[c] = False
+            self._low_quiet[c] = 0
+            pu = self._p_unstable[c]
+            if self._state[c] == S_NORMAL or pu <= 0.0:
+                self._p_target[c] = self._master * mdl.source_ratio[c]
+            else:
+                self._p_target[c] = p.low_mode_hold_fraction * pu
+        v = self._ref - dv
+        stalled = dv > p.dv_min_mps and slip > p.stalled_slip \
+            and v - self._v_prev_tick[c] < p.stalled_spin_up_mps2 * self._ecu_dt
+        self._v_prev_tick[c] = v
+        deep = stalled or (dv > p.dv_min_mps and slip > p.slip_max)
+        unstable = deep or a_rel < p.minus_a_rel_mps2
+        if deep:
+            # a wheel near lock: release it at the full dump rate
+            self._p_target[c] = min(self._p_target[c], p.low_mode_deep_back_off * pm)
+            self._low_fast[c] = True
+        elif self._low_wait[c] > 0:
+            self._low_wait[c] -= 1
+        elif unstable:
+            self._p_target[c] = min(self._p_target[c], p.low_mode_back_off * pm)
+            self._low_wait[c] = self._hold_wait
+            self._low_fast[c] = False
+            self._low_quiet[c] = 0
+        else:
+            # stable for a while at the target: the road may take more, try a step up
+            self._low_quiet[c] += 1
+            if self._low_quiet[c] >= self._low_rise_ticks and pm >= self._p_target[c] \
+                    - p.low_mode_tol_pa:
+                self._low_quiet[c] = 0
+                self._p_target[c] += max(p.low_mode_rise_fraction * self._p_target[c],
+                                         p.step_min_pa)
+        target = self._p_target[c]
+        if pm > target + p.low_mode_tol_pa:
+            self._state[c] = S_DUMP
+            self._pulse_ms[c] = 0
+        elif pm < target - p.low_mode_tol_pa and not unstable:
+            if self._state[c] != S_PULSE:
+                self._state[c] = S_PULSE
+                self._ticks[c] = 0
+            self._ticks[c] += 1
+            if self._pulse_ms[c] == 0 and self._ticks[c] % self._pulse_every == 1:
+                step = max(p.step_fraction * target, p.step_min_pa)
+                self._pulse_to(c, min(target, pm + step))
+        else:
+            self._state[c] = S_HOLD_1
+            self._pulse_ms[c] = 0
+
     def _logic(self, c: int, a: float, a_rel: float, slip: float, dv: float) -> None:
         """One ECU tick of channel ``c``: wheel acceleration ``a``, the same relative to
         the car ``a_rel``, slip and speed deficit ``dv`` against the reference."""
@@ -693,6 +813,13 @@ class AbsController(Controller):
         a_rel_prev = self._arel_prev[c]
         self._arel_prev[c] = a_rel
         slip_ok = dv > p.dv_min_mps
+        # the wheel's own spin-up over the last tick, unfiltered (the filter rings past +a
+        # after a wheel stops dead): a wheel deep in slip that does not spin up faster than
+        # +a has not recovered
+        v = self._ref - dv
+        stalled = slip_ok and slip > p.stalled_slip \
+            and v - self._v_prev_tick[c] < p.stalled_spin_up_mps2 * self._ecu_dt
+        self._v_prev_tick[c] = v
         if st == S_NORMAL or st == S_PULSE:
             if slip_ok and slip > p.slip_max:
                 self._enter(c, S_DUMP)
@@ -708,6 +835,12 @@ class AbsController(Controller):
                 else:
                     step = p.step_fraction * self._gentle() * self._p_unstable[c]
                     step = max(step, p.step_min_pa)
+                    if pm > p.step_growth_above * self._p_unstable[c]:
+                        # past the pressure that last made the wheel unstable and still
+                        # stable: the road takes more (low to high mu), each step larger
+                        self._step_gain[c] = min(self._step_gain[c] * p.step_growth,
+                                                 p.step_gain_max)
+                        step *= self._step_gain[c]
                     self._pulse_to(c, pm + step)
         elif st == S_HOLD_1:
             ref = self._ref
@@ -730,11 +863,13 @@ class AbsController(Controller):
                 self._ticks[c] = 0
         elif st == S_DUMP:
             a_pred = a_rel + p.dump_end_lead_s * (a_rel - a_rel_prev) / self._ecu_dt
-            if a_pred > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2:
+            if a_pred > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2 and not stalled:
                 self._enter(c, S_HOLD_2)
         elif st == S_HOLD_2:
             slipping = (slip_ok and slip > p.slip_unstable) or self._behind[c]
-            if a > p.plus_A_mps2:
+            if stalled:
+                self._enter(c, S_DUMP)  # not recovering: the road takes less than this
+            elif a > p.plus_A_mps2:
                 self._enter(c, S_FAST)
             elif a > p.plus_a_mps2:
                 self._seen_plus_a[c] = True
