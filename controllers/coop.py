@@ -138,6 +138,42 @@ class CoopTuning:
     """Below this estimated speed the slip is not fed back and mu_est is held."""
     wheel_speed_min_rad_s: float = 1.0
     """Below this the friction torque is indeterminate (a held wheel): observer frozen."""
+    dyc: bool = True
+    """Direct yaw-moment control: the motors' left/right torque difference holds the
+    measured yaw rate to the driver's intent (docs/coop.md section 9). False switches it
+    off (the wheel speeds are still referred to the centre of mass with the yaw rate)."""
+    yaw_ref_understeer_rad_per_mps2: float = 0.0036
+    """Understeer gradient K of the reference yaw rate ``v delta / (L + K v^2)``: 2 deg/g,
+    a mildly understeering passenger car (this car's nominal single-track model, equal
+    cornering stiffness per load front and rear, is neutral: K = 0)."""
+    yaw_ref_mu_fraction: float = 0.85
+    """The reference is saturated at ``this * mu_car g / v`` (the yaw rate a steady turn
+    at that lateral acceleration has)."""
+    yaw_bandwidth_rad_s: float = 8.0
+    """Crossover of the yaw-rate loop: K_p = I_z * this, the car's yaw as an integrator
+    of the yaw moment (phase margin with the motor's 10 ms lag and 10 ms delay ~ 60 deg)."""
+    split_mu_ratio: float = 0.7
+    """Sides whose mu estimates differ by more than this ratio are on a split road: the
+    booster pressure is then capped by every wheel's own limit (the low side's), not the
+    car's mean mu, so the low side does not overslip and hand its trim to the booster."""
+    dyc_rear_first: bool = True
+    """The yaw control takes braking off the rear wheel of a side first (as a rear
+    select-low); False: the front wheel first."""
+    yaw_moment_max_nm: float = 6000.0
+    """Bound of the yaw-moment demand."""
+    yaw_moment_allowed_nm: float = 3500.0
+    """Yaw moment of the braking forces (left/right difference, from the force observers)
+    the reference lets through: the linear model's yaw rate for it is part of the
+    reference, so the yaw control does not take it away and the driver counter-steers it
+    (on split mu that difference is the deceleration beyond select-low)."""
+    yaw_moment_allowed_rate_nm_s: float = 3500.0
+    """...built up at this rate from the start of braking (the driver's time to react, as
+    the yaw-moment build-up delay of an ABS)."""
+    yaw_ref_cornering_fraction: float = 0.5
+    """Cornering stiffness of the braked tyres in the reference, as a fraction of the
+    free-rolling one (nominal stiffness per load times the estimated axle load)."""
+    cornering_stiffness_per_load: float = 16.0
+    """Nominal tyre cornering stiffness per unit load (1/rad), calibration data."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -146,17 +182,19 @@ class CoopTuning:
  P_AD11, P_BD00, P_BD01, P_BD10, P_BD11, P_KUP, P_KROLL, P_ALP, P_MU0, P_PROBE, P_MUUP,
  P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
- P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP) = range(63)
-N_P = 63
+ P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
+ P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST) = range(74)
+N_P = 74
 
 # -------------------------------------------------------------- scalar state
-S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT = range(8)
-N_S = 8
+S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK = range(11)
+N_S = 11
 
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
- W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC) = range(24)
-N_W = 24
+ W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
+ W_DYC) = range(25)
+N_W = 25
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -173,6 +211,9 @@ SIGNAL_LAYOUT = (
     ("surface_id", "1", 4),
     ("accel_est_mps2", "m/s^2", 1),
     ("regen_avail_nm", "N m", 4),
+    ("yaw_rate_ref_rad_s", "rad/s", 1),
+    ("yaw_moment_cmd_nm", "N m", 1),
+    ("dyc_reduction_nm", "N m", 4),  # braking torque the yaw control takes off each wheel
 )
 _OFF = {}
 _i = 0
@@ -180,7 +221,7 @@ for _name, _unit, _n in SIGNAL_LAYOUT:
     _OFF[_name] = _i
     _i += _n
 G_MU, G_TLIM, G_FX, G_V, G_SLIP, G_P, G_MODE, G_FZ, G_LAMT, G_TDES, G_TRIM, G_SURF, G_A, \
-    G_RG = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
+    G_RG, G_RREF, G_MZ, G_DYC = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
 N_SIG = _i
 
 SHAPE_DEFAULT = float(SHAPE_NAMES.index("wet_asphalt"))
@@ -200,8 +241,8 @@ def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cov
 
 
 @numba.njit(cache=True)
-def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, motor_cmd,
-                caliper_cmd, sig):  # pragma: no cover - compiled
+def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
+                motor_cmd, caliper_cmd, sig):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
     the booster line) and ``sig``; returns the booster pressure command (Pa)."""
     dt = prm[P_DT]
@@ -239,6 +280,15 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
     st[S_AF] = af
     v = st[S_V]
     braking = demand > 0.0
+    # a wheel rolls at the speed of its own point of the car: referred to the centre of
+    # mass with the yaw rate (v_i = (v_x - r y_i) cos d + r x_i sin d, side slip
+    # velocity neglected), a yawing car's wheels do not read as slip (+-1.7 % left/right
+    # at 0.3 rad/s and 50 km/h, which cut the estimates of a dry side by half)
+    half_track = 0.5 * prm[P_TRACK]
+    cos_d = math.cos(steer)
+    if cos_d < 0.5:
+        cos_d = 0.5
+    yaw_x_front = yaw_rate * lf * math.sin(steer)
     # ---- normal loads, eq 14-15 (a_x in g = dec / g), road load = air drag
     dec = -af
     f_aero = prm[P_AERO] * v * v
@@ -255,6 +305,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         rr = prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]
         wst[W_RR, i] = rr
         vw_new = rr * w[i]
+        if i < 2:
+            vw_new = (vw_new - yaw_x_front) / cos_d
+        vw_new += yaw_rate * (half_track if i % 2 == 0 else -half_track)
         wst[W_WACC, i] += prm[P_WACCLP] * ((vw_new - wst[W_VW, i]) / dt - wst[W_WACC, i])
         wst[W_VW, i] = vw_new
         # a wheel with (almost) no brake or motor torque, little against what the road
@@ -310,8 +363,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
             wst[W_LMAX, i] = 0.0
             if wst[W_MU, i] > prm[P_MU0]:
                 wst[W_MU, i] = prm[P_MU0]
+        st[S_TBRK] = 0.0
     elif not braking:
         st[S_BRAKING] = 0.0
+    if braking:
+        st[S_TBRK] += dt
     low = v < prm[P_VLOW]
     probing = False
     if braking and not low:
@@ -432,7 +488,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
                 pint = wst[W_PINT, i]
                 # conditional integration: not further into a saturated motor
                 sat = wst[W_SAT, i]
-                if not ((e < 0.0 and sat > 0.0) or (e > 0.0 and sat < 0.0)):
+                # a wheel the yaw control holds below its limit must not have its slip
+                # loop wind back the braking it took off (a threshold, 2 % of mu: a
+                # round-off reduction must not switch one side's slip loop to a limiter)
+                held = wst[W_DYC, i] > 0.02 * rr * fz
+                if not ((e < 0.0 and (sat > 0.0 or held)) or (e > 0.0 and sat < 0.0)):
                     pint += kp * prm[P_SLIPKI] * e * dt
                 # the integrator adds braking only at the estimated limit of a wheel
                 # whose curve is measured (while probing, the probe raises the torque)
@@ -446,7 +506,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
                     pint = hi_i
                 wst[W_PINT, i] = pint
                 trim = kp * e + pint
-                if not limited and trim < 0.0:
+                if (held or not limited) and trim < 0.0:
                     trim = 0.0
             else:
                 trim = wst[W_PINT, i]
@@ -459,17 +519,89 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
         motor_cmd[i] = gear * tdr
+    # ---- direct yaw-moment control: the yaw rate the driver's steering asks for, from
+    # the linear single-track model with an understeer gradient, at most the yaw rate of
+    # a steady turn at mu_car g; a PI on the error gives the yaw moment, made by taking
+    # braking off the wheels of one side (both axles, equal force): never more braking
+    # than the wheels' own limits, so the yaw control cannot lock a wheel
+    sw = 0.0
+    swm = 0.0
+    for i in range(4):
+        sw += wst[W_FZ, i]
+        swm += wst[W_FZ, i] * wst[W_MU, i]
+    mu_car = swm / sw
+    # the braking forces' own yaw moment, up to what is allowed so far, as the steering
+    # angle that would make the same yaw rate: (1/C_f + 1/C_r) M / L
+    mb = half_track * (wst[W_FX, 1] + wst[W_FX, 3] - wst[W_FX, 0] - wst[W_FX, 2])
+    m_allow = prm[P_YRATE] * st[S_TBRK]
+    if m_allow > prm[P_YALLOW]:
+        m_allow = prm[P_YALLOW]
+    if mb > m_allow:
+        mb = m_allow
+    elif mb < -m_allow:
+        mb = -m_allow
+    d_eq = mb * (1.0 / fzf + 1.0 / fzr) / (prm[P_CSTAR] * L)
+    r_ref = v * (steer + d_eq) / (L + prm[P_KUS] * v * v)
+    r_lim = prm[P_YMU] * mu_car * g / vd
+    if r_ref > r_lim:
+        r_ref = r_lim
+    elif r_ref < -r_lim:
+        r_ref = -r_lim
+    mz = 0.0
+    ymax = prm[P_YMAX]
+    if braking and not low and prm[P_DYC] > 0.0:
+        e_r = r_ref - yaw_rate
+        # feed-forward: what the braking targets' left/right difference would add beyond
+        # the allowed moment (torque over radius: the steady force), taken away at once
+        mt = 0.0
+        for i in range(4):
+            fi = wst[W_TDES, i] / wst[W_RR, i]
+            mt += fi if i % 2 == 0 else -fi
+        mt *= half_track
+        ff = 0.0
+        if mt > m_allow:
+            ff = m_allow - mt
+        elif mt < -m_allow:
+            ff = -m_allow - mt
+        mz = prm[P_YKP] * e_r + ff
+        if mz > ymax:
+            mz = ymax
+        elif mz < -ymax:
+            mz = -ymax
+    st[S_MZ] = mz
+    st[S_RREF] = r_ref
+    # mz > 0 (more left yaw): less braking on the right (odd) wheels; each wheel's
+    # braking force change dF gives dF t / 2, so two wheels give dF t
+    side = 1 if mz > 0.0 else 0
+    need_f = abs(mz) / prm[P_TRACK]
+    for i in range(4):
+        wst[W_DYC, i] = 0.0
+    if need_f > 0.0:
+        # the rear wheel first (as a rear select-low: the rear tyres keep their
+        # cornering force), what it cannot give up from the front one
+        j0 = side + 2
+        j1 = side
+        if prm[P_REARFIRST] == 0.0:
+            j0 = side
+            j1 = side + 2
+        c0 = wst[W_TDES, j0] / wst[W_RR, j0]  # the most braking force each can give up
+        c1 = wst[W_TDES, j1] / wst[W_RR, j1]
+        if c0 < 0.0:
+            c0 = 0.0
+        if c1 < 0.0:
+            c1 = 0.0
+        f0 = 2.0 * need_f if 2.0 * need_f < c0 else c0
+        rest = 2.0 * need_f - f0
+        f1 = rest if rest < c1 else c1
+        wst[W_DYC, j0] = f0 * wst[W_RR, j0]
+        wst[W_DYC, j1] = f1 * wst[W_RR, j1]
+        wst[W_TDES, j0] -= wst[W_DYC, j0]
+        wst[W_TDES, j1] -= wst[W_DYC, j1]
     # ---- booster, eq 19-22: ideal curve at the maximum (or demanded) deceleration
     p_cmd = 0.0
     if braking:
         # one road mu for the car, eq 19: the load-weighted mean of the wheels' estimates
         # (the heavily loaded front ones, whose load estimate is surest, count most)
-        sw = 0.0
-        swm = 0.0
-        for i in range(4):
-            sw += wst[W_FZ, i]
-            swm += wst[W_FZ, i] * wst[W_MU, i]
-        mu_car = swm / sw
         if mu_car > mu_dem:
             mu_car = mu_dem
         mu_f = mu_car
@@ -479,6 +611,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         fzr_s = m * g - fzf_s
         lo_p = 0.0
         hi_p = prm[P_PMAX]
+        mu_sl = wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2]
+        mu_sl /= wst[W_FZ, 0] + wst[W_FZ, 2]
+        mu_sr = wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3]
+        mu_sr /= wst[W_FZ, 1] + wst[W_FZ, 3]
+        split = (mu_sl < prm[P_SPLIT] * mu_sr) or (mu_sr < prm[P_SPLIT] * mu_sl)
         for i in range(4):
             if i < 2:
                 t_opt = wst[W_RR, i] * (mu_f - prm[P_FR]) * 0.5 * fzf_s  # F_opt_xf r / 2
@@ -487,6 +624,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
                 t_opt = wst[W_RR, i] * (mu_r - prm[P_FR]) * 0.5 * fzr_s
                 kb = kbr
             t_opt += prm[P_J] * a_star / wst[W_RR, i]
+            if split:
+                # on a split road the one pressure is set wheel by wheel: every wheel's
+                # own limit, the high side's as the need, the low side's as the cap
+                t_opt = wst[W_RR, i] * (wst[W_MU, i] - prm[P_FR]) * wst[W_FZ, i] \
+                    + prm[P_J] * dec_pos / wst[W_RR, i]
             # the booster takes the feed-forward and the integral trim's reductions; the
             # motors alone add braking beyond T_limit (a slow booster would overshoot)
             pi_i = wst[W_PINT, i]
@@ -559,6 +701,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         sig[G_TRIM + i] = wst[W_TRIM, i]
         sig[G_SURF + i] = wst[W_SEL, i]
         sig[G_RG + i] = wst[W_RGW, i]
+        sig[G_DYC + i] = wst[W_DYC, i]
+    sig[G_RREF] = r_ref
+    sig[G_MZ] = mz
     sig[G_V] = v
     sig[G_P] = p_cmd
     sig[G_MODE] = mode
@@ -675,6 +820,17 @@ class CoopController(Controller):
         q[P_RESERVE] = tu.regen_reserve
         q[P_VLOW] = tu.low_speed_mps
         q[P_WMIN] = tu.wheel_speed_min_rad_s
+        q[P_DYC] = 1.0 if tu.dyc else 0.0
+        q[P_TRACK] = c.track_m
+        q[P_KUS] = tu.yaw_ref_understeer_rad_per_mps2
+        q[P_YMU] = tu.yaw_ref_mu_fraction
+        q[P_YKP] = c.yaw_inertia_kgm2 * tu.yaw_bandwidth_rad_s
+        q[P_YMAX] = tu.yaw_moment_max_nm
+        q[P_SPLIT] = tu.split_mu_ratio
+        q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
+        q[P_YALLOW] = tu.yaw_moment_allowed_nm
+        q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
+        q[P_CSTAR] = tu.yaw_ref_cornering_fraction * tu.cornering_stiffness_per_load
         self.st[:] = 0.0
         self.wst[:] = 0.0
         self.ida[:] = 0.0
@@ -688,7 +844,7 @@ class CoopController(Controller):
         on scratch copies of the state."""
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
-                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, np.zeros(4),
+                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
                     np.zeros(4), np.zeros(self.signals.size))
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
@@ -696,7 +852,8 @@ class CoopController(Controller):
             self.prm, self.shapes, self.st, self.wst, self.ida, self.idb,
             sensors.wheel_speed_rad_s, sensors.motor_torque_nm,
             float(sensors.booster_pressure_pa), float(sensors.accel_x_mps2),
-            float(sensors.demand_decel_mps2), cmd.motor_torque_cmd_nm,
+            float(sensors.demand_decel_mps2), float(sensors.yaw_rate_rad_s),
+            float(sensors.steer_angle_rad), cmd.motor_torque_cmd_nm,
             cmd.caliper_pressure_pa, self.signals)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel

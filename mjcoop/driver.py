@@ -28,8 +28,8 @@ Two modes:
   ``k = lateral_gain / ratio``, ``h = heading_gain / ratio``), the lateral error obeys
   ``e_y'' + (v / L)(k v T_p + h) e_y' + (v^2 k / L) e_y = 0``: the preview time is the
   damping (``zeta = omega_n T_p / 2`` without the heading term), the lateral gain the
-  stiffness. The default gains give zeta ~ 0.75 at 50 km/h and an overdamped return at
-  100 km/h on the default car.
+  stiffness. The default gains give zeta ~ 1.1 at 50 km/h (omega_n 1.6 rad/s) and an
+  overdamped return at 100 km/h on the default car.
 
 **What the driver sees.** The car's pose relative to the lane (lateral position,
 heading) and its speed: what a human driver sees through the windscreen. They are read
@@ -62,11 +62,13 @@ class DriverParams:
     preview_time_s: float = 1.0
     """T_p: the preview distance is T_p times the speed. Drivers look 0.5-2 s ahead
     (MacAdam 1981; Guo and Guan); 1 s is the middle of that band."""
-    lateral_gain_rad_per_m: float = 0.3
-    """Hand-wheel angle per metre of lateral error at the preview point (17 deg/m)."""
-    heading_gain: float = 1.0
+    lateral_gain_rad_per_m: float = 0.5
+    """Hand-wheel angle per metre of lateral error at the preview point (29 deg/m)."""
+    heading_gain: float = 3.0
     """Hand-wheel angle per radian of heading error, besides the heading's share of the
-    preview error."""
+    preview error. (Was 0.3 rad/m and 1.0: a proportional driver holds a counter-steer
+    only against a standing error, and on a split-mu stop those gains needed ~9 deg of
+    heading error per 45 deg of hand-wheel, so the car left a 3.5 m lane; docs/coop.md.)"""
     reaction_delay_s: float = 0.15
     """Pure delay of the driver's response: the effective time delay of a compensatory
     tracking driver, 0.1-0.2 s (McRuer's crossover model). Not the 0.7-1.5 s reaction to
