@@ -615,7 +615,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         mu_sl /= wst[W_FZ, 0] + wst[W_FZ, 2]
         mu_sr = wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3]
         mu_sr /= wst[W_FZ, 1] + wst[W_FZ, 3]
-        split = (mu_sl < prm[P_SPLIT] * mu_sr) or (mu_sr < prm[P_SPLIT] * mu_sl)
+        # (with the yaw control only: without it the high side's extra braking is a yaw
+        # moment nothing limits)
+        split = prm[P_DYC] > 0.0 and ((mu_sl < prm[P_SPLIT] * mu_sr)
+                                      or (mu_sr < prm[P_SPLIT] * mu_sl))
         for i in range(4):
             if i < 2:
                 t_opt = wst[W_RR, i] * (mu_f - prm[P_FR]) * 0.5 * fzf_s  # F_opt_xf r / 2
