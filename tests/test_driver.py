@@ -19,6 +19,11 @@ from mjcoop.scenario import Scenario, from_dict, load_toml
 from mjcoop.summary import handwheel_figures
 
 LANE_KEEP = DriverParams(mode="lane_keep")
+LINEAR_GAINS = DriverParams(mode="lane_keep", lateral_gain_rad_per_m=0.3, heading_gain=1.0)
+"""The law against the linear model is checked at gains low enough for its linear tyres
+(no relaxation lag) to hold within 6 % at the 10:1 ratio. With the defaults (0.5 rad/m,
+3.0) the road-wheel gain at 10:1 is 0.05 rad/m, and the tyre relaxation lag the model
+lacks then makes up to 0.044 m of difference on the 0.5 m offset."""
 
 
 def _coast(offset_m: float = 0.5, driver: DriverParams = LANE_KEEP, vehicle=None, **kw):
@@ -75,10 +80,10 @@ def test_lane_keep_brings_an_offset_car_back_like_the_linear_single_track(ratio)
     linear model + 0.3 s. The two ratios check that the road wheels turn by the
     hand-wheel angle over the ratio."""
     vp = dataclasses.replace(VehicleParams(), steering=SteeringParams(ratio=ratio))
-    res = run(_coast(0.5, vehicle=vp))
+    res = run(_coast(0.5, driver=LINEAR_GAINS, vehicle=vp))
     t = res.traces["time_s"]
     e = res.traces["y_m"] - (res.traces["y_m"][0] + 0.5)
-    ref = _linear_lateral_error(vp, LANE_KEEP, 50.0 / 3.6, -0.5, t)
+    ref = _linear_lateral_error(vp, LINEAR_GAINS, 50.0 / 3.6, -0.5, t)
     assert np.max(np.abs(e - ref)) < 0.03
     assert e.max() <= max(ref.max(), 0.0) + 0.01
 
