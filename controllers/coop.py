@@ -142,10 +142,11 @@ class CoopTuning:
     """Direct yaw-moment control: the motors' left/right torque difference holds the
     measured yaw rate to the driver's intent (docs/coop.md section 9). False switches it
     off (the wheel speeds are still referred to the centre of mass with the yaw rate)."""
-    yaw_ref_understeer_rad_per_mps2: float = 0.0036
-    """Understeer gradient K of the reference yaw rate ``v delta / (L + K v^2)``: 2 deg/g,
-    a mildly understeering passenger car (this car's nominal single-track model, equal
-    cornering stiffness per load front and rear, is neutral: K = 0)."""
+    yaw_ref_extra_understeer_rad_per_mps2: float = 0.0
+    """Added to the nominal car's understeer gradient in the reference yaw rate
+    ``v delta / (L + K v^2)`` (this car, with equal cornering stiffness per load front and
+    rear, is neutral: K = 0). A more understeering reference than the car takes turn
+    away from the driver: 2 deg/g (0.0036) halved the yaw of examples/brake_in_turn.toml."""
     yaw_ref_mu_fraction: float = 0.85
     """The reference is saturated at ``this * mu_car g / v`` (the yaw rate a steady turn
     at that lateral acceleration has)."""
@@ -172,8 +173,6 @@ class CoopTuning:
     yaw_ref_cornering_fraction: float = 0.5
     """Cornering stiffness of the braked tyres in the reference, as a fraction of the
     free-rolling one (nominal stiffness per load times the estimated axle load)."""
-    cornering_stiffness_per_load: float = 16.0
-    """Nominal tyre cornering stiffness per unit load (1/rad), calibration data."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -193,8 +192,8 @@ N_S = 11
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
  W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
- W_DYC) = range(25)
-N_W = 25
+ W_DYC, W_TTGT) = range(26)
+N_W = 26
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -213,7 +212,7 @@ SIGNAL_LAYOUT = (
     ("regen_avail_nm", "N m", 4),
     ("yaw_rate_ref_rad_s", "rad/s", 1),
     ("yaw_moment_cmd_nm", "N m", 1),
-    ("dyc_reduction_nm", "N m", 4),  # braking torque the yaw control takes off each wheel
+    ("dyc_reduction_nm", "N m", 4),  # braking the yaw control takes off (< 0: adds)
 )
 _OFF = {}
 _i = 0
@@ -480,6 +479,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         t_tgt = rr * (mu_u - prm[P_FR]) * fz + prm[P_J] * dec_pos / rr
         if t_tgt < 0.0:
             t_tgt = 0.0
+        wst[W_TTGT, i] = t_tgt
         trim = 0.0
         if braking:
             if not low:
@@ -530,9 +530,17 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         sw += wst[W_FZ, i]
         swm += wst[W_FZ, i] * wst[W_MU, i]
     mu_car = swm / sw
-    # the braking forces' own yaw moment, up to what is allowed so far, as the steering
-    # angle that would make the same yaw rate: (1/C_f + 1/C_r) M / L
-    mb = half_track * (wst[W_FX, 1] + wst[W_FX, 3] - wst[W_FX, 0] - wst[W_FX, 2])
+    # the yaw moment the braking targets' left/right difference makes (torque over
+    # radius: the steady force; the targets from the mu estimates, before the slip trim
+    # and the yaw control, so that neither's action feeds back into the reference), up
+    # to what is allowed so far, as the steering angle that would make the same yaw
+    # rate: (1/C_f + 1/C_r) M / L
+    mt = 0.0
+    for i in range(4):
+        fi = wst[W_TTGT, i] / wst[W_RR, i]
+        mt += fi if i % 2 == 0 else -fi
+    mt *= half_track
+    mb = mt
     m_allow = prm[P_YRATE] * st[S_TBRK]
     if m_allow > prm[P_YALLOW]:
         m_allow = prm[P_YALLOW]
@@ -551,13 +559,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     ymax = prm[P_YMAX]
     if braking and not low and prm[P_DYC] > 0.0:
         e_r = r_ref - yaw_rate
-        # feed-forward: what the braking targets' left/right difference would add beyond
-        # the allowed moment (torque over radius: the steady force), taken away at once
-        mt = 0.0
-        for i in range(4):
-            fi = wst[W_TDES, i] / wst[W_RR, i]
-            mt += fi if i % 2 == 0 else -fi
-        mt *= half_track
+        # feed-forward: what the braking targets' difference would add beyond the
+        # allowed moment, taken away at once
         ff = 0.0
         if mt > m_allow:
             ff = m_allow - mt
@@ -570,13 +573,39 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             mz = -ymax
     st[S_MZ] = mz
     st[S_RREF] = r_ref
-    # mz > 0 (more left yaw): less braking on the right (odd) wheels; each wheel's
-    # braking force change dF gives dF t / 2, so two wheels give dF t
+    # mz > 0 (more left yaw): more braking on the left (even) wheels, less on the right
+    # (odd) ones; a braking force change dF on one wheel gives dF t / 2, so the two
+    # sides' changes add up to 2 |mz| / t. Wheels braking to the driver's demand, below
+    # their limit, take half of it as added braking (a pure left/right difference, the
+    # deceleration kept); the rest is taken off the other side.
     side = 1 if mz > 0.0 else 0
-    need_f = abs(mz) / prm[P_TRACK]
+    opp = 1 - side
+    total_f = 2.0 * abs(mz) / prm[P_TRACK]
     for i in range(4):
         wst[W_DYC, i] = 0.0
-    if need_f > 0.0:
+    if total_f > 0.0:
+        h0 = 0.0
+        h1 = 0.0
+        for j in (opp, opp + 2):
+            hj = 0.0
+            if mu_dem < wst[W_MU, j]:
+                hj = (wst[W_TLIM, j] - wst[W_TDES, j]) / wst[W_RR, j]
+                if hj < 0.0:
+                    hj = 0.0
+            if j == opp:
+                h0 = hj
+            else:
+                h1 = hj
+        add = 0.5 * total_f
+        if add > h0 + h1:
+            add = h0 + h1
+        if add > 0.0:
+            for j in (opp, opp + 2):
+                hj = h0 if j == opp else h1
+                dj = add * hj / (h0 + h1) * wst[W_RR, j]
+                wst[W_DYC, j] = -dj
+                wst[W_TDES, j] += dj
+        need_f = 0.5 * (total_f - add)
         # the rear wheel first (as a rear select-low: the rear tyres keep their
         # cornering force), what it cannot give up from the front one
         j0 = side + 2
@@ -629,9 +658,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             t_opt += prm[P_J] * a_star / wst[W_RR, i]
             if split:
                 # on a split road the one pressure is set wheel by wheel: every wheel's
-                # own limit, the high side's as the need, the low side's as the cap
-                t_opt = wst[W_RR, i] * (wst[W_MU, i] - prm[P_FR]) * wst[W_FZ, i] \
-                    + prm[P_J] * dec_pos / wst[W_RR, i]
+                # own target (its limit, or its share of a lower demand), the high
+                # side's as the need, the low side's as the cap
+                t_opt = wst[W_TTGT, i]
             # the booster takes the feed-forward and the integral trim's reductions; the
             # motors alone add braking beyond T_limit (a slow booster would overshoot)
             pi_i = wst[W_PINT, i]
@@ -825,7 +854,14 @@ class CoopController(Controller):
         q[P_WMIN] = tu.wheel_speed_min_rad_s
         q[P_DYC] = 1.0 if tu.dyc else 0.0
         q[P_TRACK] = c.track_m
-        q[P_KUS] = tu.yaw_ref_understeer_rad_per_mps2
+        # understeer gradient of the nominal single-track model (cornering stiffness per
+        # load times the static axle loads): (m / L)(l_r / C_f - l_f / C_r)
+        cs = t.cornering_stiffness_per_load
+        mg = c.mass_kg * GRAVITY_MPS2
+        c_f = cs * mg * c.cg_to_rear_m / c.wheelbase_m
+        c_r = cs * mg * c.cg_to_front_m / c.wheelbase_m
+        k_car = c.mass_kg / c.wheelbase_m * (c.cg_to_rear_m / c_f - c.cg_to_front_m / c_r)
+        q[P_KUS] = k_car + tu.yaw_ref_extra_understeer_rad_per_mps2
         q[P_YMU] = tu.yaw_ref_mu_fraction
         q[P_YKP] = c.yaw_inertia_kgm2 * tu.yaw_bandwidth_rad_s
         q[P_YMAX] = tu.yaw_moment_max_nm
@@ -833,7 +869,7 @@ class CoopController(Controller):
         q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
         q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
-        q[P_CSTAR] = tu.yaw_ref_cornering_fraction * tu.cornering_stiffness_per_load
+        q[P_CSTAR] = tu.yaw_ref_cornering_fraction * cs
         self.st[:] = 0.0
         self.wst[:] = 0.0
         self.ida[:] = 0.0
