@@ -74,6 +74,17 @@ def test_split_mu_50_kmh_lane_keep_meets_r13h(low):
     assert s["outcome"] == "stopped", s["verdict_reason"]  # also: not left_lane
     assert not any(s["wheel_locked"].values()), s["wheel_locked"]
     assert s["mean_decel_g"] >= _r13h_z_min(k_high, k_low), s["mean_decel_g"]
+    # the lane is wider than the low side: a car drifting toward the high side ends its
+    # stop with all wheels on dry asphalt. The deceleration while both right wheels are
+    # still on the low side meets the threshold too.
+    tr = res.traces
+    t, v, mu = tr["time_s"], tr["ground_speed_mps"], tr["road_mu"]
+    k0 = int(np.searchsorted(t, LANE_KEEP.brake_start_s))
+    left_low = np.flatnonzero((mu[k0:, 1] != k_low) | (mu[k0:, 3] != k_low))
+    k1 = k0 + left_low[0] if left_low.size else len(t) - 1
+    assert t[k1] - t[k0] >= 1.0  # a stretch long enough to judge
+    z_split = (v[k0] - v[k1]) / (t[k1] - t[k0]) / GRAVITY_MPS2
+    assert z_split >= _r13h_z_min(k_high, k_low), z_split
     assert s["max_abs_yaw_deg"] <= MAX_YAW_DEG
     assert s["max_handwheel_deg_first_2s"] <= MAX_HANDWHEEL_FIRST_2S_DEG
     assert s["max_handwheel_deg"] <= MAX_HANDWHEEL_DEG
