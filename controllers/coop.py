@@ -30,7 +30,13 @@ integral part of which the booster takes over; the initial mu probe (the estimat
 nothing to go on before the wheels slip); a reserve of motor torque both ways; a
 per-wheel cap on the pressure (the booster line is above the ideal curve for the rear
 on high-mu roads); driver demand below the road's limit is met with regenerative braking
-first; below 2 m/s the slip, too uncertain, is no longer fed back.
+first; below 2 m/s the slip, too uncertain, is no longer fed back. Stability (issue 11):
+a direct yaw-moment control through the motors' left/right torque difference holds the
+gyro's yaw rate to the driver's intent (steering angle, speed, and the braking yaw moment
+the driver is given to counter-steer); on a split road the one booster pressure is set
+wheel by wheel (the high side's need, the low side's cap); the wheel speeds are referred
+to the centre of mass with the yaw rate and steering angle, so a yawing car's wheels do
+not read as slip.
 
 The whole step is one compiled kernel working in preallocated arrays: no allocation per
 call. The controller never reads simulator truth; tests/test_coop.py replays recorded
@@ -140,7 +146,7 @@ class CoopTuning:
     """Below this the friction torque is indeterminate (a held wheel): observer frozen."""
     dyc: bool = True
     """Direct yaw-moment control: the motors' left/right torque difference holds the
-    measured yaw rate to the driver's intent (docs/coop.md section 9). False switches it
+    measured yaw rate to the driver's intent (docs/coop.md section 12). False switches it
     off (the wheel speeds are still referred to the centre of mass with the yaw rate)."""
     yaw_ref_extra_understeer_rad_per_mps2: float = 0.0
     """Added to the nominal car's understeer gradient in the reference yaw rate
@@ -519,11 +525,13 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
         motor_cmd[i] = gear * tdr
-    # ---- direct yaw-moment control: the yaw rate the driver's steering asks for, from
-    # the linear single-track model with an understeer gradient, at most the yaw rate of
-    # a steady turn at mu_car g; a PI on the error gives the yaw moment, made by taking
-    # braking off the wheels of one side (both axles, equal force): never more braking
-    # than the wheels' own limits, so the yaw control cannot lock a wheel
+    # ---- direct yaw-moment control (docs/coop.md section 12): the yaw rate the driver
+    # asks for, from the linear single-track model driven by the steering angle and by
+    # the braking's own yaw moment as far as it is allowed, at most the yaw rate of a
+    # steady turn at mu_car g; a proportional yaw moment on the error plus a feed-forward
+    # of the braking moment beyond the allowance, made as a left/right torque difference
+    # through the motors: it never adds braking beyond a wheel's limit, so it cannot
+    # lock a wheel
     sw = 0.0
     swm = 0.0
     for i in range(4):
@@ -540,15 +548,15 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         fi = wst[W_TTGT, i] / wst[W_RR, i]
         mt += fi if i % 2 == 0 else -fi
     mt *= half_track
-    mb = mt
     m_allow = prm[P_YRATE] * st[S_TBRK]
     if m_allow > prm[P_YALLOW]:
         m_allow = prm[P_YALLOW]
-    if mb > m_allow:
-        mb = m_allow
-    elif mb < -m_allow:
-        mb = -m_allow
-    d_eq = mb * (1.0 / fzf + 1.0 / fzr) / (prm[P_CSTAR] * L)
+    m_ref = mt
+    if m_ref > m_allow:
+        m_ref = m_allow
+    elif m_ref < -m_allow:
+        m_ref = -m_allow
+    d_eq = m_ref * (1.0 / fzf + 1.0 / fzr) / (prm[P_CSTAR] * L)
     r_ref = v * (steer + d_eq) / (L + prm[P_KUS] * v * v)
     r_lim = prm[P_YMU] * mu_car * g / vd
     if r_ref > r_lim:
@@ -605,7 +613,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
                 dj = add * hj / (h0 + h1) * wst[W_RR, j]
                 wst[W_DYC, j] = -dj
                 wst[W_TDES, j] += dj
-        need_f = 0.5 * (total_f - add)
+        rest = total_f - add
         # the rear wheel first (as a rear select-low: the rear tyres keep their
         # cornering force), what it cannot give up from the front one
         j0 = side + 2
@@ -619,8 +627,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             c0 = 0.0
         if c1 < 0.0:
             c1 = 0.0
-        f0 = 2.0 * need_f if 2.0 * need_f < c0 else c0
-        rest = 2.0 * need_f - f0
+        f0 = rest if rest < c0 else c0
+        rest -= f0
         f1 = rest if rest < c1 else c1
         wst[W_DYC, j0] = f0 * wst[W_RR, j0]
         wst[W_DYC, j1] = f1 * wst[W_RR, j1]
