@@ -176,6 +176,12 @@ class CoopTuning:
     yaw_moment_allowed_rate_nm_s: float = 3500.0
     """...built up at this rate from the start of braking (the driver's time to react, as
     the yaw-moment build-up delay of an ABS)."""
+    yaw_guard_start_deg: float = 3.0
+    """Heading change since brake start (the gyro integrated) toward the braking moment
+    at which the allowance starts to shrink..."""
+    yaw_guard_end_deg: float = 8.0
+    """...and at which it is gone: a driver who does not counter-steer is not given a
+    moment that keeps turning the car."""
     yaw_ref_cornering_fraction: float = 0.5
     """Cornering stiffness of the braked tyres in the reference, as a fraction of the
     free-rolling one (nominal stiffness per load times the estimated axle load)."""
@@ -188,12 +194,12 @@ class CoopTuning:
  P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
- P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST) = range(74)
-N_P = 74
+ P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1) = range(76)
+N_P = 76
 
 # -------------------------------------------------------------- scalar state
-S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK = range(11)
-N_S = 11
+S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI = range(12)
+N_S = 12
 
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
@@ -369,10 +375,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             if wst[W_MU, i] > prm[P_MU0]:
                 wst[W_MU, i] = prm[P_MU0]
         st[S_TBRK] = 0.0
+        st[S_PSI] = 0.0
     elif not braking:
         st[S_BRAKING] = 0.0
     if braking:
         st[S_TBRK] += dt
+        st[S_PSI] += yaw_rate * dt
     low = v < prm[P_VLOW]
     probing = False
     if braking and not low:
@@ -551,6 +559,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     m_allow = prm[P_YRATE] * st[S_TBRK]
     if m_allow > prm[P_YALLOW]:
         m_allow = prm[P_YALLOW]
+    psi_m = st[S_PSI] if mt > 0.0 else -st[S_PSI]  # heading change toward the moment
+    if psi_m > prm[P_PSI0]:
+        fade = (prm[P_PSI1] - psi_m) / (prm[P_PSI1] - prm[P_PSI0])
+        m_allow *= fade if fade > 0.0 else 0.0
     m_ref = mt
     if m_ref > m_allow:
         m_ref = m_allow
@@ -875,6 +887,8 @@ class CoopController(Controller):
         q[P_YMAX] = tu.yaw_moment_max_nm
         q[P_SPLIT] = tu.split_mu_ratio
         q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
+        q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
+        q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
         q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
         q[P_CSTAR] = tu.yaw_ref_cornering_fraction * cs
