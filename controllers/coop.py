@@ -140,6 +140,10 @@ class CoopTuning:
     overslip: float = 0.2
     """A wheel slipping beyond this (and twice its target) hands its slip trim to the
     booster: its motor alone, reversed to the limit, cannot take the friction back."""
+    dump_slip: float = 0.6
+    """A wheel slipping beyond this caps the booster pressure at 0 until it spins up (its
+    observer stands still below ``wheel_speed_min_rad_s``; on a road that turned
+    slippery the line pressure of the dry road otherwise holds it locked ~80 ms)."""
     low_speed_mps: float = 2.0
     """Below this estimated speed the slip is not fed back and mu_est is held."""
     wheel_speed_min_rad_s: float = 1.0
@@ -194,8 +198,8 @@ class CoopTuning:
  P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
- P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1) = range(76)
-N_P = 76
+ P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP) = range(77)
+N_P = 77
 
 # -------------------------------------------------------------- scalar state
 S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI = range(12)
@@ -691,6 +695,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             # limit) also hands its slip trim to the booster
             over = wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
+            if wst[W_LAM, i] > prm[P_DUMPSLIP]:
+                # a wheel all but stopped (a road that turned slippery under it): its
+                # force estimate is frozen and says nothing; release the line until it
+                # spins up again, as an ABS dumps
+                cap = 0.0
             if need > lo_p:
                 lo_p = need
             if cap < hi_p:
@@ -887,6 +896,7 @@ class CoopController(Controller):
         q[P_YMAX] = tu.yaw_moment_max_nm
         q[P_SPLIT] = tu.split_mu_ratio
         q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
+        q[P_DUMPSLIP] = tu.dump_slip
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
