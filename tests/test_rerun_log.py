@@ -484,7 +484,7 @@ _DOC_PATHS = {
     "brake_torque_nm": ("brake_torque", True), "motor_torque_cmd_nm": ("motor_torque_cmd", True),
     "motor_torque_nm": ("motor_torque", True),
 }
-_DOC_SUFFIXES = ("_mps2", "_mps", "_pa", "_nm", "_n")  # dropped from controller paths
+_DOC_SUFFIXES = ("_mps2", "_rad_s", "_mps", "_pa", "_nm", "_n")  # dropped from controller paths
 
 
 def _shown(values: np.ndarray, unit: str) -> np.ndarray:
