@@ -30,7 +30,13 @@ integral part of which the booster takes over; the initial mu probe (the estimat
 nothing to go on before the wheels slip); a reserve of motor torque both ways; a
 per-wheel cap on the pressure (the booster line is above the ideal curve for the rear
 on high-mu roads); driver demand below the road's limit is met with regenerative braking
-first; below 2 m/s the slip, too uncertain, is no longer fed back.
+first; below 2 m/s the slip, too uncertain, is no longer fed back. Stability (issue 11):
+a direct yaw-moment control through the motors' left/right torque difference holds the
+gyro's yaw rate to the driver's intent (steering angle, speed, and the braking yaw moment
+the driver is given to counter-steer); on a split road the one booster pressure is set
+wheel by wheel (the high side's need, the low side's cap); the wheel speeds are referred
+to the centre of mass with the yaw rate and steering angle, so a yawing car's wheels do
+not read as slip.
 
 The whole step is one compiled kernel working in preallocated arrays: no allocation per
 call. The controller never reads simulator truth; tests/controllers/test_coop.py replays recorded
@@ -134,10 +140,55 @@ class CoopTuning:
     overslip: float = 0.2
     """A wheel slipping beyond this (and twice its target) hands its slip trim to the
     booster: its motor alone, reversed to the limit, cannot take the friction back."""
+    dump_slip: float = 0.6
+    """A wheel slipping beyond this caps the booster pressure at 0 until it spins up (its
+    observer stands still below ``wheel_speed_min_rad_s``; on a road that turned
+    slippery the line pressure of the dry road otherwise holds it locked ~80 ms)."""
     low_speed_mps: float = 2.0
     """Below this estimated speed the slip is not fed back and mu_est is held."""
     wheel_speed_min_rad_s: float = 1.0
     """Below this the friction torque is indeterminate (a held wheel): observer frozen."""
+    dyc: bool = True
+    """Direct yaw-moment control: the motors' left/right torque difference holds the
+    measured yaw rate to the driver's intent (docs/coop.md section 12). False switches it
+    off (the wheel speeds are still referred to the centre of mass with the yaw rate)."""
+    yaw_ref_extra_understeer_rad_per_mps2: float = 0.0
+    """Added to the nominal car's understeer gradient in the reference yaw rate
+    ``v delta / (L + K v^2)`` (this car, with equal cornering stiffness per load front and
+    rear, is neutral: K = 0). A more understeering reference than the car takes turn
+    away from the driver: 2 deg/g (0.0036) halved the yaw of examples/brake_in_turn.toml."""
+    yaw_ref_mu_fraction: float = 0.85
+    """The reference is saturated at ``this * mu_car g / v`` (the yaw rate a steady turn
+    at that lateral acceleration has)."""
+    yaw_bandwidth_rad_s: float = 8.0
+    """Crossover of the yaw-rate loop: K_p = I_z * this, the car's yaw as an integrator
+    of the yaw moment (phase margin with the motor's 10 ms lag and 10 ms delay ~ 60 deg)."""
+    split_mu_ratio: float = 0.7
+    """Sides whose mu estimates differ by more than this ratio are on a split road: the
+    booster pressure is then capped by every wheel's own limit (the low side's), not the
+    car's mean mu, so the low side does not overslip and hand its trim to the booster."""
+    dyc_rear_first: bool = True
+    """The yaw control takes braking off the rear wheel of a side first (as a rear
+    select-low); False: the front wheel first."""
+    yaw_moment_max_nm: float = 6000.0
+    """Bound of the yaw-moment demand."""
+    yaw_moment_allowed_nm: float = 3500.0
+    """Yaw moment of the braking forces (left/right difference, from the force observers)
+    the reference lets through: the linear model's yaw rate for it is part of the
+    reference, so the yaw control does not take it away and the driver counter-steers it
+    (on split mu that difference is the deceleration beyond select-low)."""
+    yaw_moment_allowed_rate_nm_s: float = 3500.0
+    """...built up at this rate from the start of braking (the driver's time to react, as
+    the yaw-moment build-up delay of an ABS)."""
+    yaw_guard_start_deg: float = 3.0
+    """Heading change since brake start (the gyro integrated) toward the braking moment
+    at which the allowance starts to shrink..."""
+    yaw_guard_end_deg: float = 8.0
+    """...and at which it is gone: a driver who does not counter-steer is not given a
+    moment that keeps turning the car."""
+    yaw_ref_cornering_fraction: float = 0.5
+    """Cornering stiffness of the braked tyres in the reference, as a fraction of the
+    free-rolling one (nominal stiffness per load times the estimated axle load)."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -146,17 +197,19 @@ class CoopTuning:
  P_AD11, P_BD00, P_BD01, P_BD10, P_BD11, P_KUP, P_KROLL, P_ALP, P_MU0, P_PROBE, P_MUUP,
  P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
- P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP) = range(63)
-N_P = 63
+ P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
+ P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP) = range(77)
+N_P = 77
 
 # -------------------------------------------------------------- scalar state
-S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT = range(8)
-N_S = 8
+S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI = range(12)
+N_S = 12
 
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
- W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC) = range(24)
-N_W = 24
+ W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
+ W_DYC, W_TTGT) = range(26)
+N_W = 26
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -173,6 +226,9 @@ SIGNAL_LAYOUT = (
     ("surface_id", "1", 4),
     ("accel_est_mps2", "m/s^2", 1),
     ("regen_avail_nm", "N m", 4),
+    ("yaw_rate_ref_rad_s", "rad/s", 1),
+    ("yaw_moment_cmd_nm", "N m", 1),
+    ("dyc_reduction_nm", "N m", 4),  # braking the yaw control takes off (< 0: adds)
 )
 _OFF = {}
 _i = 0
@@ -180,7 +236,7 @@ for _name, _unit, _n in SIGNAL_LAYOUT:
     _OFF[_name] = _i
     _i += _n
 G_MU, G_TLIM, G_FX, G_V, G_SLIP, G_P, G_MODE, G_FZ, G_LAMT, G_TDES, G_TRIM, G_SURF, G_A, \
-    G_RG = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
+    G_RG, G_RREF, G_MZ, G_DYC = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
 N_SIG = _i
 
 SHAPE_DEFAULT = float(SHAPE_NAMES.index("wet_asphalt"))
@@ -200,8 +256,8 @@ def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cov
 
 
 @numba.njit(cache=True)
-def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, motor_cmd,
-                caliper_cmd, sig):  # pragma: no cover - compiled
+def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
+                motor_cmd, caliper_cmd, sig):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
     the booster line) and ``sig``; returns the booster pressure command (Pa)."""
     dt = prm[P_DT]
@@ -239,6 +295,15 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
     st[S_AF] = af
     v = st[S_V]
     braking = demand > 0.0
+    # a wheel rolls at the speed of its own point of the car: referred to the centre of
+    # mass with the yaw rate (v_i = (v_x - r y_i) cos d + r x_i sin d, side slip
+    # velocity neglected), a yawing car's wheels do not read as slip (+-1.7 % left/right
+    # at 0.3 rad/s and 50 km/h, which cut the estimates of a dry side by half)
+    half_track = 0.5 * prm[P_TRACK]
+    cos_d = math.cos(steer)
+    if cos_d < 0.5:
+        cos_d = 0.5
+    yaw_x_front = yaw_rate * lf * math.sin(steer)
     # ---- normal loads, eq 14-15 (a_x in g = dec / g), road load = air drag
     dec = -af
     f_aero = prm[P_AERO] * v * v
@@ -255,6 +320,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         rr = prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]
         wst[W_RR, i] = rr
         vw_new = rr * w[i]
+        if i < 2:
+            vw_new = (vw_new - yaw_x_front) / cos_d
+        vw_new += yaw_rate * (half_track if i % 2 == 0 else -half_track)
         wst[W_WACC, i] += prm[P_WACCLP] * ((vw_new - wst[W_VW, i]) / dt - wst[W_WACC, i])
         wst[W_VW, i] = vw_new
         # a wheel with (almost) no brake or motor torque, little against what the road
@@ -310,8 +378,13 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
             wst[W_LMAX, i] = 0.0
             if wst[W_MU, i] > prm[P_MU0]:
                 wst[W_MU, i] = prm[P_MU0]
+        st[S_TBRK] = 0.0
+        st[S_PSI] = 0.0
     elif not braking:
         st[S_BRAKING] = 0.0
+    if braking:
+        st[S_TBRK] += dt
+        st[S_PSI] += yaw_rate * dt
     low = v < prm[P_VLOW]
     probing = False
     if braking and not low:
@@ -424,6 +497,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         t_tgt = rr * (mu_u - prm[P_FR]) * fz + prm[P_J] * dec_pos / rr
         if t_tgt < 0.0:
             t_tgt = 0.0
+        wst[W_TTGT, i] = t_tgt
         trim = 0.0
         if braking:
             if not low:
@@ -432,7 +506,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
                 pint = wst[W_PINT, i]
                 # conditional integration: not further into a saturated motor
                 sat = wst[W_SAT, i]
-                if not ((e < 0.0 and sat > 0.0) or (e > 0.0 and sat < 0.0)):
+                # a wheel the yaw control holds below its limit must not have its slip
+                # loop wind back the braking it took off (a threshold, 2 % of mu: a
+                # round-off reduction must not switch one side's slip loop to a limiter)
+                held = wst[W_DYC, i] > 0.02 * rr * fz
+                if not ((e < 0.0 and (sat > 0.0 or held)) or (e > 0.0 and sat < 0.0)):
                     pint += kp * prm[P_SLIPKI] * e * dt
                 # the integrator adds braking only at the estimated limit of a wheel
                 # whose curve is measured (while probing, the probe raises the torque)
@@ -446,7 +524,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
                     pint = hi_i
                 wst[W_PINT, i] = pint
                 trim = kp * e + pint
-                if not limited and trim < 0.0:
+                if (held or not limited) and trim < 0.0:
                     trim = 0.0
             else:
                 trim = wst[W_PINT, i]
@@ -459,17 +537,124 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
         motor_cmd[i] = gear * tdr
+    # ---- direct yaw-moment control (docs/coop.md section 12): the yaw rate the driver
+    # asks for, from the linear single-track model driven by the steering angle and by
+    # the braking's own yaw moment as far as it is allowed, at most the yaw rate of a
+    # steady turn at mu_car g; a proportional yaw moment on the error plus a feed-forward
+    # of the braking moment beyond the allowance, made as a left/right torque difference
+    # through the motors: it never adds braking beyond a wheel's limit, so it cannot
+    # lock a wheel
+    sw = 0.0
+    swm = 0.0
+    for i in range(4):
+        sw += wst[W_FZ, i]
+        swm += wst[W_FZ, i] * wst[W_MU, i]
+    mu_car = swm / sw
+    # the yaw moment the braking targets' left/right difference makes (torque over
+    # radius: the steady force; the targets from the mu estimates, before the slip trim
+    # and the yaw control, so that neither's action feeds back into the reference), up
+    # to what is allowed so far, as the steering angle that would make the same yaw
+    # rate: (1/C_f + 1/C_r) M / L
+    mt = 0.0
+    for i in range(4):
+        fi = wst[W_TTGT, i] / wst[W_RR, i]
+        mt += fi if i % 2 == 0 else -fi
+    mt *= half_track
+    m_allow = prm[P_YRATE] * st[S_TBRK]
+    if m_allow > prm[P_YALLOW]:
+        m_allow = prm[P_YALLOW]
+    psi_m = st[S_PSI] if mt > 0.0 else -st[S_PSI]  # heading change toward the moment
+    if psi_m > prm[P_PSI0]:
+        fade = (prm[P_PSI1] - psi_m) / (prm[P_PSI1] - prm[P_PSI0])
+        m_allow *= fade if fade > 0.0 else 0.0
+    m_ref = mt
+    if m_ref > m_allow:
+        m_ref = m_allow
+    elif m_ref < -m_allow:
+        m_ref = -m_allow
+    d_eq = m_ref * (1.0 / fzf + 1.0 / fzr) / (prm[P_CSTAR] * L)
+    r_ref = v * (steer + d_eq) / (L + prm[P_KUS] * v * v)
+    r_lim = prm[P_YMU] * mu_car * g / vd
+    if r_ref > r_lim:
+        r_ref = r_lim
+    elif r_ref < -r_lim:
+        r_ref = -r_lim
+    mz = 0.0
+    ymax = prm[P_YMAX]
+    if braking and not low and prm[P_DYC] > 0.0:
+        e_r = r_ref - yaw_rate
+        # feed-forward: what the braking targets' difference would add beyond the
+        # allowed moment, taken away at once
+        ff = 0.0
+        if mt > m_allow:
+            ff = m_allow - mt
+        elif mt < -m_allow:
+            ff = -m_allow - mt
+        mz = prm[P_YKP] * e_r + ff
+        if mz > ymax:
+            mz = ymax
+        elif mz < -ymax:
+            mz = -ymax
+    st[S_MZ] = mz
+    st[S_RREF] = r_ref
+    # mz > 0 (more left yaw): more braking on the left (even) wheels, less on the right
+    # (odd) ones; a braking force change dF on one wheel gives dF t / 2, so the two
+    # sides' changes add up to 2 |mz| / t. Wheels braking to the driver's demand, below
+    # their limit, take half of it as added braking (a pure left/right difference, the
+    # deceleration kept); the rest is taken off the other side.
+    side = 1 if mz > 0.0 else 0
+    opp = 1 - side
+    total_f = 2.0 * abs(mz) / prm[P_TRACK]
+    for i in range(4):
+        wst[W_DYC, i] = 0.0
+    if total_f > 0.0:
+        h0 = 0.0
+        h1 = 0.0
+        for j in (opp, opp + 2):
+            hj = 0.0
+            if mu_dem < wst[W_MU, j]:
+                hj = (wst[W_TLIM, j] - wst[W_TDES, j]) / wst[W_RR, j]
+                if hj < 0.0:
+                    hj = 0.0
+            if j == opp:
+                h0 = hj
+            else:
+                h1 = hj
+        add = 0.5 * total_f
+        if add > h0 + h1:
+            add = h0 + h1
+        if add > 0.0:
+            for j in (opp, opp + 2):
+                hj = h0 if j == opp else h1
+                dj = add * hj / (h0 + h1) * wst[W_RR, j]
+                wst[W_DYC, j] = -dj
+                wst[W_TDES, j] += dj
+        rest = total_f - add
+        # the rear wheel first (as a rear select-low: the rear tyres keep their
+        # cornering force), what it cannot give up from the front one
+        j0 = side + 2
+        j1 = side
+        if prm[P_REARFIRST] == 0.0:
+            j0 = side
+            j1 = side + 2
+        c0 = wst[W_TDES, j0] / wst[W_RR, j0]  # the most braking force each can give up
+        c1 = wst[W_TDES, j1] / wst[W_RR, j1]
+        if c0 < 0.0:
+            c0 = 0.0
+        if c1 < 0.0:
+            c1 = 0.0
+        f0 = rest if rest < c0 else c0
+        rest -= f0
+        f1 = rest if rest < c1 else c1
+        wst[W_DYC, j0] = f0 * wst[W_RR, j0]
+        wst[W_DYC, j1] = f1 * wst[W_RR, j1]
+        wst[W_TDES, j0] -= wst[W_DYC, j0]
+        wst[W_TDES, j1] -= wst[W_DYC, j1]
     # ---- booster, eq 19-22: ideal curve at the maximum (or demanded) deceleration
     p_cmd = 0.0
     if braking:
         # one road mu for the car, eq 19: the load-weighted mean of the wheels' estimates
         # (the heavily loaded front ones, whose load estimate is surest, count most)
-        sw = 0.0
-        swm = 0.0
-        for i in range(4):
-            sw += wst[W_FZ, i]
-            swm += wst[W_FZ, i] * wst[W_MU, i]
-        mu_car = swm / sw
         if mu_car > mu_dem:
             mu_car = mu_dem
         mu_f = mu_car
@@ -479,6 +664,14 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         fzr_s = m * g - fzf_s
         lo_p = 0.0
         hi_p = prm[P_PMAX]
+        mu_sl = wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2]
+        mu_sl /= wst[W_FZ, 0] + wst[W_FZ, 2]
+        mu_sr = wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3]
+        mu_sr /= wst[W_FZ, 1] + wst[W_FZ, 3]
+        # (with the yaw control only: without it the high side's extra braking is a yaw
+        # moment nothing limits)
+        split = prm[P_DYC] > 0.0 and ((mu_sl < prm[P_SPLIT] * mu_sr)
+                                      or (mu_sr < prm[P_SPLIT] * mu_sl))
         for i in range(4):
             if i < 2:
                 t_opt = wst[W_RR, i] * (mu_f - prm[P_FR]) * 0.5 * fzf_s  # F_opt_xf r / 2
@@ -487,6 +680,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
                 t_opt = wst[W_RR, i] * (mu_r - prm[P_FR]) * 0.5 * fzr_s
                 kb = kbr
             t_opt += prm[P_J] * a_star / wst[W_RR, i]
+            if split:
+                # on a split road the one pressure is set wheel by wheel: every wheel's
+                # own target (its limit, or its share of a lower demand), the high
+                # side's as the need, the low side's as the cap
+                t_opt = wst[W_TTGT, i]
             # the booster takes the feed-forward and the integral trim's reductions; the
             # motors alone add braking beyond T_limit (a slow booster would overshoot)
             pi_i = wst[W_PINT, i]
@@ -497,6 +695,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
             # limit) also hands its slip trim to the booster
             over = wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
+            if wst[W_LAM, i] > prm[P_DUMPSLIP]:
+                # a wheel all but stopped (a road that turned slippery under it): its
+                # force estimate is frozen and says nothing; release the line until it
+                # spins up again, as an ABS dumps
+                cap = 0.0
             if need > lo_p:
                 lo_p = need
             if cap < hi_p:
@@ -559,6 +762,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         sig[G_TRIM + i] = wst[W_TRIM, i]
         sig[G_SURF + i] = wst[W_SEL, i]
         sig[G_RG + i] = wst[W_RGW, i]
+        sig[G_DYC + i] = wst[W_DYC, i]
+    sig[G_RREF] = r_ref
+    sig[G_MZ] = mz
     sig[G_V] = v
     sig[G_P] = p_cmd
     sig[G_MODE] = mode
@@ -675,6 +881,27 @@ class CoopController(Controller):
         q[P_RESERVE] = tu.regen_reserve
         q[P_VLOW] = tu.low_speed_mps
         q[P_WMIN] = tu.wheel_speed_min_rad_s
+        q[P_DYC] = 1.0 if tu.dyc else 0.0
+        q[P_TRACK] = c.track_m
+        # understeer gradient of the nominal single-track model (cornering stiffness per
+        # load times the static axle loads): (m / L)(l_r / C_f - l_f / C_r)
+        cs = t.cornering_stiffness_per_load
+        mg = c.mass_kg * GRAVITY_MPS2
+        c_f = cs * mg * c.cg_to_rear_m / c.wheelbase_m
+        c_r = cs * mg * c.cg_to_front_m / c.wheelbase_m
+        k_car = c.mass_kg / c.wheelbase_m * (c.cg_to_rear_m / c_f - c.cg_to_front_m / c_r)
+        q[P_KUS] = k_car + tu.yaw_ref_extra_understeer_rad_per_mps2
+        q[P_YMU] = tu.yaw_ref_mu_fraction
+        q[P_YKP] = c.yaw_inertia_kgm2 * tu.yaw_bandwidth_rad_s
+        q[P_YMAX] = tu.yaw_moment_max_nm
+        q[P_SPLIT] = tu.split_mu_ratio
+        q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
+        q[P_DUMPSLIP] = tu.dump_slip
+        q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
+        q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
+        q[P_YALLOW] = tu.yaw_moment_allowed_nm
+        q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
+        q[P_CSTAR] = tu.yaw_ref_cornering_fraction * cs
         self.st[:] = 0.0
         self.wst[:] = 0.0
         self.ida[:] = 0.0
@@ -688,7 +915,7 @@ class CoopController(Controller):
         on scratch copies of the state."""
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
-                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, np.zeros(4),
+                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
                     np.zeros(4), np.zeros(self.signals.size))
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
@@ -696,7 +923,8 @@ class CoopController(Controller):
             self.prm, self.shapes, self.st, self.wst, self.ida, self.idb,
             sensors.wheel_speed_rad_s, sensors.motor_torque_nm,
             float(sensors.booster_pressure_pa), float(sensors.accel_x_mps2),
-            float(sensors.demand_decel_mps2), cmd.motor_torque_cmd_nm,
+            float(sensors.demand_decel_mps2), float(sensors.yaw_rate_rad_s),
+            float(sensors.steer_angle_rad), cmd.motor_torque_cmd_nm,
             cmd.caliper_pressure_pa, self.signals)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel

@@ -28,8 +28,8 @@ Two modes:
   ``k = lateral_gain / ratio``, ``h = heading_gain / ratio``), the lateral error obeys
   ``e_y'' + (v / L)(k v T_p + h) e_y' + (v^2 k / L) e_y = 0``: the preview time is the
   damping (``zeta = omega_n T_p / 2`` without the heading term), the lateral gain the
-  stiffness. The default gains give zeta ~ 0.75 at 50 km/h and an overdamped return at
-  100 km/h on the default car.
+  stiffness. The default gains give zeta ~ 1.1 at 50 km/h (omega_n 1.6 rad/s) and an
+  overdamped return at 100 km/h on the default car.
 
 **What the driver sees.** The car's pose relative to the lane (lateral position,
 heading) and its speed: what a human driver sees through the windscreen. They are read
