@@ -52,7 +52,15 @@ import numba
 import numpy as np
 
 from mjcoop.inputs.params import GRAVITY_MPS2
-from mjcoop.sim.controller import Commands, Controller, ControllerContext, MotorFallback, Sensors
+from mjcoop.sim.controller import (
+    Commands,
+    Controller,
+    ControllerContext,
+    MotorFallback,
+    Sensors,
+    changed_fields,
+    dataclass_options,
+)
 
 from .estimators import (
     N_SHAPES,
@@ -798,6 +806,15 @@ class CoopController(Controller):
     """2 ms (500 Hz), two physics steps: the slip loop crosses over at 30 rad/s and the
     observer runs at 100 rad/s, so omega dt <= 0.2; the actuator blocks run at 5 ms."""
     signal_layout = SIGNAL_LAYOUT
+
+    @classmethod
+    def from_options(cls, options: dict) -> CoopController:
+        """The scenario's ``[controller]`` options: fields of :class:`CoopTuning`."""
+        tuning = dataclass_options(CoopTuning, options, "controller")
+        return cls(**changed_fields(tuning))
+
+    def options(self) -> dict:
+        return changed_fields(self.tuning)
 
     def __init__(self, **tuning):
         super().__init__()

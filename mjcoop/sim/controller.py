@@ -318,3 +318,47 @@ def make_controller(name: str, options: dict | None = None) -> Controller:
             raise InputError(f"controller: {name} refuses the options "
                              f"{', '.join(options)} ({exc})") from None
     return factory()
+
+
+def dataclass_options(cls, options: dict, where: str):
+    """``cls`` (a dataclass of tuning numbers) with ``options`` over its defaults, each
+    checked against the default's type: a bool for a bool, a finite number for a number,
+    a string for a string; an unknown key or a bad value is :class:`InputError` naming
+    ``where.KEY`` and what is allowed."""
+    import dataclasses  # lazy: only for a controller given options
+    import math  # lazy: only for a controller given options
+
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    default = cls()
+    changes = {}
+    for key, value in options.items():
+        if key not in fields:
+            raise InputError(f"{where}.{key}: unknown option; allowed: {', '.join(sorted(fields))}")
+        ref = getattr(default, key)
+        if isinstance(ref, bool):
+            ok = isinstance(value, bool)
+            kind = "true or false"
+        elif isinstance(ref, (int, float)):
+            ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+                  and math.isfinite(value))
+            kind = "a finite number"
+            if ok and isinstance(ref, float):
+                value = float(value)
+        elif isinstance(ref, str):
+            ok = isinstance(value, str)
+            kind = "a string"
+        else:
+            ok, kind = True, ""
+        if not ok:
+            raise InputError(f"{where}.{key}: must be {kind}, got {value!r}")
+        changes[key] = value
+    return dataclasses.replace(default, **changes)
+
+
+def changed_fields(obj) -> dict:
+    """The fields of a dataclass instance that differ from its class's defaults."""
+    import dataclasses  # lazy: only for the summary of a run with options
+
+    default = type(obj)()
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)
+            if getattr(obj, f.name) != getattr(default, f.name)}

@@ -16,14 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.abs import (
-    BAR,
-    PHASE_DUMP,
-    AbsController,
-    AbsParams,
-    HydraulicModulator,
-    ModulatorParams,
-)
+from controllers.abs import BAR, PHASE_DUMP, AbsController, AbsParams
+from controllers.modulator import HydraulicModulator, ModulatorParams
 from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 from mjcoop.inputs.road import surface
 from mjcoop.inputs.scenario import Scenario
@@ -248,7 +242,7 @@ def test_module_imports_nothing_of_the_simulator():
     for name in names:
         assert not any(name == f or name.startswith(f + ".") for f in FORBIDDEN), name
     assert names <= {"__future__", "math", "dataclasses", "mjcoop.sim.controller",
-                     "mjcoop.inputs.params", "mjcoop.errors"}, names
+                     "mjcoop.inputs.params", "mjcoop.errors", "controllers.modulator"}, names
 
 
 # --------------------------------------------------------------------------- modulator
