@@ -1,4 +1,4 @@
-"""``mjcoop`` command line: brake, compare, bode, bench.
+"""``mjcoop`` command line: brake, compare, bode, table, bench, sweep.
 
 A contract that scripts and tests rely on (README, "Reliability"). Bad input gets one
 line on stderr naming the field and what is allowed, and exit status 2; a diverging
@@ -165,6 +165,27 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--duration", type=float, default=5.0, metavar="S",
                    help="simulated seconds of the realtime HIL benchmark")
 
+    w = sub.add_parser("sweep", help="many runs over axes of a scenario, on every core or Dask "
+                       "(docs/sweep.md)")
+    w.add_argument("spec", type=Path, metavar="SPEC.toml", help="the sweep spec (docs/sweep.md)")
+    g = w.add_argument_group("run")
+    g.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (default: every core; 1: in this process)")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run on the workers of this Dask scheduler instead")
+    g.add_argument("--resume", action="store_true",
+                   help="keep the rows already in --out, run only the others")
+    g = _outputs_group(w, json_help="print the sweep's counts and files as one JSON object",
+                       out_help="results directory (default SPEC_sweep in the current one)")
+    g.add_argument("--traces", action="store_true", help="each run's traces, traces/HASH.parquet")
+    g.add_argument("--rrd", action="store_true", help="each run as a rerun recording, rrd/HASH.rrd")
+    g.add_argument("--plot", default=None, metavar="KEY",
+                   help="draw KEY (a results column, e.g. efficiency) to KEY.png in --out")
+    g.add_argument("--plot-x", default=None, metavar="COLUMN", help="the plot's x (default: "
+                   "the first numeric axis that varies)")
+    g.add_argument("--plot-y", default=None, metavar="COLUMN", help="the heatmap's y (default: "
+                   "the second; a road axis as road_peak_mu_min)")
+
     h = sub.add_parser("hil", help="CAN tools: the emulated booster node, the loopback hub")
     h.add_argument("tool", choices=("booster-node", "hub"))
     h.add_argument("rest", nargs=argparse.REMAINDER, help="the tool's own options (--help)")
@@ -325,6 +346,10 @@ def _dispatch(args) -> int:
         return _bench(args)
     if args.command == "table":
         return _table(args)
+    if args.command == "sweep":
+        from .sweep import main_sweep
+
+        return main_sweep(args)
     raise AssertionError(args.command)  # argparse allows no other
 
 
