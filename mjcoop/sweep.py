@@ -380,10 +380,11 @@ def _one_line(exc: BaseException) -> str:
 
 
 def run_row(index: int, scenario, traces_path: str | None = None,
-            rrd_path: str | None = None) -> dict:
+            rrd_path: str | None = None, raise_errors: bool = False) -> dict:
     """Run one row: ``{"index", "warnings", "error", "error_type", *summary}``. A run
     that raises (a divergence, a bad parameter found while running, a controller's own
-    error) gives a row with its error instead; failing to write a trace raises."""
+    error) gives a row with its error instead (``raise_errors``: the exception is
+    raised); failing to write a trace raises."""
     from .loop import run
 
     with warnings.catch_warnings(record=True) as caught:
@@ -391,6 +392,8 @@ def run_row(index: int, scenario, traces_path: str | None = None,
         try:
             res = run(scenario)
         except Exception as exc:  # any failure of this run is this row's result
+            if raise_errors:
+                raise
             return {"index": index, "warnings": _warnings_text(caught),
                     "error": _one_line(exc), "error_type": type(exc).__name__}
     row = {"index": index, **flatten_summary(res.summary),
@@ -483,7 +486,7 @@ def default_workers() -> int:
 def run_scenarios(scenarios, *, workers: int | None = None, client=None,
                   traces: list | None = None, rrds: list | None = None,
                   indices: list[int] | None = None, on_row: Callable[[dict], None] | None = None,
-                  progress=None) -> list[dict]:
+                  progress=None, raise_errors: bool = False) -> list[dict]:
     """Run ``scenarios`` and return their rows (:func:`run_row`) sorted by index.
 
     ``client``: a ``dask.distributed.Client`` (the rows run on its workers); otherwise
@@ -491,15 +494,17 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
     ``traces`` / ``rrds``: per scenario a file to write (or None). ``indices``: the row
     numbers (default 0..n-1). ``on_row(row)`` is called in this process as each row
     finishes (in completion order). ``progress(done, total, label)`` as in
-    :class:`mjcoop.cli.Progress`. On KeyboardInterrupt the pending runs are cancelled,
+    :class:`mjcoop.cli.Progress`. ``raise_errors``: a run's exception ends the sweep
+    (in this process only: :class:`~mjcoop.errors.SimulationDiverged` does not
+    survive pickling) instead of becoming its row. On KeyboardInterrupt the pending runs are cancelled,
     the workers stopped, and the exception raised again: every row passed to ``on_row``
     before it is finished and whole."""
     n = len(scenarios)
     indices = list(range(n)) if indices is None else list(indices)
     traces = traces or [None] * n
     rrds = rrds or [None] * n
-    jobs = [(indices[k], scenarios[k], traces[k] and str(traces[k]), rrds[k] and str(rrds[k]))
-            for k in range(n)]
+    jobs = [(indices[k], scenarios[k], traces[k] and str(traces[k]), rrds[k] and str(rrds[k]),
+             raise_errors) for k in range(n)]
     rows: list[dict] = []
     controllers = sorted({sc.controller for sc in scenarios})
 
@@ -521,7 +526,7 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
         return rows
     if client is not None:
         _run_dask(client, jobs, controllers, done)
-    elif workers <= 1 or n == 1:
+    elif workers <= 1 or n == 1 or raise_errors:
         with _mujoco_quiet():
             for job in jobs:
                 done(run_row(*job))

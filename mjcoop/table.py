@@ -1,9 +1,10 @@
 """The README's results table: ``none``, ``abs`` and ``coop`` on every surface.
 
-Each cell comes from a run made here (``mjcoop.loop.run``), straight from the default
-scenario (full braking demand, 1.5 g) at the given speed: stopping time and distance, the
-efficiency against the physical limit (``summary.physical_limit``), the largest slip
-above 15 km/h and whether a wheel locked above 15 km/h. A controller that is not
+Each cell comes from a run made here (through the sweep engine, mjcoop.sweep, in this
+process), straight from the default scenario (full braking demand, 1.5 g) at the given
+speed: stopping time and distance, the efficiency against the physical limit
+(``summary.physical_limit``), the largest slip above 15 km/h and whether a wheel locked
+above 15 km/h. A controller that is not
 installed (``controllers/abs.py`` missing) is left out.
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+from .result import WHEELS
 from .road import BURCKHARDT
 
 SURFACES = tuple(BURCKHARDT) + ("mu=0.5",)
@@ -25,21 +27,31 @@ def table_rows(speed_kmh: float = 100.0, surfaces=SURFACES, controllers=CONTROLL
     ``outcome`` and ``valid`` (the run's verdict). ``progress(done, total, label)`` is
     called before each run and after the last (e.g. :class:`mjcoop.cli.Progress`)."""
     from .errors import InputError
-    from .loop import run
+    from .loop import make_controller
     from .scenario import Scenario
+    from .sweep import run_scenarios
 
-    rows = []
-    cases = [(road, ctrl) for road in surfaces for ctrl in controllers]
-    for i, (road, ctrl) in enumerate(cases):
-        if progress is not None:
-            progress(i, len(cases), f"{road} {ctrl}")
+    available = []
+    for ctrl in controllers:
         try:
-            res = run(Scenario(speed_kmh=speed_kmh, road=road, controller=ctrl))
+            make_controller(ctrl)
+            available.append(ctrl)
         except InputError as exc:
-            if "not available" in str(exc):
-                continue
-            raise
-        s = res.summary
+            if "not available" not in str(exc):
+                raise
+    cases = [(road, ctrl) for road in surfaces for ctrl in available]
+
+    def tell(done, total, _label):  # the case that runs next, as before the engine
+        if progress is not None:
+            progress(done, total, "done" if done >= total else " ".join(cases[done]))
+
+    # the sweep engine, in this process, each run's error raised (exit status 3 for a
+    # divergence)
+    results = run_scenarios([Scenario(speed_kmh=speed_kmh, road=road, controller=ctrl)
+                             for road, ctrl in cases], workers=1, raise_errors=True,
+                            progress=tell)
+    rows = []
+    for (road, ctrl), s in zip(cases, results):
         rows.append({
             "surface": road,
             "peak_mu": s["road_peak_mu_min"],
@@ -50,11 +62,9 @@ def table_rows(speed_kmh: float = 100.0, surfaces=SURFACES, controllers=CONTROLL
             "stopping_time_s": s["stopping_time_s"],
             "stopping_distance_m": s["stopping_distance_m"],
             "efficiency": s["efficiency"],
-            "max_slip": max(s["max_slip"].values()),
-            "wheel_locked": any(s["wheel_locked"].values()),
+            "max_slip": max(s[f"max_slip_{w}"] for w in WHEELS),
+            "wheel_locked": any(s[f"wheel_locked_{w}"] for w in WHEELS),
         })
-    if progress is not None:
-        progress(len(cases), len(cases), "done")
     return rows
 
 
