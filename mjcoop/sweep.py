@@ -864,16 +864,19 @@ def plot(df, key: str, path: str | Path, x: str | None = None, y: str | None = N
         fig, axs = plt.subplots(1, len(groups), figsize=(4.2 * len(groups) + 1.2, 4.0),
                                 squeeze=False, sharey=True)
         vmin, vmax = ok[key].min(), ok[key].max()
+        # every panel on the whole grid: a cell without a value (a car that did not stop
+        # has no stopping time) stays blank, marked n/a
+        xs, ys = np.sort(ok[x].unique()).astype(float), np.sort(ok[y].unique()).astype(float)
         im = None
         for ax, (g, d) in zip(axs[0], groups):
-            grid = d.pivot_table(index=y, columns=x, values=key, aggfunc="mean").sort_index()
-            xs, ys = grid.columns.to_numpy(float), grid.index.to_numpy(float)
-            im = ax.pcolormesh(_edges(xs), _edges(ys), grid.to_numpy(float),
+            grid = d.pivot_table(index=y, columns=x, values=key, aggfunc="mean")
+            cells = grid.reindex(index=ys, columns=xs).to_numpy(float)
+            im = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(cells),
                                vmin=vmin, vmax=vmax, cmap="viridis", shading="flat")
-            for (i, j), v in np.ndenumerate(grid.to_numpy(float)):
-                if np.isfinite(v):
-                    ax.text(xs[j], ys[i], f"{v:.2g}", ha="center", va="center", fontsize=7,
-                            color="w" if v < (vmin + vmax) / 2 else "k")
+            for (i, j), v in np.ndenumerate(cells):
+                ax.text(xs[j], ys[i], f"{v:.3g}" if np.isfinite(v) else "n/a", ha="center",
+                        va="center", fontsize=7,
+                        color="w" if np.isfinite(v) and v < (vmin + vmax) / 2 else "k")
             ax.set_xlabel(label(x))
             ax.set_title(f"{by} = {g}" if by else "")
         axs[0][0].set_ylabel(label(y))

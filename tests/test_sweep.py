@@ -1,0 +1,287 @@
+"""`mjcoop sweep` (issue 15): the spec's expansion against hand-written rows, the rows
+against direct runs, the same rows from every backend (this process, a process pool, a
+Dask LocalCluster), a diverging row, --resume after a kill, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjcoop.cli import main
+from mjcoop.errors import InputError
+from mjcoop.loop import run
+from mjcoop.scenario import Scenario
+from mjcoop.sweep import (
+    JOURNAL,
+    RESULTS,
+    TIMING_COLUMNS,
+    expand,
+    flatten_summary,
+    read_results,
+    run_sweep,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+pd = pytest.importorskip("pandas")
+pytest.importorskip("pyarrow")
+
+# 12 rows of short runs: 2 speeds x 3 controllers x 2 roads, at most 1.5 s simulated
+SPEC12 = """\
+[base]
+max_time_s = 1.5
+[axes]
+speed_kmh = [20, 30]
+controller = ["none", "abs", "coop"]
+road = ["mu=0.5", "mu=0.9"]
+"""
+
+
+def cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def spec_file(tmp_path, text=SPEC12, name="s12.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def steady(df):
+    """The table without the two columns that time the machine."""
+    return df.drop(columns=list(TIMING_COLUMNS)).reset_index(drop=True)
+
+
+# -- the spec ------------------------------------------------------------------------
+
+
+def test_grid_is_nested_loops_in_axis_order():
+    sw = expand({"axes": {"speed_kmh": [60, 80], "controller": ["none", "abs", "coop"]}})
+    assert sw.axes == ("speed_kmh", "controller")
+    assert sw.values == ((60, "none"), (60, "abs"), (60, "coop"),
+                         (80, "none"), (80, "abs"), (80, "coop"))
+    assert [(sc.speed_kmh, sc.controller) for sc in sw.scenarios] == [
+        (60.0, "none"), (60.0, "abs"), (60.0, "coop"), (80.0, "none"), (80.0, "abs"),
+        (80.0, "coop")]
+    assert len(set(sw.hashes)) == 6
+
+
+def test_ranges_and_dotted_fields_reach_the_scenario():
+    sw = expand({"base": {"max_time_s": 5.0},
+                 "axes": {"road": ["snow"],
+                          "brake.demand_g": {"start": 0.3, "stop": 0.5, "step": 0.1},
+                          "vehicle.chassis.mass_kg": {"start": 1500, "stop": 1900, "num": 3},
+                          "sensors.seed": {"start": 2, "stop": 6, "step": 2}}})
+    assert sw.values[:4] == (("snow", 0.3, 1500.0, 2), ("snow", 0.3, 1500.0, 4),
+                             ("snow", 0.3, 1500.0, 6), ("snow", 0.3, 1700.0, 2))
+    assert len(sw) == 1 * 3 * 3 * 3
+    last = sw.scenarios[-1]
+    assert (last.demand_g, last.vehicle.chassis.mass_kg, last.sensors.seed) == (0.5, 1900.0, 6)
+    assert last.road.describe() == "snow" and last.max_time_s == 5.0
+    # the base's other fields are kept (defaults of VehicleParams / Scenario)
+    assert last.vehicle.chassis.wheelbase_m == 2.55 and last.speed_kmh == 100.0
+
+
+def test_zip_pairs_the_lists_and_refuses_unequal_lengths():
+    sw = expand({"combine": "zip", "axes": {"speed_kmh": [40, 60, 80],
+                                            "controller": ["none", "abs", "coop"]}})
+    assert sw.values == ((40, "none"), (60, "abs"), (80, "coop"))
+    with pytest.raises(InputError, match=r"zip.*speed_kmh: 3, controller: 2"):
+        expand({"combine": "zip", "axes": {"speed_kmh": [40, 60, 80],
+                                           "controller": ["none", "abs"]}})
+
+
+def test_sample_draws_from_numpy_seeded_generator_and_crosses_every_grid_row():
+    sw = expand({"axes": {"controller": ["abs", "coop"]},
+                 "sample": {"count": 4, "seed": 7, "axes": {
+                     "vehicle.brake.front.mu_disk": {"uniform": [0.3, 0.45]},
+                     "sensors.seed": {"integers": [0, 1000]}}}})
+    rng = np.random.default_rng(7)  # the reference: numpy's generator, drawn axis by axis
+    mu = rng.uniform(0.3, 0.45, 4)
+    seeds = rng.integers(0, 1000, 4, endpoint=True)
+    expected = [(c, float(m), int(s)) for c in ("abs", "coop") for m, s in zip(mu, seeds)]
+    assert sw.values == tuple(expected)
+    assert [sc.vehicle.brake.front.mu_disk for sc in sw.scenarios] == [e[1] for e in expected]
+    assert [sc.sensors.seed for sc in sw.scenarios] == [e[2] for e in expected]
+
+
+@pytest.mark.parametrize("spec, message", [
+    ({"axes": {"speed": [50]}}, r"axes\.speed: not a sweepable scenario field"),
+    ({"axes": {"vehicle.chassis.bogus_kg": [1.0]}}, r"vehicle\.chassis\.bogus_kg: unknown"),
+    ({"axes": {"speed_kmh": [30, 400]}}, r"speed_kmh: must be > 0 and <= 300 km/h, got 400"),
+    ({"axes": {"road": ["sand"]}}, r"road"),
+    ({"axes": {"controller": ["pid"]}}, r"controller: unknown 'pid'"),
+    ({"axes": {"speed_kmh": []}}, r"axes\.speed_kmh: must list at least one value"),
+    ({"axes": {"speed_kmh": {"start": 10, "stop": 50}}}, r"one of step or num"),
+    ({"axes": {"speed_kmh": [50]}, "sample": {"count": 3, "axes": {}}}, r"count and seed"),
+    ({"axes": {"speed_kmh": [50]}, "workers": 2}, r"sweep\.workers: unknown key"),
+    ({"sample": {"count": 2, "seed": 1, "axes": {"sensors.seed": {"uniform": [0, 9]}}}},
+     r"seed: must be an integer"),
+])
+def test_bad_specs_are_refused_naming_the_field(spec, message):
+    with pytest.raises(InputError, match=message):
+        expand(spec)
+
+
+def test_cli_refuses_a_bad_spec_with_one_line_and_writes_nothing(capsys, tmp_path):
+    spec = spec_file(tmp_path, SPEC12.replace('"mu=0.9"', '"mu=3"'))
+    out = tmp_path / "out"
+    code, stdout, err = cli(capsys, "sweep", str(spec), "--out", str(out))
+    assert code == 2 and stdout == ""
+    assert len(err.splitlines()) == 1 and "road" in err and "mu=3" in err, err
+    assert not out.exists()
+
+
+# -- the rows --------------------------------------------------------------------------
+
+
+def test_rows_are_the_direct_runs_and_every_backend_gives_the_same_rows(tmp_path):
+    """Serial, a 2-process pool and a Dask LocalCluster of 2 worker processes: the same
+    Parquet rows, bit for bit (but the wall-clock columns); each row is what
+    mjcoop.loop.run gives for the scenario written out by hand."""
+    distributed = pytest.importorskip("distributed")
+    spec = spec_file(tmp_path)
+    serial = run_sweep(spec, workers=1, out=tmp_path / "serial")
+    assert len(serial) == 12 and serial["error"].isna().all()
+    for i, (v, c, road) in enumerate((v, c, r) for v in (20, 30) for c in ("none", "abs", "coop")
+                                     for r in ("mu=0.5", "mu=0.9")):
+        row = serial.iloc[i]
+        assert (row["speed_kmh"], row["controller"], row["road"]) == (v, c, road)
+        ref = flatten_summary(run(Scenario(speed_kmh=v, controller=c, road=road,
+                                           max_time_s=1.5, name="s12")).summary)
+        for key, value in ref.items():
+            if key not in TIMING_COLUMNS:
+                assert row[key] == value or (value != value and row[key] != row[key]), key
+    pool = run_sweep(spec, workers=2, out=tmp_path / "pool")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        dask = run_sweep(spec, client=client, out=tmp_path / "dask")
+    files = {k: steady(read_results(tmp_path / k)) for k in ("serial", "pool", "dask")}
+    for name, df in files.items():
+        pd.testing.assert_frame_equal(df, files["serial"], check_exact=True, obj=name)
+    for df in (pool, dask):  # the API's DataFrames are the files' rows
+        pd.testing.assert_frame_equal(steady(df), files["serial"], check_exact=True)
+    csv = pd.read_csv(tmp_path / "pool" / "results.csv")
+    assert list(csv.columns) == list(serial.columns)
+    assert np.array_equal(csv["stopping_distance_m"], serial["stopping_distance_m"],
+                          equal_nan=True)  # the CSV holds the same doubles
+
+
+DIVERGES = """\
+combine = "zip"
+[base]
+max_time_s = 6.0
+[axes]
+speed_kmh = [30, 30, 40]
+"vehicle.sim.timestep_s" = [0.001, 0.005, 0.001]
+"vehicle.tire.vertical_stiffness_npm" = [250000.0, 1e8, 250000.0]
+"""
+
+
+def test_a_diverging_run_is_a_row_with_its_error_and_the_others_run(capsys, tmp_path):
+    spec = spec_file(tmp_path, DIVERGES, "div.toml")
+    code, out, err = cli(capsys, "sweep", str(spec), "--out", str(tmp_path / "o"),
+                         "--workers", "2", "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert (doc["rows"], doc["ran"], doc["failed"]) == (3, 3, 1)
+    df = read_results(tmp_path / "o")
+    assert df["error_type"].isna().tolist() == [True, False, True]
+    assert df["error_type"][1] == "SimulationDiverged"
+    assert df["error"][1].startswith("simulation diverged at t = ")
+    assert df["outcome"].isna().tolist() == [False, True, False]
+    # the good rows stop at the physical limit's order (v^2 / 2 mu g, mu = 0.5, 1.5 g demand)
+    for i, v in ((0, 30), (2, 40)):
+        limit_m = (v / 3.6) ** 2 / (2 * 0.5 * 9.81)
+        assert 0.9 * limit_m < df["stopping_distance_m"][i] < 2.0 * limit_m
+
+
+def _process(*argv, cwd):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, "-m", "mjcoop.cli", *argv], cwd=cwd, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _lines(path: Path) -> int:
+    try:
+        return sum(1 for line in path.read_text().splitlines() if line.endswith("}"))
+    except FileNotFoundError:
+        return 0
+
+
+def _wait_rows(path: Path, n: int, proc, timeout_s: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while _lines(path) < n:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < timeout_s
+        time.sleep(0.01)
+
+
+SLOW12 = SPEC12.replace("max_time_s = 1.5", "max_time_s = 3.0").replace("[20, 30]", "[50, 60]")
+
+
+def test_resume_after_a_killed_sweep_runs_only_the_missing_rows(capsys, tmp_path):
+    spec = spec_file(tmp_path, SLOW12)
+    out = tmp_path / "o"
+    proc = _process("sweep", str(spec), "--out", str(out), "--workers", "1", cwd=tmp_path)
+    _wait_rows(out / JOURNAL, 3, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    finished = _lines(out / JOURNAL)
+    assert 3 <= finished < 12 and not (out / RESULTS).exists()
+    code, stdout, err = cli(capsys, "sweep", str(spec), "--out", str(out), "--workers", "1",
+                            "--resume", "--json")
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert (doc["ran"], doc["skipped"], doc["rows"]) == (12 - finished, finished, 12)
+    resumed = read_results(out)
+    assert resumed["index"].tolist() == list(range(12))
+    fresh = run_sweep(spec, workers=1, out=tmp_path / "fresh")
+    pd.testing.assert_frame_equal(steady(resumed), steady(fresh), check_exact=True)
+    # and once more: everything is there, nothing runs
+    code, stdout, _ = cli(capsys, "sweep", str(spec), "--out", str(out), "--resume", "--json")
+    assert code == 0 and json.loads(stdout)["ran"] == 0
+
+
+def test_ctrl_c_stops_and_keeps_every_finished_row(tmp_path):
+    spec = spec_file(tmp_path, SLOW12)
+    out = tmp_path / "o"
+    proc = _process("sweep", str(spec), "--out", str(out), "--workers", "2", cwd=tmp_path)
+    _wait_rows(out / JOURNAL, 2, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "mjcoop sweep: interrupted (SIGINT)", err
+    assert "Traceback" not in err
+    df = read_results(out)
+    assert 2 <= len(df) < 12 and df["error"].isna().all()
+    assert len(df) == _lines(out / JOURNAL)  # every finished row, and only those
+    assert not list(out.glob(".*partial*"))
+
+
+def test_plot_writes_a_labelled_png(capsys, tmp_path):
+    spec = spec_file(tmp_path)
+    out = tmp_path / "o"
+    code, _, err = cli(capsys, "sweep", str(spec), "--out", str(out), "--workers", "1",
+                       "--plot", "stopping_time_s")
+    assert code == 0, err
+    png = out / "stopping_time_s.png"
+    assert f"wrote {png}" in err.splitlines()
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the PNG signature
+    from mjcoop.sweep import label
+
+    assert label("speed_kmh") == "speed_kmh [km/h]" and label("efficiency") == "efficiency [1]"
+    assert label("vehicle.chassis.mass_kg") == "vehicle.chassis.mass_kg [kg]"
+    code, _, err = cli(capsys, "sweep", str(spec), "--out", str(out), "--resume",
+                       "--plot", "outcome")
+    assert code == 2 and "--plot: 'outcome' is not a numeric column" in err
