@@ -486,11 +486,13 @@ def default_workers() -> int:
 def run_scenarios(scenarios, *, workers: int | None = None, client=None,
                   traces: list | None = None, rrds: list | None = None,
                   indices: list[int] | None = None, on_row: Callable[[dict], None] | None = None,
-                  progress=None, raise_errors: bool = False) -> list[dict]:
+                  progress=None, raise_errors: bool = False, executor=None) -> list[dict]:
     """Run ``scenarios`` and return their rows (:func:`run_row`) sorted by index.
 
     ``client``: a ``dask.distributed.Client`` (the rows run on its workers); otherwise
-    ``workers`` processes (default :func:`default_workers`; 1: in this process).
+    ``workers`` processes (default :func:`default_workers`; 1: in this process), or the
+    processes of ``executor``, a ``concurrent.futures`` executor kept between calls whose
+    initializer is :func:`warm_worker` (benchmarks/sweep_bench.py).
     ``traces`` / ``rrds``: per scenario a file to write (or None). ``indices``: the row
     numbers (default 0..n-1). ``on_row(row)`` is called in this process as each row
     finishes (in completion order). ``progress(done, total, label)`` as in
@@ -518,6 +520,8 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
     if client is not None:
         label = f"sweep on Dask ({len(client.scheduler_info().get('workers', {}))} workers)"
     else:
+        if executor is not None and workers is None:  # (no public attribute tells it)
+            workers = getattr(executor, "_max_workers", 2)
         workers = default_workers() if workers is None else workers
         label = f"sweep, {min(workers, max(n, 1))} worker{'s' if workers > 1 else ''}"
     if progress is not None:
@@ -526,23 +530,30 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
         return rows
     if client is not None:
         _run_dask(client, jobs, controllers, done)
-    elif workers <= 1 or n == 1 or raise_errors:
+    elif (executor is None and (workers <= 1 or n == 1)) or raise_errors:
         with _mujoco_quiet():
             for job in jobs:
                 done(run_row(*job))
     else:
-        _run_pool(min(workers, n), jobs, controllers, done)
+        _run_pool(min(workers, n), jobs, controllers, done, executor)
     return sorted(rows, key=lambda r: r["index"])
 
 
-def _run_pool(workers: int, jobs, controllers, done) -> None:
+def make_pool(workers: int, controllers: Iterable[str] = ("none", "abs", "coop")):
+    """A process pool of ``workers`` warm workers (:func:`warm_worker`)."""
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
 
     # spawn: a fresh interpreter per worker, as on a Dask worker; forking this process
     # would copy its threads' locks (the progress bar's, OpenBLAS')
-    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=warm_worker, initargs=(controllers, True))
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=warm_worker, initargs=(tuple(controllers), True))
+
+
+def _run_pool(workers: int, jobs, controllers, done, executor=None) -> None:
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    ex = executor or make_pool(workers, controllers)
     try:
         # a bounded window of submitted runs: few pickled scenarios in flight, and an
         # interrupt has little to cancel
@@ -565,7 +576,8 @@ def _run_pool(workers: int, jobs, controllers, done) -> None:
                 p.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
         raise
-    ex.shutdown(wait=True)
+    if executor is None:
+        ex.shutdown(wait=True)
 
 
 def _run_dask(client, jobs, controllers, done) -> None:
