@@ -615,6 +615,9 @@ def to_arrow(rows: list[dict], axes: tuple[str, ...] = (), metadata: dict | None
     rows = sorted(rows, key=lambda r: r["index"])
     cols = _columns(rows, axes)
     data = {c: [r.get(c) for r in rows] for c in cols}
+    # text columns, also where no row has any (a sweep without failures)
+    data.update({c: pa.array(data[c], type=pa.string())
+                 for c in ("scenario_hash", "warnings", "error", "error_type")})
     table = pa.table(data)
     if metadata:
         table = table.replace_schema_metadata({k: str(v) for k, v in metadata.items()})
@@ -896,7 +899,7 @@ def plot(df, key: str, path: str | Path, x: str | None = None, y: str | None = N
     fig.suptitle(f"{key} over {x}" + (f" x {y}" if y else ""))
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
 
