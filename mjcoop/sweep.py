@@ -209,6 +209,9 @@ def _check_path(path: str, where: str) -> None:
         return
     if head in _TABLES and rest:
         return
+    if head in _TABLES:
+        raise InputError(f"{where}.{path}: name one field, dotted and quoted, e.g. "
+                         f"\"{head}.{'chassis.mass_kg' if head == 'vehicle' else '...'}\" = [...]")
     allowed = ", ".join(_TOP_FIELDS + tuple(f"{t}.*" for t in _TABLES))
     raise InputError(f"{where}.{path}: not a sweepable scenario field; allowed: {allowed}")
 
@@ -552,6 +555,7 @@ def make_pool(workers: int, controllers: Iterable[str] = ("none", "abs", "coop")
 
 def _run_pool(workers: int, jobs, controllers, done, executor=None) -> None:
     from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     ex = executor or make_pool(workers, controllers)
     try:
@@ -568,13 +572,16 @@ def _run_pool(workers: int, jobs, controllers, done, executor=None) -> None:
                 nxt = next(todo, None)
                 if nxt is not None:
                     pending.add(ex.submit(run_row, *nxt))
-    except BaseException:
+    except BaseException as exc:
         # an interrupt or a failed output: stop now, not after the running stops
         # (ProcessPoolExecutor has no public way to end its workers)
         for p in list(getattr(ex, "_processes", {}).values()):
             with contextlib.suppress(Exception):
                 p.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
+        if isinstance(exc, BrokenProcessPool):  # killed, out of memory: one line, not a trace
+            raise InputError("sweep: a worker process died (killed, or out of memory?); "
+                             "the finished rows are kept, --resume runs the others") from None
         raise
     if executor is None:
         ex.shutdown(wait=True)
@@ -947,6 +954,7 @@ def main_sweep(args) -> int:
         print(dumps({"out": str(out), **stats, "files": files}))
     else:
         rate = stats["ran"] / stats["wall_s"] * 60.0 if stats["wall_s"] > 0 else 0.0
-        print(f"{stats['rows']} rows in {out}: {stats['ran']} run ({rate:.0f} per minute), "
+        print(f"{stats['rows']} rows in {out}: {stats['ran']} run ({rate:.0f} per minute, "
+              f"start-up included), "
               f"{stats['skipped']} kept from before, {stats['failed']} failed")
     return 0
