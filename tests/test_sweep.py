@@ -285,3 +285,24 @@ def test_plot_writes_a_labelled_png(capsys, tmp_path):
     code, _, err = cli(capsys, "sweep", str(spec), "--out", str(out), "--resume",
                        "--plot", "outcome")
     assert code == 2 and "--plot: 'outcome' is not a numeric column" in err
+
+
+def test_progress_bar_on_a_terminal_with_rate_and_nothing_under_json(capsys, monkeypatch,
+                                                                     tmp_path):
+    from test_cli_conventions import terminal_stderr
+
+    spec = spec_file(tmp_path, SPEC12.replace("[20, 30]", "[20]"))
+    argv = ["sweep", str(spec), "--out", str(tmp_path / "o"), "--workers", "1"]
+    with terminal_stderr(monkeypatch) as shown:
+        assert main(argv) == 0
+    text = shown.decode("utf-8", "replace")
+    assert "sweep, 1 worker" in text and "/6 " in text, text[-500:]
+    assert "run/s" in text or "s/run" in text  # the rate; tqdm's ETA is "<" after it
+    assert "6 rows in" in capsys.readouterr().out
+    with terminal_stderr(monkeypatch) as shown:
+        assert main(argv + ["--json"]) == 0
+    assert b"%|" not in bytes(shown) and b"run/s" not in bytes(shown)
+    json.loads(capsys.readouterr().out)
+    with terminal_stderr(monkeypatch) as shown:
+        assert main(argv + ["--quiet"]) == 0
+    assert bytes(shown) == b""
