@@ -268,7 +268,20 @@ def expand(spec: dict, spec_dir: Path | str = ".", name: str = "sweep") -> Sweep
     for path, v in axes_doc.items():
         _check_path(path, "axes")
         axes[path] = axis_values(path, v)
-    rows = combine(axes, spec.get("combine", "grid")) if axes else [()]
+        if path == "controller":  # an FMU beside the spec, as in a scenario file
+            axes[path] = [str(Path(spec_dir) / c) if isinstance(c, str) and c.lower()
+                          .endswith(".fmu") and not Path(c).is_absolute() else c
+                          for c in axes[path]]
+        for value in dict.fromkeys(axes[path]):  # every value alone: the message names it
+            try:
+                from_dict(_doc([path], [value], base), base)
+            except InputError as exc:
+                raise InputError(f"axes.{path}: {exc}") from None
+    how = spec.get("combine", "grid")
+    if how == "grid" and math.prod(len(v) for v in axes.values()) > MAX_ROWS:
+        raise InputError(f"axes: {math.prod(len(v) for v in axes.values()):,} rows, more "
+                         f"than {MAX_ROWS:,}")
+    rows = combine(axes, how) if axes else [()]
     paths = list(axes)
     if "sample" in spec:
         sample = check_table(spec["sample"], _SAMPLE_KEYS, "sample")
@@ -286,18 +299,14 @@ def expand(spec: dict, spec_dir: Path | str = ".", name: str = "sweep") -> Sweep
             if path in axes:
                 raise InputError(f"sample.axes.{path}: already an axis of [axes]")
             drawn[path] = sample_values(path, v, rng, count)
+        if len(rows) * count > MAX_ROWS:
+            raise InputError(f"sample.count: {len(rows) * count:,} rows, more than "
+                             f"{MAX_ROWS:,}")
         draws = list(zip(*drawn.values()))
         # each deterministic row meets the same draws: controllers and speeds are
         # compared on the same sample of cars
         rows = [r + d for r in rows for d in draws]
         paths += list(drawn)
-    if len(rows) > MAX_ROWS:
-        raise InputError(f"axes: {len(rows):,} rows, more than {MAX_ROWS:,}")
-    for i, p in enumerate(paths):  # each axis alone first: the message names it
-        try:
-            from_dict(_doc([p], [rows[0][i]], base), base)
-        except InputError as exc:
-            raise InputError(f"axes.{p}: {exc}") from None
     scenarios = []
     for k, r in enumerate(rows):
         try:

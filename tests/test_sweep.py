@@ -117,13 +117,20 @@ def test_sample_draws_from_numpy_seeded_generator_and_crosses_every_grid_row():
 @pytest.mark.parametrize("spec, message", [
     ({"axes": {"speed": [50]}}, r"axes\.speed: not a sweepable scenario field"),
     ({"axes": {"vehicle.chassis.bogus_kg": [1.0]}}, r"vehicle\.chassis\.bogus_kg: unknown"),
-    ({"axes": {"speed_kmh": [30, 400]}}, r"speed_kmh: must be > 0 and <= 300 km/h, got 400"),
+    ({"axes": {"speed_kmh": [30, 400]}}, r"^axes\.speed_kmh: speed_kmh: must be > 0 and <= 300 km/h, got 400$"),
     ({"axes": {"road": ["sand"]}}, r"road"),
     ({"axes": {"controller": ["pid"]}}, r"controller: unknown 'pid'"),
     ({"axes": {"speed_kmh": []}}, r"axes\.speed_kmh: must list at least one value"),
     ({"axes": {"speed_kmh": {"start": 10, "stop": 50}}}, r"one of step or num"),
     ({"axes": {"speed_kmh": [50]}, "sample": {"count": 3, "axes": {}}}, r"count and seed"),
     ({"axes": {"speed_kmh": [50]}, "workers": 2}, r"sweep\.workers: unknown key"),
+    ({"axes": {"speed_kmh": [50, 60, 70, 80], "max_time_s": [10, 20, 30, 40],
+               "lane_half_width_m": [1, 2, 3, 4], "lane_offset_m": [0, 1, 2, 3],
+               "brake.demand_g": [0.5, 1, 1.5, 2], "brake.start_s": [0, 0.1, 0.2, 0.3],
+               "sensors.seed": [0, 1, 2, 3], "vehicle.chassis.mass_kg": [1300, 1400, 1500, 1600],
+               "vehicle.tire.radius_m": [0.3, 0.31, 0.32, 0.33],
+               "vehicle.brake.front.mu_disk": [0.3, 0.35, 0.4, 0.45]}},
+     r"^axes: 1,048,576 rows, more than 1,000,000$"),  # 4^10, refused before expanding
     ({"sample": {"count": 2, "seed": 1, "axes": {"sensors.seed": {"uniform": [0, 9]}}}},
      r"seed: must be an integer"),
 ])
