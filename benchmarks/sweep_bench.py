@@ -60,6 +60,17 @@ def main(argv=None) -> int:
         run_scenarios([scen["none"]] * 4, client=client)
         startup["dask_localcluster_2_s"] = time.perf_counter() - t0
         backends["Dask LocalCluster, 2 workers"] = dict(client=client)
+    # what a task costs with no simulation in it: the backend's own overhead per run,
+    # measurable where the runs' times drown in the machine's noise
+    empty = {"pool, 2 workers": [], "Dask LocalCluster, 2 workers": []}
+    for _ in range(args.rounds):
+        t0 = time.perf_counter()
+        list(pools[2].map(abs, range(200)))
+        empty["pool, 2 workers"].append((time.perf_counter() - t0) / 200 * 1e3)
+        if client is not None:
+            t0 = time.perf_counter()
+            client.gather(client.map(abs, range(200), pure=False))
+            empty["Dask LocalCluster, 2 workers"].append((time.perf_counter() - t0) / 200 * 1e3)
     raw = {b: {c: [] for c in CONTROLLERS} for b in backends}
     loads = {b: {c: [] for c in CONTROLLERS} for b in backends}
     load0 = os.getloadavg()
@@ -93,6 +104,7 @@ def main(argv=None) -> int:
                                      "load_1min_median": statistics.median(loads[b][c])}
                                  for c, v in per.items()} for b, per in raw.items()}}
     per = res["stops_per_min"]
+    res["empty_task_ms"] = {b: statistics.median(v) for b, v in empty.items() if v}
     res["scaling_1_to_2"] = {c: per["pool, 2 workers"][c]["median"]
                              / per["pool, 1 worker"][c]["median"] for c in CONTROLLERS}
     if "Dask LocalCluster, 2 workers" in per:
@@ -117,6 +129,8 @@ def main(argv=None) -> int:
     if "dask_overhead_ms_per_run" in res:
         print("Dask overhead per run against the 2-worker pool (worker time): "
               + ", ".join(f"{c} {x:+.0f} ms" for c, x in res["dask_overhead_ms_per_run"].items()))
+    print("an empty task, wall per task over 200 (2 workers): " + ", ".join(
+        f"{b} {x:.2f} ms" for b, x in res["empty_task_ms"].items()))
     print("start-up: " + ", ".join(f"{k} {v:.1f} s" for k, v in startup.items()))
     return 0
 
