@@ -144,7 +144,7 @@ def test_cli_refuses_a_bad_spec_with_one_line_and_writes_nothing(capsys, tmp_pat
     out = tmp_path / "out"
     code, stdout, err = cli(capsys, "sweep", str(spec), "--out", str(out))
     assert code == 2 and stdout == ""
-    assert len(err.splitlines()) == 1 and "road" in err and "mu=3" in err, err
+    assert err == "mjcoop sweep: error: axes.road: road: mu must lie in (0, 2.0], got 3\n"
     assert not out.exists()
 
 
