@@ -313,3 +313,33 @@ def test_progress_bar_on_a_terminal_with_rate_and_nothing_under_json(capsys, mon
     with terminal_stderr(monkeypatch) as shown:
         assert main(argv + ["--quiet"]) == 0
     assert bytes(shown) == b""
+
+
+def test_traces_and_recordings_are_named_by_the_scenario_hash(capsys, tmp_path):
+    import pyarrow.parquet as pq
+
+    spec = spec_file(tmp_path, SPEC12.replace('["none", "abs", "coop"]', '["coop"]')
+                     .replace('["mu=0.5", "mu=0.9"]', '["mu=0.5"]'))
+    out = tmp_path / "o"
+    code, _, err = cli(capsys, "sweep", str(spec), "--out", str(out), "--workers", "2",
+                       "--traces", "--rrd")
+    assert code == 0, err
+    df = read_results(out)
+    assert len(df) == 2
+    for _, row in df.iterrows():
+        trace = pq.read_table(out / "traces" / f"{row['scenario_hash']}.parquet")
+        summary = json.loads(trace.schema.metadata[b"mjcoop.summary"])
+        assert summary["max_tyre_force_n"] == row["max_tyre_force_n"]
+        assert summary["steps"] == row["steps"] and summary["sim_time_s"] == row["sim_time_s"]
+        assert summary["initial_speed_kmh"] == row["speed_kmh"]
+        assert trace.num_rows == row["steps"] or trace.num_rows == row["steps"] + 1
+        assert (out / "rrd" / f"{row['scenario_hash']}.rrd").stat().st_size > 0
+    # rerun's own verifier checks the .rrd files at the end of the session (conftest)
+
+
+def test_the_example_spec_expands_to_its_48_rows(root):
+    from mjcoop.sweep import load_spec
+
+    sw = load_spec(root / "examples" / "sweeps" / "speed_mu.toml")
+    assert len(sw) == 4 * 4 * 3 and sw.axes == ("speed_kmh", "road", "controller")
+    assert sw.scenarios[-1].name == "speed_mu" and sw.scenarios[-1].max_time_s == 30.0
