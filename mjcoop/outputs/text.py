@@ -9,19 +9,20 @@ import math
 from mjcoop.sim.result import WHEELS
 
 
-def _jsonable(obj):
+def jsonable(obj):
+    """``obj`` with NaN and infinity as None, tuples as lists (JSON's own values)."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
+        return {k: jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     return obj
 
 
 def dumps(obj) -> str:
     """JSON of results for ``--json`` and file metadata: NaN and infinity as null."""
-    return json.dumps(_jsonable(obj), allow_nan=False)
+    return json.dumps(jsonable(obj), allow_nan=False)
 
 
 def _f(x, fmt="{:.2f}"):

@@ -9,19 +9,12 @@ so that the runs share one interpreter's compiled kernels and stay short.
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
-import os
-import pty
-import struct
-import sys
-import termios
-import threading
 import tomllib
 from importlib.metadata import version
 
 import pytest
+from term_helpers import terminal_stderr
 
 from mjcoop.cli import main
 
@@ -48,36 +41,6 @@ def test_brake_help_lists_groups_with_the_common_options_first(capsys):
     for opt in ("--controller", "--speed", "--road", "--json", "--trace", "--rrd", "--quiet"):
         assert text.index(opt) < first_hil, opt
     assert text.startswith("usage: mjcoop brake [options]\n")
-
-
-@contextlib.contextmanager
-def terminal_stderr(monkeypatch):
-    """sys.stderr on a pseudo-terminal 100 columns wide; yields the bytes it shows."""
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
-    term = os.fdopen(slave, "w", buffering=1, encoding="utf-8")
-    shown = bytearray()
-
-    def drain():  # the terminal's buffer is small: read while the command writes
-        while True:
-            try:
-                data = os.read(master, 65536)
-            except OSError:  # the slave side closed
-                return
-            if not data:
-                return
-            shown.extend(data)
-
-    reader = threading.Thread(target=drain, daemon=True)
-    reader.start()
-    monkeypatch.setattr(sys, "stderr", term)
-    try:
-        yield shown
-    finally:
-        monkeypatch.undo()
-        term.close()
-        reader.join(timeout=10)
-        os.close(master)
 
 
 LONG = {
