@@ -50,7 +50,9 @@ from mjcoop.sim.controller import Commands, Controller, ControllerContext, Motor
 
 from .estimators import (
     N_SHAPES,
+    SH_PEAK_MU,
     SH_PEAK_SLIP,
+    SH_SLOPE0,
     SH_SLIP99,
     SHAPE_NAMES,
     fit_update,
@@ -62,6 +64,7 @@ from .estimators import (
     shape_table,
     speed_step,
 )
+from .radius import PH_RELEASE, REF_WHEEL, RS_K, RS_PHASE, radius_params, radius_state, radius_step
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,9 @@ class CoopTuning:
     """Below this estimated speed the slip is not fed back and mu_est is held."""
     wheel_speed_min_rad_s: float = 1.0
     """Below this the friction torque is indeterminate (a held wheel): observer frozen."""
+    radius_release_fraction: float = 0.45
+    """Rolling-radius drift estimate (:mod:`controllers.radius`): the reference wheel rolls
+    free once the speed has fallen by this fraction; 0 switches the estimate off."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -173,6 +179,7 @@ SIGNAL_LAYOUT = (
     ("surface_id", "1", 4),
     ("accel_est_mps2", "m/s^2", 1),
     ("regen_avail_nm", "N m", 4),
+    ("radius_scale", "1", 1),  # estimated r_true / r_calibration (controllers/radius.py)
 )
 _OFF = {}
 _i = 0
@@ -180,7 +187,7 @@ for _name, _unit, _n in SIGNAL_LAYOUT:
     _OFF[_name] = _i
     _i += _n
 G_MU, G_TLIM, G_FX, G_V, G_SLIP, G_P, G_MODE, G_FZ, G_LAMT, G_TDES, G_TRIM, G_SURF, G_A, \
-    G_RG = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
+    G_RG, G_RK = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
 N_SIG = _i
 
 SHAPE_DEFAULT = float(SHAPE_NAMES.index("wet_asphalt"))
@@ -201,7 +208,7 @@ def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cov
 
 @numba.njit(cache=True)
 def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, motor_cmd,
-                caliper_cmd, sig):  # pragma: no cover - compiled
+                caliper_cmd, sig, rprm, rad):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
     the booster line) and ``sig``; returns the booster pressure command (Pa)."""
     dt = prm[P_DT]
@@ -252,7 +259,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
     for i in range(4):
         fz = 0.5 * (fzf if i < 2 else fzr)
         wst[W_FZ, i] = fz
-        rr = prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]
+        rr = (prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]) * rad[RS_K]  # k: drift estimate
         wst[W_RR, i] = rr
         vw_new = rr * w[i]
         wst[W_WACC, i] += prm[P_WACCLP] * ((vw_new - wst[W_VW, i]) / dt - wst[W_WACC, i])
@@ -292,6 +299,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         free_min = 0.05
     v = speed_step(v, a, wst[W_VW], wst[W_FREET], free_min, dt, prm[P_KUP], prm[P_KROLL],
                    prm[P_VUPRATE])
+    # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
+    kr = int(wst[W_SEL, REF_WHEEL])
+    lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
+    v = radius_step(rprm, rad, braking, v, a, wst[W_VW], lam_ref if lam_ref > 0.0 else 0.0,
+                    kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE])
+    rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
     st[S_V] = v
     vd = v if v > 1.0 else 1.0
     vr = v if v > 0.5 else 0.5
@@ -333,7 +346,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         lamf = wst[W_LAMF, i]
         rho = wst[W_RHO, i]
         valid = (braking and v > prm[P_IDV] and w[i] > wmin and lamf > prm[P_IDLAM]
-                 and lamf < 0.6 and rho > 0.01)
+                 and lamf < 0.6 and rho > 0.01 and i != rel_w)
         wst[W_VALID, i] = 1.0 if valid else 0.0
         if valid:
             fzk = 1e-3 * wst[W_FZ, i]
@@ -383,7 +396,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         wst[W_LAMT, i] = lt
         informative = (w[i] > wmin and lamf > prm[P_IDLAM] and rho > 0.01) \
             or wst[W_LEARN, i] == 0.0
-        if braking and not low and informative:
+        if braking and not low and informative and i != rel_w:
             mu = wst[W_MU, i]
             if mu_raw > mu:
                 up = mu + prm[P_MUUP] * dt
@@ -425,6 +438,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         if t_tgt < 0.0:
             t_tgt = 0.0
         trim = 0.0
+        pint0 = wst[W_PINT, i]
         if braking:
             if not low:
                 kp = prm[P_SLIPBW] * prm[P_J] * vd / rr
@@ -455,6 +469,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
         t_des = t_tgt - trim
         if t_des < 0.0 or not braking:
             t_des = 0.0
+        if i == rel_w:  # the reference wheel rolls free: its motor cancels the friction
+            t_des = 0.0
+            trim = 0.0
+            wst[W_PINT, i] = pint0
         wst[W_TRIM, i] = trim
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
@@ -563,6 +581,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
     sig[G_P] = p_cmd
     sig[G_MODE] = mode
     sig[G_A] = a
+    sig[G_RK] = rad[RS_K]
     return p_cmd
 
 
@@ -606,6 +625,7 @@ class CoopController(Controller):
         self.wst = np.zeros((N_W, 4))
         self.ida = np.zeros((4, N_SHAPES))
         self.idb = np.zeros((4, N_SHAPES))
+        self.rad = radius_state()
 
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
@@ -679,6 +699,9 @@ class CoopController(Controller):
         self.wst[:] = 0.0
         self.ida[:] = 0.0
         self.idb[:] = 0.0
+        self.rprm = radius_params(dt, t.relaxation_length_m,
+                                  release_fraction=tu.radius_release_fraction)
+        self.rad[:] = radius_state()
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._fallback_nm = np.zeros(4)
         self._warm_up()
@@ -689,7 +712,7 @@ class CoopController(Controller):
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
                     self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, np.zeros(4),
-                    np.zeros(4), np.zeros(self.signals.size))
+                    np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy())
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
         cmd.booster_pressure_cmd_pa = coop_kernel(
@@ -697,7 +720,7 @@ class CoopController(Controller):
             sensors.wheel_speed_rad_s, sensors.motor_torque_nm,
             float(sensors.booster_pressure_pa), float(sensors.accel_x_mps2),
             float(sensors.demand_decel_mps2), cmd.motor_torque_cmd_nm,
-            cmd.caliper_pressure_pa, self.signals)
+            cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel
             self._motor_fallback.step(t_s, sensors, fb)
