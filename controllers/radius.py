@@ -38,8 +38,8 @@ import numpy as np
 
 # -------------------------------------------------------------- parameters
 (RP_DT, RP_FRAC, RP_VMIN, RP_SETTLE0, RP_SETTLE_SIGMA, RP_SIGMA, RP_AVG, RP_TMAX, RP_KMIN,
- RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV) = range(14)
-N_RP = 14
+ RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD) = range(15)
+N_RP = 15
 
 # -------------------------------------------------------------- state
 (RS_K, RS_PHASE, RS_V0, RS_DV, RS_T, RS_N, RS_SVW, RS_SDV, RS_V0F, RS_LEARNED, RS_KRAW,
@@ -52,19 +52,23 @@ REF_WHEEL = 2
 
 
 def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
-                  v_min_mps: float = 4.0, settle_s: float = 0.03, settle_sigmas: float = 3.0,
+                  v_min_mps: float = 4.0, settle_s: float = 0.06, settle_sigmas: float = 3.0,
                   average_s: float = 0.02, max_release_s: float = 0.3, k_min: float = 0.9,
                   k_max: float = 1.1, lam_max: float = 0.03,
-                  envelope_fraction: float = 1.1,
+                  envelope_fraction: float = 1.1, deadband: float = 0.015,
                   v0_filter_s: float = 0.02, v_start_min_mps: float = 6.0) -> np.ndarray:
     """The parameter vector. ``release_fraction``: the reference wheel is released once
     the speed has fallen by this fraction of its start value (the larger the drop, the
-    surer ``k``); ``settle_s + settle_sigmas * sigma / v``: time from the release to the
-    first sample (the motor's response, then the tyre's relaxation length ``sigma``);
+    surer ``k``); ``max(settle_s, settle_sigmas * sigma / v)``: time from the release to
+    the first sample (the motor's response and the wheel's spin-up overshoot, or the
+    tyre's relaxation length ``sigma`` at low speed);
     ``average_s``: the samples averaged; ``lam_max``: a measurement whose reference
     wheel still slips more than this (linear-region estimate) is discarded;
     ``envelope_fraction``: the release waits until the reference wheel's friction torque
-    is below this fraction of its motor's drive envelope;
+    is below this fraction of its motor's drive envelope; ``deadband``: a measured ``k``
+    within this of the one in use changes nothing (the loaded-radius model and the
+    accelerometer's pitch compensation are good to about 1 %, and a re-anchor on a
+    measurement that is not surer than that does more harm than good);
     ``v_start_min_mps``: no release on a stop that starts slower than this."""
     p = np.zeros(N_RP)
     p[RP_DT] = dt
@@ -79,6 +83,7 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     p[RP_KMAX] = k_max
     p[RP_LAMMAX] = lam_max
     p[RP_ENV] = envelope_fraction
+    p[RP_DEAD] = deadband
     p[RP_V0LP] = 1.0 - np.exp(-dt / v0_filter_s)
     p[RP_VSTART_MIN] = v_start_min_mps
     return p
@@ -140,7 +145,9 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
     if ph == PH_RELEASE:
         rs[RS_T] += dt
         vv = v if v > 1.0 else 1.0
-        settle = rp[RP_SETTLE0] + rp[RP_SETTLE_SIGMA] * rp[RP_SIGMA] / vv
+        settle = rp[RP_SETTLE_SIGMA] * rp[RP_SIGMA] / vv
+        if settle < rp[RP_SETTLE0]:
+            settle = rp[RP_SETTLE0]
         if rs[RS_T] > settle:
             rs[RS_N] += 1.0
             rs[RS_SVW] += vw[REF_WHEEL] / kc
@@ -155,7 +162,7 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
                 if den < -1e-3 and lam < rp[RP_LAMMAX]:
                     k = dva / den
                     rs[RS_KRAW] = k
-                    if rp[RP_KMIN] <= k <= rp[RP_KMAX]:
+                    if rp[RP_KMIN] <= k <= rp[RP_KMAX] and abs(k - kc) > rp[RP_DEAD] * kc:
                         rs[RS_K] = k
                         rs[RS_LEARNED] += 1.0
                         # the free wheel rolls at the car's speed; advance from the
