@@ -303,7 +303,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, moto
     kr = int(wst[W_SEL, REF_WHEEL])
     lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
     v = radius_step(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
-                    kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE])
+                    kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE],
+                    0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
     rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
     st[S_V] = v
     vd = v if v > 1.0 else 1.0

@@ -38,13 +38,13 @@ import numpy as np
 
 # -------------------------------------------------------------- parameters
 (RP_DT, RP_FRAC, RP_VMIN, RP_SETTLE0, RP_SETTLE_SIGMA, RP_SIGMA, RP_AVG, RP_TMAX, RP_KMIN,
- RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD) = range(15)
-N_RP = 15
+ RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD, RP_MUDROP, RP_WATCH) = range(17)
+N_RP = 17
 
 # -------------------------------------------------------------- state
 (RS_K, RS_PHASE, RS_V0, RS_DV, RS_T, RS_N, RS_SVW, RS_SDV, RS_V0F, RS_LEARNED, RS_KRAW,
- RS_SLAM) = range(12)
-N_RS = 12
+ RS_SLAM, RS_MUMAX, RS_ARMED) = range(14)
+N_RS = 14
 
 PH_IDLE, PH_WAIT, PH_RELEASE, PH_DONE = 0.0, 1.0, 2.0, 3.0
 REF_WHEEL = 2
@@ -52,10 +52,11 @@ REF_WHEEL = 2
 
 
 def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
-                  v_min_mps: float = 4.0, settle_s: float = 0.06, settle_sigmas: float = 3.0,
+                  v_min_mps: float = 6.0, settle_s: float = 0.06, settle_sigmas: float = 3.0,
                   average_s: float = 0.02, max_release_s: float = 0.3, k_min: float = 0.9,
                   k_max: float = 1.1, lam_max: float = 0.03,
                   envelope_fraction: float = 1.1, deadband: float = 0.015,
+                  mu_drop: float = 0.05, watch_fraction: float = 0.3,
                   v0_filter_s: float = 0.02, v_start_min_mps: float = 6.0) -> np.ndarray:
     """The parameter vector. ``release_fraction``: the reference wheel is released once
     the speed has fallen by this fraction of its start value (the larger the drop, the
@@ -68,7 +69,13 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     is below this fraction of its motor's drive envelope; ``deadband``: a measured ``k``
     within this of the one in use changes nothing (the loaded-radius model and the
     accelerometer's pitch compensation are good to about 1 %, and a re-anchor on a
-    measurement that is not surer than that does more harm than good);
+    measurement that is not surer than that does more harm than good); ``mu_drop``,
+    ``watch_fraction``: the release costs ~0.1 s of one rear wheel's braking (0.5-0.8 %
+    efficiency on the high-mu surfaces), so it is made only on a sign of drift: once the
+    speed has fallen by ``watch_fraction``, the mean mu estimate falls by ``mu_drop``
+    below its largest value since (a calibrated radius too large shows as an apparent
+    slip that grows as ``1 / v`` while the force falls); ``v_min_mps``: no release
+    below this speed (too late to help, and the wheel would not settle in time);
     ``v_start_min_mps``: no release on a stop that starts slower than this."""
     p = np.zeros(N_RP)
     p[RP_DT] = dt
@@ -84,6 +91,8 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     p[RP_LAMMAX] = lam_max
     p[RP_ENV] = envelope_fraction
     p[RP_DEAD] = deadband
+    p[RP_MUDROP] = mu_drop
+    p[RP_WATCH] = watch_fraction
     p[RP_V0LP] = 1.0 - np.exp(-dt / v0_filter_s)
     p[RP_VSTART_MIN] = v_start_min_mps
     return p
@@ -98,7 +107,7 @@ def radius_state() -> np.ndarray:
 
 @numba.njit(cache=True)
 def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref, t_max_nm,
-                p_drive_w):  # pragma: no cover
+                p_drive_w, mu_car):  # pragma: no cover
     """One controller period. ``v``: the speed estimate (m/s), ``a_mps2``: the pitch
     compensated accelerometer (< 0 braking), ``vw``: the wheels' circumferential speeds
     (m/s, loaded radii times the current ``k``), ``lam_ref``: the slip the reference
@@ -106,7 +115,8 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
     motor cannot cancel all its friction), ``t_fric_nm``, ``gear``, ``w_ref``,
     ``t_max_nm``, ``p_drive_w``: the reference wheel's friction torque (at the wheel), the
     gear ratio, its spin rate and its motor's torque and power limits (the drive envelope
-    at the wheel follows: the release waits until it nearly covers the friction). Returns the speed estimate, re-anchored when a measurement completes.
+    at the wheel follows: the release waits until it nearly covers the friction),
+    ``mu_car``: the mean mu estimate. Returns the speed estimate, re-anchored when a measurement completes.
     ``rs[RS_PHASE] == PH_RELEASE`` tells the caller to roll the reference wheel free."""
     dt = rp[RP_DT]
     ph = rs[RS_PHASE]
@@ -116,22 +126,30 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
         t_drive_nm = p_drive_w / wr
     t_drive_nm *= gear
     kc = rs[RS_K]  # speeds below in calibrated-radius units
+    vm = 0.25 * (vw[0] + vw[1] + vw[2] + vw[3]) / kc
     if not braking:
-        vm = 0.25 * (vw[0] + vw[1] + vw[2] + vw[3]) / kc
-        if ph != PH_IDLE:
+        if ph != PH_IDLE or rs[RS_V0F] == 0.0:  # first call, or a new coast
             rs[RS_V0F] = vm
         rs[RS_V0F] += rp[RP_V0LP] * (vm - rs[RS_V0F])
         rs[RS_PHASE] = PH_IDLE
         return v
     if ph == PH_IDLE:
-        rs[RS_V0] = rs[RS_V0F]
+        rs[RS_V0] = rs[RS_V0F] if rs[RS_V0F] > 0.0 else vm  # braking from the first call
         rs[RS_DV] = 0.0
+        rs[RS_MUMAX] = 0.0
+        rs[RS_ARMED] = 0.0
         on = rp[RP_FRAC] > 0.0 and rs[RS_V0] > rp[RP_VSTART_MIN]
         rs[RS_PHASE] = PH_WAIT if on else PH_DONE
         return v
     rs[RS_DV] += a_mps2 * dt
     if ph == PH_WAIT:
-        if (-rs[RS_DV] >= rp[RP_FRAC] * rs[RS_V0] and v > rp[RP_VMIN]
+        drop = -rs[RS_DV]
+        if drop >= rp[RP_WATCH] * rs[RS_V0]:
+            if mu_car > rs[RS_MUMAX]:
+                rs[RS_MUMAX] = mu_car
+            elif mu_car < (1.0 - rp[RP_MUDROP]) * rs[RS_MUMAX]:
+                rs[RS_ARMED] = 1.0
+        if (rs[RS_ARMED] > 0.0 and drop >= rp[RP_FRAC] * rs[RS_V0] and v > rp[RP_VMIN]
                 and t_fric_nm < rp[RP_ENV] * t_drive_nm):
             rs[RS_PHASE] = PH_RELEASE
             rs[RS_T] = 0.0
