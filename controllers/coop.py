@@ -52,8 +52,8 @@ from .estimators import (
     N_SHAPES,
     SH_PEAK_MU,
     SH_PEAK_SLIP,
-    SH_SLOPE0,
     SH_SLIP99,
+    SH_SLOPE0,
     SHAPE_NAMES,
     fit_update,
     fitted_peak,
@@ -142,8 +142,9 @@ class CoopTuning:
     wheel_speed_min_rad_s: float = 1.0
     """Below this the friction torque is indeterminate (a held wheel): observer frozen."""
     radius_release_fraction: float = 0.45
-    """Rolling-radius drift estimate (:mod:`controllers.radius`): the reference wheel rolls
-    free once the speed has fallen by this fraction; 0 switches the estimate off."""
+    """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
+    reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
+    estimate off."""
 
 
 # -------------------------------------------------------------- parameter vector
