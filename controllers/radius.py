@@ -38,13 +38,14 @@ import numpy as np
 
 # -------------------------------------------------------------- parameters
 (RP_DT, RP_FRAC, RP_VMIN, RP_SETTLE0, RP_SETTLE_SIGMA, RP_SIGMA, RP_AVG, RP_TMAX, RP_KMIN,
- RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD, RP_MUDROP, RP_WATCH) = range(17)
-N_RP = 17
+ RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD, RP_MUDROP, RP_WATCH,
+ RP_MULP) = range(18)
+N_RP = 18
 
 # -------------------------------------------------------------- state
 (RS_K, RS_PHASE, RS_V0, RS_DV, RS_T, RS_N, RS_SVW, RS_SDV, RS_V0F, RS_LEARNED, RS_KRAW,
- RS_SLAM, RS_MUMAX, RS_ARMED) = range(14)
-N_RS = 14
+ RS_SLAM, RS_MUMAX, RS_ARMED, RS_MUF) = range(15)
+N_RS = 15
 
 PH_IDLE, PH_WAIT, PH_RELEASE, PH_DONE = 0.0, 1.0, 2.0, 3.0
 REF_WHEEL = 2
@@ -57,6 +58,7 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
                   k_max: float = 1.1, lam_max: float = 0.03,
                   envelope_fraction: float = 1.1, deadband: float = 0.015,
                   mu_drop: float = 0.05, watch_fraction: float = 0.3,
+                  mu_filter_s: float = 0.1,
                   v0_filter_s: float = 0.02, v_start_min_mps: float = 6.0) -> np.ndarray:
     """The parameter vector. ``release_fraction``: the reference wheel is released once
     the speed has fallen by this fraction of its start value (the larger the drop, the
@@ -74,7 +76,8 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     efficiency on the high-mu surfaces), so it is made only on a sign of drift: once the
     speed has fallen by ``watch_fraction``, the mean mu estimate falls by ``mu_drop``
     below its largest value since (a calibrated radius too large shows as an apparent
-    slip that grows as ``1 / v`` while the force falls); ``v_min_mps``: no release
+    slip that grows as ``1 / v`` while the force falls), mu low-passed over
+    ``mu_filter_s`` (noise on mu_est must not trigger it); ``v_min_mps``: no release
     below this speed (too late to help, and the wheel would not settle in time);
     ``v_start_min_mps``: no release on a stop that starts slower than this."""
     p = np.zeros(N_RP)
@@ -93,6 +96,7 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     p[RP_DEAD] = deadband
     p[RP_MUDROP] = mu_drop
     p[RP_WATCH] = watch_fraction
+    p[RP_MULP] = 1.0 - np.exp(-dt / mu_filter_s) if mu_filter_s > 0.0 else 1.0
     p[RP_V0LP] = 1.0 - np.exp(-dt / v0_filter_s)
     p[RP_VSTART_MIN] = v_start_min_mps
     return p
@@ -138,16 +142,19 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
         rs[RS_DV] = 0.0
         rs[RS_MUMAX] = 0.0
         rs[RS_ARMED] = 0.0
+        rs[RS_MUF] = mu_car
         on = rp[RP_FRAC] > 0.0 and rs[RS_V0] > rp[RP_VSTART_MIN]
         rs[RS_PHASE] = PH_WAIT if on else PH_DONE
         return v
     rs[RS_DV] += a_mps2 * dt
     if ph == PH_WAIT:
         drop = -rs[RS_DV]
+        rs[RS_MUF] += rp[RP_MULP] * (mu_car - rs[RS_MUF])
+        muf = rs[RS_MUF]
         if drop >= rp[RP_WATCH] * rs[RS_V0]:
-            if mu_car > rs[RS_MUMAX]:
-                rs[RS_MUMAX] = mu_car
-            elif mu_car < (1.0 - rp[RP_MUDROP]) * rs[RS_MUMAX]:
+            if muf > rs[RS_MUMAX]:
+                rs[RS_MUMAX] = muf
+            elif muf < (1.0 - rp[RP_MUDROP]) * rs[RS_MUMAX]:
                 rs[RS_ARMED] = 1.0
         if (rs[RS_ARMED] > 0.0 and drop >= rp[RP_FRAC] * rs[RS_V0] and v > rp[RP_VMIN]
                 and t_fric_nm < rp[RP_ENV] * t_drive_nm):
