@@ -64,8 +64,10 @@ from mjcoop.sim.controller import (
 
 from .estimators import (
     N_SHAPES,
+    SH_PEAK_MU,
     SH_PEAK_SLIP,
     SH_SLIP99,
+    SH_SLOPE0,
     SHAPE_NAMES,
     fit_update,
     fitted_peak,
@@ -76,6 +78,7 @@ from .estimators import (
     shape_table,
     speed_step,
 )
+from .radius import PH_RELEASE, REF_WHEEL, RS_K, RS_PHASE, radius_params, radius_state, radius_step
 
 
 @dataclass(frozen=True)
@@ -197,6 +200,10 @@ class CoopTuning:
     yaw_ref_cornering_fraction: float = 0.5
     """Cornering stiffness of the braked tyres in the reference, as a fraction of the
     free-rolling one (nominal stiffness per load times the estimated axle load)."""
+    radius_release_fraction: float = 0.45
+    """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
+    reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
+    estimate off."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -237,6 +244,7 @@ SIGNAL_LAYOUT = (
     ("yaw_rate_ref_rad_s", "rad/s", 1),
     ("yaw_moment_cmd_nm", "N m", 1),
     ("dyc_reduction_nm", "N m", 4),  # braking the yaw control takes off (< 0: adds)
+    ("radius_scale", "1", 1),  # estimated r_true / r_calibration (controllers/radius.py)
 )
 _OFF = {}
 _i = 0
@@ -244,7 +252,7 @@ for _name, _unit, _n in SIGNAL_LAYOUT:
     _OFF[_name] = _i
     _i += _n
 G_MU, G_TLIM, G_FX, G_V, G_SLIP, G_P, G_MODE, G_FZ, G_LAMT, G_TDES, G_TRIM, G_SURF, G_A, \
-    G_RG, G_RREF, G_MZ, G_DYC = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
+    G_RG, G_RREF, G_MZ, G_DYC, G_RK = (_OFF[n] for n, _, _ in SIGNAL_LAYOUT)
 N_SIG = _i
 
 SHAPE_DEFAULT = float(SHAPE_NAMES.index("wet_asphalt"))
@@ -265,7 +273,7 @@ def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cov
 
 @numba.njit(cache=True)
 def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
-                motor_cmd, caliper_cmd, sig):  # pragma: no cover - compiled
+                motor_cmd, caliper_cmd, sig, rprm, rad):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
     the booster line) and ``sig``; returns the booster pressure command (Pa)."""
     dt = prm[P_DT]
@@ -325,7 +333,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     for i in range(4):
         fz = 0.5 * (fzf if i < 2 else fzr)
         wst[W_FZ, i] = fz
-        rr = prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]
+        rr = (prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]) * rad[RS_K]  # k: drift estimate
         wst[W_RR, i] = rr
         vw_new = rr * w[i]
         if i < 2:
@@ -368,6 +376,13 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         free_min = 0.05
     v = speed_step(v, a, wst[W_VW], wst[W_FREET], free_min, dt, prm[P_KUP], prm[P_KROLL],
                    prm[P_VUPRATE])
+    # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
+    kr = int(wst[W_SEL, REF_WHEEL])
+    lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
+    v = radius_step(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
+                    kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE],
+                    0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
+    rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
     st[S_V] = v
     vd = v if v > 1.0 else 1.0
     vr = v if v > 0.5 else 0.5
@@ -414,7 +429,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         lamf = wst[W_LAMF, i]
         rho = wst[W_RHO, i]
         valid = (braking and v > prm[P_IDV] and w[i] > wmin and lamf > prm[P_IDLAM]
-                 and lamf < 0.6 and rho > 0.01)
+                 and lamf < 0.6 and rho > 0.01 and i != rel_w)
         wst[W_VALID, i] = 1.0 if valid else 0.0
         if valid:
             fzk = 1e-3 * wst[W_FZ, i]
@@ -464,7 +479,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         wst[W_LAMT, i] = lt
         informative = (w[i] > wmin and lamf > prm[P_IDLAM] and rho > 0.01) \
             or wst[W_LEARN, i] == 0.0
-        if braking and not low and informative:
+        if braking and not low and informative and i != rel_w:
             mu = wst[W_MU, i]
             if mu_raw > mu:
                 up = mu + prm[P_MUUP] * dt
@@ -507,6 +522,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             t_tgt = 0.0
         wst[W_TTGT, i] = t_tgt
         trim = 0.0
+        pint0 = wst[W_PINT, i]
         if braking:
             if not low:
                 kp = prm[P_SLIPBW] * prm[P_J] * vd / rr
@@ -541,6 +557,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         t_des = t_tgt - trim
         if t_des < 0.0 or not braking:
             t_des = 0.0
+        if i == rel_w:  # the reference wheel rolls free: its motor cancels the friction
+            t_des = 0.0
+            trim = 0.0
+            wst[W_PINT, i] = pint0
         wst[W_TRIM, i] = trim
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
@@ -777,6 +797,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     sig[G_P] = p_cmd
     sig[G_MODE] = mode
     sig[G_A] = a
+    sig[G_RK] = rad[RS_K]
     return p_cmd
 
 
@@ -829,6 +850,7 @@ class CoopController(Controller):
         self.wst = np.zeros((N_W, 4))
         self.ida = np.zeros((4, N_SHAPES))
         self.idb = np.zeros((4, N_SHAPES))
+        self.rad = radius_state()
 
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
@@ -923,6 +945,9 @@ class CoopController(Controller):
         self.wst[:] = 0.0
         self.ida[:] = 0.0
         self.idb[:] = 0.0
+        self.rprm = radius_params(dt, t.relaxation_length_m,
+                                  release_fraction=tu.radius_release_fraction)
+        self.rad[:] = radius_state()
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._fallback_nm = np.zeros(4)
         self._warm_up()
@@ -933,7 +958,7 @@ class CoopController(Controller):
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
                     self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
-                    np.zeros(4), np.zeros(self.signals.size))
+                    np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy())
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
         cmd.booster_pressure_cmd_pa = coop_kernel(
@@ -942,7 +967,7 @@ class CoopController(Controller):
             float(sensors.booster_pressure_pa), float(sensors.accel_x_mps2),
             float(sensors.demand_decel_mps2), float(sensors.yaw_rate_rad_s),
             float(sensors.steer_angle_rad), cmd.motor_torque_cmd_nm,
-            cmd.caliper_pressure_pa, self.signals)
+            cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel
             self._motor_fallback.step(t_s, sensors, fb)

@@ -230,6 +230,13 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     return res
 
 
+def _options_of(ctrl) -> dict | None:
+    """The tuning a controller reports (None: the scenario's options stand); a controller
+    that does not derive from :class:`Controller` (a stand-in in a test) reports none."""
+    options = getattr(ctrl, "options", None)
+    return (options() or None) if callable(options) else None
+
+
 def _diverged(d, st):
     code = int(st[S_BAD])
     if code == 7:
@@ -257,7 +264,8 @@ def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result
     res = Result(scenario=sc, traces=traces, controller_traces=ctraces, units=units,
                  road_patches=sc.road.to_dicts(), controller_period_s=float(ctrl.period_s))
     res.summary = summarize(res, car, wall_time_s=wall, steps=steps, stopped=stopped,
-                            controller=ctrl.name, controller_options=ctrl.options() or None)
+                            controller=ctrl.name,
+                            controller_options=_options_of(ctrl))
     return res
 
 
