@@ -39,8 +39,8 @@ import numpy as np
 # -------------------------------------------------------------- parameters
 (RP_DT, RP_FRAC, RP_VMIN, RP_SETTLE0, RP_SETTLE_SIGMA, RP_SIGMA, RP_AVG, RP_TMAX, RP_KMIN,
  RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD, RP_MUDROP, RP_WATCH,
- RP_MULP) = range(18)
-N_RP = 18
+ RP_MULP, RP_STEP) = range(19)
+N_RP = 19
 
 # -------------------------------------------------------------- state
 (RS_K, RS_PHASE, RS_V0, RS_DV, RS_T, RS_N, RS_SVW, RS_SDV, RS_V0F, RS_LEARNED, RS_KRAW,
@@ -59,7 +59,8 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
                   envelope_fraction: float = 1.1, deadband: float = 0.015,
                   mu_drop: float = 0.05, watch_fraction: float = 0.3,
                   mu_filter_s: float = 0.1,
-                  v0_filter_s: float = 0.02, v_start_min_mps: float = 6.0) -> np.ndarray:
+                  v0_filter_s: float = 0.02, v_start_min_mps: float = 6.0,
+                  road_step: float = 0.6) -> np.ndarray:
     """The parameter vector. ``release_fraction``: the reference wheel is released once
     the speed has fallen by this fraction of its start value (the larger the drop, the
     surer ``k``); ``max(settle_s, settle_sigmas * sigma / v)``: time from the release to
@@ -79,7 +80,10 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     slip that grows as ``1 / v`` while the force falls), mu low-passed over
     ``mu_filter_s`` (noise on mu_est must not trigger it); ``v_min_mps``: no release
     below this speed (too late to help, and the wheel would not settle in time);
-    ``v_start_min_mps``: no release on a stop that starts slower than this."""
+    ``v_start_min_mps``: no release on a stop that starts slower than this;
+    ``road_step``: a mean mu estimate that falls below ``road_step`` of its largest value
+    is a step onto a slipperier road, not a radius drift (which shows as a slow fall): no
+    release on that stop."""
     p = np.zeros(N_RP)
     p[RP_DT] = dt
     p[RP_FRAC] = release_fraction
@@ -99,6 +103,7 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     p[RP_MULP] = 1.0 - np.exp(-dt / mu_filter_s) if mu_filter_s > 0.0 else 1.0
     p[RP_V0LP] = 1.0 - np.exp(-dt / v0_filter_s)
     p[RP_VSTART_MIN] = v_start_min_mps
+    p[RP_STEP] = road_step
     return p
 
 
@@ -151,6 +156,13 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
         drop = -rs[RS_DV]
         rs[RS_MUF] += rp[RP_MULP] * (mu_car - rs[RS_MUF])
         muf = rs[RS_MUF]
+        if rs[RS_MUMAX] > 0.0 and muf < rp[RP_STEP] * rs[RS_MUMAX]:
+            # a step onto a slipperier road, not a drift: the mu estimate then varies as
+            # the new road's identification settles, no sign of drift is left to read, and
+            # this stop is not the one to learn the radius on
+            rs[RS_ARMED] = 0.0
+            rs[RS_PHASE] = PH_DONE
+            return v
         if drop >= rp[RP_WATCH] * rs[RS_V0]:
             if muf > rs[RS_MUMAX]:
                 rs[RS_MUMAX] = muf
