@@ -61,6 +61,7 @@ import numpy as np
 
 from mjcoop.channels import CHANNELS, INPUT_DST, INPUT_SRC, N_COLUMNS, N_INPUTS, column
 from mjcoop.inputs.params import VehicleParams
+from mjcoop.plant import native
 
 # Layout of the per-wheel output row of the kernel.
 OUT_FZ, OUT_FX, OUT_FY, OUT_SLIP, OUT_ALPHA, OUT_MU, OUT_KAPPA_T, OUT_VX = range(8)
@@ -338,6 +339,47 @@ def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata
                 ipack[9], r_roll, kcol, in_src, in_dst)
 
 
+# Layout of a run's context array, which the native callback reads through the slot of
+# mjcoop.plant.native: the MjData it serves, the address of its time, its arrays' and the
+# run's buffers' addresses, then their sizes.
+(C_DATA, C_TIME, C_XPOS, C_XMAT, C_XIPOS, C_CVEL, C_COM, C_XFRC, C_QVEL, C_SENS, C_PACK, C_REC,
+ C_IPACK, C_NBODY, C_NV, C_NSENS, C_NPACK, C_NROWS, C_NCOLS, C_NIPACK) = range(20)
+N_CTX = 20
+_PASSIVE_SIG = numba.types.void(numba.types.voidptr, numba.types.voidptr)
+
+
+def _passive(m_ptr, d_ptr):  # pragma: no cover - compiled
+    """MuJoCo's passive callback, compiled: the run's arrays from its context, then
+    :func:`tire_step`. Another MjData than the run's is left alone."""
+    a = native.context_address()
+    if a == 0:
+        return
+    c = numba.carray(native.i64_ptr(a), (N_CTX,))
+    if native.address_of(d_ptr) != c[C_DATA]:
+        return
+    nb = c[C_NBODY]
+    f = native.f64_ptr
+    time = numba.carray(f(c[C_TIME]), (1,))[0]
+    tire_step(time, numba.carray(f(c[C_XPOS]), (nb, 3)), numba.carray(f(c[C_XMAT]), (nb, 9)),
+              numba.carray(f(c[C_XIPOS]), (nb, 3)), numba.carray(f(c[C_CVEL]), (nb, 6)),
+              numba.carray(f(c[C_COM]), (nb, 3)), numba.carray(f(c[C_XFRC]), (nb, 6)),
+              numba.carray(f(c[C_QVEL]), (c[C_NV],)), numba.carray(f(c[C_SENS]), (c[C_NSENS],)),
+              numba.carray(f(c[C_PACK]), (c[C_NPACK],)),
+              numba.carray(f(c[C_REC]), (c[C_NROWS], c[C_NCOLS])),
+              numba.carray(native.i64_ptr(c[C_IPACK]), (c[C_NIPACK],)))
+
+
+_native: list = [None]
+
+
+def native_passive():
+    """The compiled callback (compiled, or loaded from numba's cache, on first use: not at
+    import, so that commands that do not run cost nothing)."""
+    if _native[0] is None:
+        _native[0] = numba.cfunc(_PASSIVE_SIG, cache=True)(_passive)
+    return _native[0]
+
+
 _lock = threading.Lock()
 _owner: list[int | None] = [None]
 
@@ -394,6 +436,15 @@ class TireForces:
         d = data
         self._args = (d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.xfrc_applied, d.qvel,
                       d.sensordata, self.pack, self.rec, self.ipack)
+        ctx = np.zeros(N_CTX, dtype=np.int64)
+        ctx[C_DATA] = d._address
+        ctx[C_TIME] = native.time_address(d)
+        for i, a in enumerate(self._args):
+            ctx[C_XPOS + i] = a.ctypes.data
+        ctx[C_NBODY:] = (d.xpos.shape[0], d.qvel.size, d.sensordata.size, self.pack.size,
+                         self.rec.shape[0], self.rec.shape[1], self.ipack.size)
+        self._ctx = ctx
+        self._prev_ctx = 0
 
     def reset(self) -> None:
         self.state[:] = 0.0
@@ -404,27 +455,30 @@ class TireForces:
     def rows(self) -> int:
         return int(self.state[S_ROW])
 
-    def callback(self, m, d) -> None:
-        if d is not self.data:
-            return
-        tire_step(d.time, *self._args)
-
     def compute(self) -> None:
         """Evaluate the forces at the current state without advancing the slip state."""
         d = self.data
         keep = self.state[[S_LAST_T, S_ROW, S_REC_T]]
         self.state[S_LAST_T] = d.time
         self.state[S_REC_T] = d.time
-        tire_step(d.time, *self._args)
+        # through the compiled callback itself (one compilation of the kernel, not two)
+        prev = native.set_context(self._ctx.ctypes.data)
+        try:
+            native_passive().ctypes(None, d._address)
+        finally:
+            native.set_context(prev)
         self.state[[S_LAST_T, S_ROW, S_REC_T]] = keep
 
     def __enter__(self):
         if _owner[0] != threading.get_ident():
             raise RuntimeError("TireForces must be entered inside mjcoop.plant.tire.exclusive()")
+        cb = self._cb = native_passive().ctypes  # a C function pointer: MuJoCo calls it, no Python
         self._prev = mujoco.get_mjcb_passive()
-        mujoco.set_mjcb_passive(self.callback)
+        self._prev_ctx = native.set_context(self._ctx.ctypes.data)
+        mujoco.set_mjcb_passive(cb)
         return self
 
     def __exit__(self, *exc) -> None:
         mujoco.set_mjcb_passive(self._prev)
+        native.set_context(self._prev_ctx)
         self._prev = None
