@@ -95,7 +95,11 @@ def param_vector(p: VehicleParams) -> np.ndarray:
 
 # Layout of the state vector.
 S_LAST_T, S_ROW, S_REC_T, S_BAD, S_BAD_VALUE, S_SPEED = 8, 9, 10, 11, 12, 13
-N_STATE = 14
+# The stop and the divergence at the exact step, for a loop that steps MuJoCo several steps
+# per call: the first row (= physics step) at or after S_BRAKE_ROW whose ground speed is
+# below S_V_STOP (-1: none yet), and the row and time at which S_BAD was first set.
+S_STOP_ROW, S_BRAKE_ROW, S_V_STOP, S_BAD_ROW, S_BAD_T = 14, 15, 16, 17, 18
+N_STATE = 19
 # What the kernel records from MuJoCo's state, in the order it computes them; the columns
 # come from the channel table (mjcoop.channels), as does the copy of the input vector.
 KERNEL_SCALARS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
@@ -130,6 +134,7 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
     froll = prm[P_FROLL]
     dt = time - state[S_LAST_T]
     advance = dt > 0.0
+    was_bad = state[S_BAD] != 0.0
     if dt < 0.0 and state[S_BAD] == 0.0:
         # time went backwards: MuJoCo found a non-finite state and reset the data
         state[S_BAD] = 7.0
@@ -282,6 +287,9 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
         if not np.isfinite(z) or abs(z) > 10.0:
             state[S_BAD] = 5.0
             state[S_BAD_VALUE] = z
+    if not was_bad and state[S_BAD] != 0.0:
+        state[S_BAD_ROW] = state[S_ROW]
+        state[S_BAD_T] = time
     # recorder: one row per simulated instant
     if time != state[S_REC_T]:
         row = int(state[S_ROW])
@@ -314,6 +322,8 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
                 r[kcol[20] + i] = xpos[wheel_bodies[i], 1]
             state[S_ROW] = row + 1
             state[S_REC_T] = time
+            if state[S_STOP_ROW] < 0.0 and row >= state[S_BRAKE_ROW] and ground < state[S_V_STOP]:
+                state[S_STOP_ROW] = row
 
 
 @numba.njit(cache=True)
@@ -450,6 +460,7 @@ class TireForces:
         self.state[:] = 0.0
         self.state[S_LAST_T] = np.nan
         self.state[S_REC_T] = np.nan
+        self.state[S_STOP_ROW] = -1.0
 
     @property
     def rows(self) -> int:

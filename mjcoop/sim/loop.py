@@ -8,9 +8,12 @@ Per physics step (``timestep_s``, 1 kHz by default):
    (the open-loop breakpoints, or every driver period the lane-keeping driver's road-wheel
    angle, mjcoop.sim.driver); the results go into MuJoCo (``ctrl`` for the motors and steering servos, the spin
    joints' ``dof_frictionloss`` for the brakes);
-3. ``mj_step``: inside it MuJoCo calls the tyre-force callback (mjcoop.plant.tire), which also
-   records the row of traces for this instant into a preallocated array and checks for
-   divergence.
+3. ``mj_step``: inside it MuJoCo calls the tyre-force callback (mjcoop.plant.tire, compiled
+   C: no Python), which also records the row of traces for this instant into a
+   preallocated array and flags a divergence and the stop at the step they happen. Between
+   two ticks of 1. and 2. only physics happens, so one ``mj_step(m, d, n)`` call makes the
+   ``n`` steps; the steps a call makes after the stop are cut from the traces, so the
+   result is the one a step-by-step loop gives.
 
 The hot path holds no allocation, no name lookup and no logging: ids are resolved once
 (mjcoop.plant.model), recording is a row write inside the compiled kernel.
@@ -33,8 +36,13 @@ from mjcoop.plant.chain import ActuatorChain, IdealActuator
 from mjcoop.plant.tire import (
     BAD_NAMES,
     S_BAD,
+    S_BAD_ROW,
+    S_BAD_T,
     S_BAD_VALUE,
-    S_SPEED,
+    S_BRAKE_ROW,
+    S_ROW,
+    S_STOP_ROW,
+    S_V_STOP,
     TireForces,
     exclusive,
 )
@@ -147,14 +155,15 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
             driver.lane_y_m = float(qpos[qy]) + sc.lane_offset_m
         chain.apply(cmd, act)  # compiles/loads the kernels before the clock starts
         tire.compute()
+        # the kernel flags the stop and a divergence at the step they happen
+        st[S_BRAKE_ROW] = brake_step
+        st[S_V_STOP] = v_stop
         wall0 = _time.perf_counter()
         j = 0
         k = 0
         stopped_step = -1
         pacer = opts.pacer
-        for k in range(n_steps):
-            if pacer is not None:
-                pacer.wait(k)
+        while k < n_steps:
             braking = k >= brake_step
             if k % ctrl_every == 0:
                 np.take(qvel, spin, out=sensors.wheel_speed_rad_s)
@@ -198,20 +207,35 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 chain.update_blocks(cmd, wheel_speed, d)
                 chain.apply(cmd, act)
                 act[IN_DEMAND] = sensors.demand_decel_mps2
-            step(m, d)
-            if st[S_BAD] != 0.0:
-                _diverged(d, st)
-            if braking and st[S_SPEED] < v_stop:
-                stopped_step = k
+            if pacer is not None:
+                pacer.wait(k)
+                n = 1
+            else:
+                # physics alone until the next tick of the controller or the blocks: one
+                # call, the kernel records every step
+                n = min(ctrl_every - k % ctrl_every, chain_every - k % chain_every, n_steps - k)
+            step(m, d, n)
+            k += n
+            if st[S_BAD] != 0.0 or st[S_STOP_ROW] >= 0.0:
+                stop_row = st[S_STOP_ROW] if st[S_STOP_ROW] >= 0.0 else math.inf
+                if st[S_BAD] != 0.0 and st[S_BAD_ROW] <= stop_row:
+                    _diverged(d, st, dt)
+                stopped_step = int(stop_row)
                 break
-        mujoco.mj_forward(m, d)  # records the final instant
+        if stopped_step >= 0 and tire.rows > stopped_step + 1:
+            # the steps of the last call after the stop are cut; the one after the stop is
+            # the final instant (what mj_forward records below, computed by the same step)
+            st[S_ROW] = stopped_step + 2
+        else:
+            mujoco.mj_forward(m, d)  # records the final instant
+        k = stopped_step if stopped_step >= 0 else n_steps - 1
     wall = _time.perf_counter() - wall0
     res = _result(sc, car, ctrl, tire, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
     res.summary.update(booster.summary_keys())  # e.g. a CAN booster's counters
     return res
 
 
-def _diverged(d, st):
+def _diverged(d, st, dt):
     code = int(st[S_BAD])
     if code == 7:
         what = "MuJoCo state"
@@ -220,7 +244,8 @@ def _diverged(d, st):
             if stat.number:
                 what = f"{w[3:].lower()} of dof {stat.lastinfo} (non-finite or huge)"
         raise SimulationDiverged(float(st[S_BAD_VALUE]), what, math.nan)
-    raise SimulationDiverged(d.time, BAD_NAMES[code], float(st[S_BAD_VALUE]))
+    # the time at the end of the step that found it (MuJoCo may have stepped on since)
+    raise SimulationDiverged(float(st[S_BAD_T]) + dt, BAD_NAMES[code], float(st[S_BAD_VALUE]))
 
 
 def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result:
