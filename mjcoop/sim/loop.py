@@ -166,7 +166,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         while k < n_steps:
             braking = k >= brake_step
             if k % ctrl_every == 0:
-                np.take(qvel, spin, out=sensors.wheel_speed_rad_s)
+                qvel.take(spin, out=sensors.wheel_speed_rad_s)  # ndarray.take: a third of np.take's call cost
                 sensors.motor_torque_nm[:] = chain.motor_torque_nm
                 sensors.booster_pressure_pa = chain.booster_pressure_pa
                 sensors.accel_x_mps2 = sdata[acc]
@@ -203,7 +203,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                     ctrl_view[steer_act[1]] = a
                     sensors.steer_angle_rad = a
                     act[IN_HANDWHEEL] = a * ratio
-                np.take(qvel, spin, out=wheel_speed)
+                qvel.take(spin, out=wheel_speed)
                 chain.update_blocks(cmd, wheel_speed, d)
                 chain.apply(cmd, act)
                 act[IN_DEMAND] = sensors.demand_decel_mps2
