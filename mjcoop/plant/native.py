@@ -75,6 +75,46 @@ def i64_ptr(typingctx, addr):
     return sig, codegen
 
 
+def _array_at(dtype, ndim):
+    arrty = types.Array(dtype, ndim, "C")
+
+    def typer(typingctx, addr, shape):
+        if not isinstance(shape, types.UniTuple) or shape.count != ndim:
+            return None
+        sig = arrty(types.int64, shape)
+
+        def codegen(context, builder, signature, args):
+            from numba.core import cgutils  # lazy: only while numba compiles
+            from numba.np.arrayobj import make_array, populate_array
+
+            addr_v, shape_v = args
+            ary = make_array(arrty)(context, builder)
+            itemsize = context.get_constant(types.intp, context.get_abi_sizeof(
+                context.get_data_type(dtype)))
+            dims = [builder.sext(v, ir.IntType(64)) if v.type.width < 64 else v
+                    for v in cgutils.unpack_tuple(builder, shape_v, ndim)]
+            strides = [itemsize] * ndim
+            for i in range(ndim - 2, -1, -1):  # C order
+                strides[i] = builder.mul(strides[i + 1], dims[i + 1])
+            data = builder.inttoptr(addr_v, context.get_data_type(dtype).as_pointer())
+            populate_array(ary, data=data, shape=cgutils.pack_array(builder, dims),
+                           strides=cgutils.pack_array(builder, strides), itemsize=itemsize,
+                           meminfo=None)
+            return ary._getvalue()
+
+        return sig, codegen
+
+    typer.__name__ = f"array_at_{dtype}_{ndim}d"
+    return intrinsic(typer)
+
+
+f64_array_1d = _array_at(types.float64, 1)
+f64_array_2d = _array_at(types.float64, 2)
+i64_array_1d = _array_at(types.int64, 1)
+"""``X(address, shape)``: a C-ordered array view of memory that Python owns (what
+``numba.carray`` makes, at a fraction of its compile time)."""
+
+
 @intrinsic
 def address_of(typingctx, ptr):
     """A ``void*`` callback argument as an integer, to compare with the context's."""

@@ -326,11 +326,12 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
                 state[S_STOP_ROW] = row
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata, pack, rec,
               ipack):  # pragma: no cover - compiled
-    """The callback's entry point: the run's own arrays travel packed in one float and one
-    int buffer (fewer arguments to unbox per call), unpacked here as views."""
+    """The run's own arrays travel packed in one float and one int buffer, unpacked here as
+    views. Inlined into the compiled callback (:func:`_passive`): one compilation fewer
+    when numba's cache is cold."""
     npatch = ipack[10]
     o = ipack[11:19]
     prm = pack[o[0]:o[1]]
@@ -364,19 +365,17 @@ def _passive(m_ptr, d_ptr):  # pragma: no cover - compiled
     a = native.context_address()
     if a == 0:
         return
-    c = numba.carray(native.i64_ptr(a), (N_CTX,))
+    c = native.i64_array_1d(a, (N_CTX,))
     if native.address_of(d_ptr) != c[C_DATA]:
         return
     nb = c[C_NBODY]
-    f = native.f64_ptr
-    time = numba.carray(f(c[C_TIME]), (1,))[0]
-    tire_step(time, numba.carray(f(c[C_XPOS]), (nb, 3)), numba.carray(f(c[C_XMAT]), (nb, 9)),
-              numba.carray(f(c[C_XIPOS]), (nb, 3)), numba.carray(f(c[C_CVEL]), (nb, 6)),
-              numba.carray(f(c[C_COM]), (nb, 3)), numba.carray(f(c[C_XFRC]), (nb, 6)),
-              numba.carray(f(c[C_QVEL]), (c[C_NV],)), numba.carray(f(c[C_SENS]), (c[C_NSENS],)),
-              numba.carray(f(c[C_PACK]), (c[C_NPACK],)),
-              numba.carray(f(c[C_REC]), (c[C_NROWS], c[C_NCOLS])),
-              numba.carray(native.i64_ptr(c[C_IPACK]), (c[C_NIPACK],)))
+    a1 = native.f64_array_1d
+    a2 = native.f64_array_2d
+    tire_step(a1(c[C_TIME], (1,))[0], a2(c[C_XPOS], (nb, 3)), a2(c[C_XMAT], (nb, 9)),
+              a2(c[C_XIPOS], (nb, 3)), a2(c[C_CVEL], (nb, 6)), a2(c[C_COM], (nb, 3)),
+              a2(c[C_XFRC], (nb, 6)), a1(c[C_QVEL], (c[C_NV],)), a1(c[C_SENS], (c[C_NSENS],)),
+              a1(c[C_PACK], (c[C_NPACK],)), a2(c[C_REC], (c[C_NROWS], c[C_NCOLS])),
+              native.i64_array_1d(c[C_IPACK], (c[C_NIPACK],)))
 
 
 _native: list = [None]
