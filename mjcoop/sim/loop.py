@@ -186,7 +186,8 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 sig_buf[j] = ctrl.signals
                 sig_t[j] = d.time
                 j += 1
-                chain.apply(cmd, act)
+                if k % chain_every:  # (a block tick now applies the commands anyway)
+                    chain.apply(cmd, act)
             if k % chain_every == 0:
                 if driver is not None:
                     if k % drv_every == 0:
