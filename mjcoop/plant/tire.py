@@ -61,6 +61,7 @@ import numpy as np
 
 from mjcoop.channels import CHANNELS, INPUT_DST, INPUT_SRC, N_COLUMNS, N_INPUTS, column
 from mjcoop.inputs.params import VehicleParams
+from mjcoop.plant import native
 
 # Layout of the per-wheel output row of the kernel.
 OUT_FZ, OUT_FX, OUT_FY, OUT_SLIP, OUT_ALPHA, OUT_MU, OUT_KAPPA_T, OUT_VX = range(8)
@@ -94,7 +95,11 @@ def param_vector(p: VehicleParams) -> np.ndarray:
 
 # Layout of the state vector.
 S_LAST_T, S_ROW, S_REC_T, S_BAD, S_BAD_VALUE, S_SPEED = 8, 9, 10, 11, 12, 13
-N_STATE = 14
+# The stop and the divergence at the exact step, for a loop that steps MuJoCo several steps
+# per call: the first row (= physics step) at or after S_BRAKE_ROW whose ground speed is
+# below S_V_STOP (-1: none yet), and the row and time at which S_BAD was first set.
+S_STOP_ROW, S_BRAKE_ROW, S_V_STOP, S_BAD_ROW, S_BAD_T = 14, 15, 16, 17, 18
+N_STATE = 19
 # What the kernel records from MuJoCo's state, in the order it computes them; the columns
 # come from the channel table (mjcoop.channels), as does the copy of the input vector.
 KERNEL_SCALARS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
@@ -129,6 +134,7 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
     froll = prm[P_FROLL]
     dt = time - state[S_LAST_T]
     advance = dt > 0.0
+    was_bad = state[S_BAD] != 0.0
     if dt < 0.0 and state[S_BAD] == 0.0:
         # time went backwards: MuJoCo found a non-finite state and reset the data
         state[S_BAD] = 7.0
@@ -281,6 +287,9 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
         if not np.isfinite(z) or abs(z) > 10.0:
             state[S_BAD] = 5.0
             state[S_BAD_VALUE] = z
+    if not was_bad and state[S_BAD] != 0.0:
+        state[S_BAD_ROW] = state[S_ROW]
+        state[S_BAD_T] = time
     # recorder: one row per simulated instant
     if time != state[S_REC_T]:
         row = int(state[S_ROW])
@@ -313,13 +322,16 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
                 r[kcol[20] + i] = xpos[wheel_bodies[i], 1]
             state[S_ROW] = row + 1
             state[S_REC_T] = time
+            if state[S_STOP_ROW] < 0.0 and row >= state[S_BRAKE_ROW] and ground < state[S_V_STOP]:
+                state[S_STOP_ROW] = row
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata, pack, rec,
               ipack):  # pragma: no cover - compiled
-    """The callback's entry point: the run's own arrays travel packed in one float and one
-    int buffer (fewer arguments to unbox per call), unpacked here as views."""
+    """The run's own arrays travel packed in one float and one int buffer, unpacked here as
+    views. Inlined into the compiled callback (:func:`_passive`): one compilation fewer
+    when numba's cache is cold."""
     npatch = ipack[10]
     o = ipack[11:19]
     prm = pack[o[0]:o[1]]
@@ -336,6 +348,45 @@ def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata
     tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, ipack[0:4], ipack[4], prm,
                 road_starts, road_coef, state, out, rec, qvel, sensordata, act, ipack[5:9],
                 ipack[9], r_roll, kcol, in_src, in_dst)
+
+
+# Layout of a run's context array, which the native callback reads through the slot of
+# mjcoop.plant.native: the MjData it serves, the address of its time, its arrays' and the
+# run's buffers' addresses, then their sizes.
+(C_DATA, C_TIME, C_XPOS, C_XMAT, C_XIPOS, C_CVEL, C_COM, C_XFRC, C_QVEL, C_SENS, C_PACK, C_REC,
+ C_IPACK, C_NBODY, C_NV, C_NSENS, C_NPACK, C_NROWS, C_NCOLS, C_NIPACK) = range(20)
+N_CTX = 20
+_PASSIVE_SIG = numba.types.void(numba.types.voidptr, numba.types.voidptr)
+
+
+def _passive(m_ptr, d_ptr):  # pragma: no cover - compiled
+    """MuJoCo's passive callback, compiled: the run's arrays from its context, then
+    :func:`tire_step`. Another MjData than the run's is left alone."""
+    a = native.context_address()
+    if a == 0:
+        return
+    c = native.i64_array_1d(a, (N_CTX,))
+    if native.address_of(d_ptr) != c[C_DATA]:
+        return
+    nb = c[C_NBODY]
+    a1 = native.f64_array_1d
+    a2 = native.f64_array_2d
+    tire_step(a1(c[C_TIME], (1,))[0], a2(c[C_XPOS], (nb, 3)), a2(c[C_XMAT], (nb, 9)),
+              a2(c[C_XIPOS], (nb, 3)), a2(c[C_CVEL], (nb, 6)), a2(c[C_COM], (nb, 3)),
+              a2(c[C_XFRC], (nb, 6)), a1(c[C_QVEL], (c[C_NV],)), a1(c[C_SENS], (c[C_NSENS],)),
+              a1(c[C_PACK], (c[C_NPACK],)), a2(c[C_REC], (c[C_NROWS], c[C_NCOLS])),
+              native.i64_array_1d(c[C_IPACK], (c[C_NIPACK],)))
+
+
+_native: list = [None]
+
+
+def native_passive():
+    """The compiled callback (compiled, or loaded from numba's cache, on first use: not at
+    import, so that commands that do not run cost nothing)."""
+    if _native[0] is None:
+        _native[0] = numba.cfunc(_PASSIVE_SIG, cache=True)(_passive)
+    return _native[0]
 
 
 _lock = threading.Lock()
@@ -394,20 +445,25 @@ class TireForces:
         d = data
         self._args = (d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.xfrc_applied, d.qvel,
                       d.sensordata, self.pack, self.rec, self.ipack)
+        ctx = np.zeros(N_CTX, dtype=np.int64)
+        ctx[C_DATA] = d._address
+        ctx[C_TIME] = native.time_address(d)
+        for i, a in enumerate(self._args):
+            ctx[C_XPOS + i] = a.ctypes.data
+        ctx[C_NBODY:] = (d.xpos.shape[0], d.qvel.size, d.sensordata.size, self.pack.size,
+                         self.rec.shape[0], self.rec.shape[1], self.ipack.size)
+        self._ctx = ctx
+        self._prev_ctx = 0
 
     def reset(self) -> None:
         self.state[:] = 0.0
         self.state[S_LAST_T] = np.nan
         self.state[S_REC_T] = np.nan
+        self.state[S_STOP_ROW] = -1.0
 
     @property
     def rows(self) -> int:
         return int(self.state[S_ROW])
-
-    def callback(self, m, d) -> None:
-        if d is not self.data:
-            return
-        tire_step(d.time, *self._args)
 
     def compute(self) -> None:
         """Evaluate the forces at the current state without advancing the slip state."""
@@ -415,16 +471,24 @@ class TireForces:
         keep = self.state[[S_LAST_T, S_ROW, S_REC_T]]
         self.state[S_LAST_T] = d.time
         self.state[S_REC_T] = d.time
-        tire_step(d.time, *self._args)
+        # through the compiled callback itself (one compilation of the kernel, not two)
+        prev = native.set_context(self._ctx.ctypes.data)
+        try:
+            native_passive().ctypes(None, d._address)
+        finally:
+            native.set_context(prev)
         self.state[[S_LAST_T, S_ROW, S_REC_T]] = keep
 
     def __enter__(self):
         if _owner[0] != threading.get_ident():
             raise RuntimeError("TireForces must be entered inside mjcoop.plant.tire.exclusive()")
+        cb = self._cb = native_passive().ctypes  # a C function pointer: MuJoCo calls it, no Python
         self._prev = mujoco.get_mjcb_passive()
-        mujoco.set_mjcb_passive(self.callback)
+        self._prev_ctx = native.set_context(self._ctx.ctypes.data)
+        mujoco.set_mjcb_passive(cb)
         return self
 
     def __exit__(self, *exc) -> None:
         mujoco.set_mjcb_passive(self._prev)
+        native.set_context(self._prev_ctx)
         self._prev = None
