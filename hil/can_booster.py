@@ -107,6 +107,12 @@ class RealtimePacer:
     def __init__(self, period_s: float, spin_s: float = 0.0005):
         self.period_s = float(period_s)
         self.spin_s = float(spin_s)
+        self.idle = None
+        """An idle task: ``idle(until)`` is called in a wait that has more than
+        ``idle_guard_s`` to spare, ``until`` the ``time.perf_counter()`` by which it must
+        return (the start time less the guard); it does what fits and keeps the rest for
+        the next call (e.g. a live viewer's sender)."""
+        self.idle_guard_s = 50e-6
         self.reset()
 
     def reset(self) -> None:
@@ -115,6 +121,8 @@ class RealtimePacer:
         self.resyncs = 0
         self._jitter = []
         self._late = []
+        self.idle_calls = 0
+        self.idle_overshoots = 0
 
     def wait(self, i: int) -> None:
         now = time.perf_counter()
@@ -130,6 +138,12 @@ class RealtimePacer:
                 self.resyncs += 1
                 sched = now
         else:
+            idle = self.idle
+            if idle is not None and sched - now > self.idle_guard_s:
+                self.idle_calls += 1
+                idle(sched - self.idle_guard_s)
+                if time.perf_counter() > sched:  # the task ran past the start time
+                    self.idle_overshoots += 1
             spin = self.spin_s
             while True:
                 rem = sched - time.perf_counter()
@@ -150,6 +164,8 @@ class RealtimePacer:
             "hil_overrun_max_us": float(late.max()) if late.size else 0.0,
             "hil_resyncs": int(self.resyncs),
             "hil_paced_steps": len(self._jitter),
+            **({"hil_idle_calls": int(self.idle_calls),
+                "hil_idle_overshoots": int(self.idle_overshoots)} if self.idle is not None else {}),
         }
 
 

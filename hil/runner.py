@@ -459,6 +459,8 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
             # pace every physics step (the physics rate), not only the block period
             cb.pace = False
             cb.pacer = RealtimePacer(scenario.vehicle.sim.timestep_s, cb.pacer.spin_s)
+            # a live view (RunOptions.observer) sends in the pacer's idle time only
+            cb.pacer.idle = getattr(opts.observer, "idle", None)
             opts = dataclasses.replace(opts, pacer=cb.pacer)
         res = run(scenario, opts)  # the loop adds cb.summary_keys() to the summary
         cb.close_log()

@@ -32,6 +32,7 @@ from mjcoop.cli.common import (
     check_output,
     check_viewer,
     hil_config,
+    live_view,
     rerun_outputs,
     say_wrote,
     scenario_from_args,
@@ -372,7 +373,8 @@ def _brake(args) -> int:
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.sim.loop import RunOptions, run
 
-    opts = RunOptions()
+    live = live_view(viewer, [cfg])
+    opts = RunOptions(observer=live.observer() if live is not None else None)
     # one run: the bar shows only when it lasts (a realtime HIL run, a long stop)
     with Progress(args, delay_s=2.0) as progress:
         progress(0, 1, f"brake {sc.controller}")
@@ -385,7 +387,7 @@ def _brake(args) -> int:
         if args.trace:
             progress(1, 1, f"writing {args.trace.name}")
             write_trace(res, args.trace)
-        rerun_outputs(args, viewer, {res.summary["controller"]: res})
+        rerun_outputs(args, viewer, {res.summary["controller"]: res}, live)
         figure = None
         if args.out is not None:
             progress(1, 1, "writing brake.png")

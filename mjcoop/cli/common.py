@@ -293,10 +293,25 @@ def _probe(host: str, port: int, timeout_s: float, message: str) -> None:
             time.sleep(0.2)
 
 
-def rerun_outputs(args, viewer_url: str | None, results: dict) -> None:
+def live_view(viewer_url: str | None, cfgs: list, names: list[str] | None = None):
+    """The live view (:class:`mjcoop.outputs.rerun.LiveStream`) of ``--spawn`` /
+    ``--connect`` when every run is a realtime HIL run (its pacer has idle time to send
+    in); None otherwise (the runs are sent after they end). ``names``: the runs' names
+    (None: one run, no prefix)."""
+    if viewer_url is None or not cfgs or any(c is None or c.mode != "realtime" for c in cfgs):
+        return None
+    os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines would break the one line
+    # lazy: start-up time (a bad flag is refused before numpy loads)
+    from mjcoop.outputs import rerun as rerun_log
+
+    return rerun_log.LiveStream(viewer_url, names)
+
+
+def rerun_outputs(args, viewer_url: str | None, results: dict, live=None) -> None:
     """--rrd: write the finished runs to a file; --spawn / --connect: send them to the
-    viewer :func:`check_viewer` reached before the run. One run is logged without a
-    prefix, several under their names."""
+    viewer :func:`check_viewer` reached before the run (``live``: the rest of what a
+    :func:`live_view` sent while they ran). One run is logged without a prefix, several
+    under their names."""
     if not (args.rrd or viewer_url):
         return
     os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines would break the one line
@@ -309,7 +324,10 @@ def rerun_outputs(args, viewer_url: str | None, results: dict) -> None:
     if viewer_url is None:
         return
     try:
-        rec = rerun_log.stream(single, connect_url=viewer_url, flush_timeout_s=30.0)
-        rec.disconnect()
+        if live is not None:
+            live.finish(single, flush_timeout_s=30.0)
+        else:
+            rec = rerun_log.stream(single, connect_url=viewer_url, flush_timeout_s=30.0)
+            rec.disconnect()
     except RuntimeError as exc:  # rerun's gRPC client gave up (the viewer went away)
         raise InputError(f"viewer: cannot send the run to {viewer_url}: {exc}") from None

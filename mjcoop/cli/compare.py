@@ -11,6 +11,7 @@ from mjcoop.cli.common import (
     check_output,
     check_viewer,
     hil_config,
+    live_view,
     rerun_outputs,
     say_wrote,
     scenario_from_args,
@@ -18,13 +19,13 @@ from mjcoop.cli.common import (
 from mjcoop.compare import CONTROLLERS, compare_metrics, figures, format_table
 from mjcoop.errors import InputError
 from mjcoop.outputs.text import dumps
-from mjcoop.sim.loop import run
+from mjcoop.sim.loop import RunOptions, run
 from mjcoop.sim.result import Result
 
 
-def _run_one(args, controller: str):
+def _run_one(args, controller: str, live=None):
     sc = scenario_from_args(args, controller=controller)
-    opts = None
+    opts = RunOptions(observer=live.observer(controller)) if live is not None else None
     cfg = hil_config(args, sc, tag=controller)
     if cfg is not None:
         from hil.runner import run_hil  # lazy: only a HIL run loads python-can
@@ -44,22 +45,25 @@ def run_compare(args) -> int:
     if getattr(args, "rrd", None) is not None:
         check_output(args.rrd, ".rrd", "--rrd")
     logs: dict[str, list] = {}
+    cfgs = []
     for name in CONTROLLERS:  # every input of both runs, before the first one starts
         sc = scenario_from_args(args, controller=name)
         cfg = hil_config(args, sc, tag=name)
+        cfgs.append(cfg)
         logs[name] = list(cfg.log) if cfg is not None else []
         if cfg is not None:
             if args.model is not None:
                 raise InputError("--model: not supported together with --hil")
             cfg.check_log_targets()
     viewer = check_viewer(args)
+    live = live_view(viewer, cfgs, list(CONTROLLERS))
     results: dict[str, Result | None] = {}
     wrote: list = []
     with Progress(args) as progress:
         for i, name in enumerate(CONTROLLERS):
             progress(i, len(CONTROLLERS), f"compare {name}")
             try:
-                results[name] = _run_one(args, name)
+                results[name] = _run_one(args, name, live)
             except InputError as exc:
                 if "not available" not in str(exc):
                     raise
@@ -75,7 +79,7 @@ def run_compare(args) -> int:
         metrics = {k: (compare_metrics(v) if v is not None else None) for k, v in results.items()}
         if out is not None:
             wrote += figures(present, out)
-        rerun_outputs(args, viewer, present)
+        rerun_outputs(args, viewer, present, live)
     if getattr(args, "rrd", None) is not None:
         wrote.append(args.rrd)
     say_wrote(args, wrote)

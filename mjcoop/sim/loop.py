@@ -47,6 +47,7 @@ from mjcoop.sim.controller import (
     pedal_pressure_pa,
 )
 from mjcoop.sim.driver import LaneKeepDriver
+from mjcoop.sim.live import LiveRun
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
 
@@ -68,6 +69,11 @@ class RunOptions:
     """Realtime pacing: ``pacer.wait(k)`` is called before physics step k (hil/)."""
     ideal_actuators: bool = False
     """Replace the motor and booster blocks by ideal ones (benchmarks, what-if)."""
+    observer: object | None = None
+    """A live view: ``observer.start(live)`` is called once before the first step with a
+    :class:`mjcoop.sim.live.LiveRun` (views of the rows recorded so far); the loop calls
+    nothing per step. The observer reads the rows where it is given time (e.g. the
+    realtime pacer's idle time: ``hil.runner.run_hil``)."""
 
 
 def run(scenario: Scenario, options: RunOptions | None = None, model_xml=None) -> Result:
@@ -102,7 +108,8 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
 
     n_steps = int(math.ceil(sc.max_time_s / dt)) + 1
     n_ctrl = n_steps // ctrl_every + 2
-    sig_t, sig_buf = np.zeros(n_ctrl), np.zeros((n_ctrl, ctrl.signals.size))
+    # NaN: not stepped yet (a live observer counts the rows written by it)
+    sig_t, sig_buf = np.full(n_ctrl, np.nan), np.zeros((n_ctrl, ctrl.signals.size))
     tire = TireForces(car, d, sc.road, n_rows=n_steps + 2)
 
     sensors = Sensors()
@@ -159,6 +166,8 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
             driver.lane_y_m = float(qpos[qy]) + sc.lane_offset_m
         chain.apply(cmd, act)  # compiles/loads the kernels before the clock starts
         tire.compute()
+        if opts.observer is not None:
+            opts.observer.start(LiveRun(sc, tire, ctrl, sig_t, sig_buf))
         wall0 = _time.perf_counter()
         j = 0
         k = 0
