@@ -468,11 +468,13 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
 
 
 def bench_realtime(duration_s: float = 2.0, *, node: str = "local", cycle_ms: float | None = None,
-                   seed: int = 0) -> dict:
+                   seed: int = 0, live=None) -> dict:
     """``mjcoop bench --hil realtime``: a realtime HIL run of ``duration_s`` simulated
     seconds (100 km/h, mu = 0.5, no ABS, a demand low enough not to stop before the end),
     the node cyclic in a thread (``node="local"``) or a child process (``"process"``).
-    Returns overruns, step-start jitter percentiles and the link counters."""
+    Returns overruns, step-start jitter percentiles and the link counters.
+    ``live``: a live view (``mjcoop.outputs.rerun.LiveStream``) the run is shown on
+    while it runs, in the pacer's idle time (``--connect``: its cost in overruns)."""
     # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
     from mjcoop.inputs.scenario import Scenario
 
@@ -484,9 +486,17 @@ def bench_realtime(duration_s: float = 2.0, *, node: str = "local", cycle_ms: fl
                   brake_start_s=min(0.2, 0.1 * duration_s), max_time_s=float(duration_s),
                   name="bench-hil")
     cfg = HilConfig(mode="realtime", node=node, cycle_ms=cycle_ms, seed=seed)
-    res, _rep = run_hil(sc, cfg)
+    if live is not None:
+        # lazy: the CLI builds its parser from this module; the CAN side loads only for a HIL run
+        from mjcoop.sim.loop import RunOptions
+
+        res, _rep = run_hil(sc, cfg, RunOptions(observer=live.observer()))
+        live.finish(res, flush_timeout_s=30.0)
+    else:
+        res, _rep = run_hil(sc, cfg)
     s = res.summary
     out = {k: v for k, v in s.items() if k.startswith("hil_")}
+    out["live_view"] = live is not None
     out.update({
         "duration_s": float(duration_s),
         "sim_time_s": s["sim_time_s"],
@@ -511,6 +521,8 @@ def format_bench_realtime(r: dict) -> str:
         (f"status frames     {r['hil_status_ok']} ok, {r['hil_missing']} cycles missing, "
          f"{r['hil_timeouts']} timeouts"),
         f"real-time factor  {r['real_time_factor']:.3f}",
+        *([f"live view         on: {r['hil_idle_calls']} idle calls, "
+           f"{r['hil_idle_overshoots']} ran past a step's start"] if r.get("live_view") else []),
     ])
 
 

@@ -101,12 +101,13 @@ def test_a_viewer_receives_the_run_before_it_ends(server, tmp_path):
     """``mjcoop brake --hil realtime --connect URL``: while the run is still running,
     the server holds speed samples of its first part only (a run sent after it ended
     arrives whole), and not its summary (sent only once it has ended); at the end it
-    holds every physics step's speed, the trace file's samples."""
+    holds every physics step's speed, the trace file's samples, and every entity the
+    run's ``--rrd`` file (written from the finished Result) holds."""
     url, saved = server
     trace = tmp_path / "run.parquet"
     cmd = [sys.executable, "-c", "import sys; from mjcoop.cli import main; sys.exit(main())",
            "brake", "--speed", "50", "--hil", "realtime", "--connect", url,
-           "--trace", str(trace), "--json"]
+           "--trace", str(trace), "--rrd", str(tmp_path / "run.rrd"), "--json"]
     env = {**os.environ, **ENV, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
                             cwd=tmp_path)
@@ -145,6 +146,13 @@ def test_a_viewer_receives_the_run_before_it_ends(server, tmp_path):
     np.testing.assert_array_equal(t_ns, np.rint(t_s * 1e9).astype(np.int64))
     np.testing.assert_allclose(v, v_kmh, rtol=1e-12, atol=0)
 
+    # lazy: rerun's reader, only where a test reads a file
+    from rerun.chunk import RrdReader
+
+    def paths(f):
+        return {ch.entity_path for ch in RrdReader(f).stream()}
+
+    assert paths(tmp_path / "run.rrd") <= paths(saved)
 
 def test_the_pacer_offers_idle_time_only_before_a_step_s_start():
     """The idle task is called with ``until`` = the step's scheduled start less the guard

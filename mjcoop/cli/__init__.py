@@ -181,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--hil-node", choices=("local", "process"), default="local")
     g.add_argument("--duration", type=float, default=5.0, metavar="S",
                    help="simulated seconds of the realtime HIL benchmark")
+    g.add_argument("--connect", default=None, metavar="URL",
+                   help="show the realtime HIL benchmark live on the rerun viewer at URL "
+                        "(its cost in overruns)")
 
 
     add_procedure_parser(sub)
@@ -440,12 +443,16 @@ def _bench(args) -> int:
 
     if args.hil == "realtime":
         # lazy: start-up time (each command loads what it uses)
-        from hil.runner import bench_realtime, format_bench_realtime
+        from hil.runner import HilConfig, bench_realtime, format_bench_realtime
 
         Range(0.5, 120.0, "s").check("--duration", args.duration)
+        viewer = check_viewer(args)
+        live = None
+        if viewer is not None:
+            live = live_view(viewer, [HilConfig(mode="realtime")])
         with Progress(args) as progress:
             progress(0, 1, f"bench realtime HIL, {args.duration:g} s")
-            res = bench_realtime(args.duration, node=args.hil_node)
+            res = bench_realtime(args.duration, node=args.hil_node, live=live)
         print(dumps(res) if args.json else format_bench_realtime(res))
         return 0
     Range(1000, 10_000_000, integer=True).check("--steps", args.steps)
