@@ -268,6 +268,23 @@ def test_blueprint_is_in_file_and_points_at_logged_entities(tmp_path):
     assert reader2.blueprints() == []
 
 
+def test_3d_view_frames_the_first_car_at_its_start():
+    """The 3D view's eye looks at where the first run's car starts, from behind it (the car
+    drives along +x), above the road, a car's length or three away (not the whole road
+    from far away), and follows that car."""
+    x0, y0 = 12.0, -3.0
+    bp = rerun_log.blueprint(["abs/", "coop/"], (x0, y0))
+    (view,) = [v for v in _views(bp.root_container) if v.class_identifier == "3D"]
+    eye = view.properties["EyeControls3D"]
+    target = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0])
+    pos = np.asarray(eye.position.as_arrow_array().to_pylist()[0])
+    assert target[:2] == pytest.approx([x0, y0]) and 0.0 < target[2] < 1.5
+    d = pos - target
+    assert 8.0 < np.linalg.norm(d) < 20.0  # the car is 4.5 m long
+    assert d[0] < 0.0 and d[2] > 2.0  # behind it and above
+    assert eye.tracking_entity.as_arrow_array().to_pylist() == ["/abs/world/vehicle"]
+
+
 def test_3d_transforms_and_road(rrd, result):
     from scipy.spatial.transform import Rotation
 

@@ -65,6 +65,7 @@ def _clean(prefix: str) -> str:
 __all__ = [
     "APPLICATION_ID",
     "CLI_NO_ANALYTICS_ENV",
+    "EYE_OFFSET_M",
     "LIVE_RATE_HZ",
     "LiveStream",
     "RATE_3D_HZ",
@@ -728,6 +729,7 @@ def _log_chassis(rec, body: str, ch, bx: dict, by: dict, variant: int, label: st
             colors=[_shade((70, 110, 170), 0.0, variant)[:3] + [150]],
             fill_mode=rr.components.FillMode.Solid,
             labels=[label],
+            show_labels=label != "vehicle",  # a run's name only where several share the view
         ),
         static=True,
     )
@@ -770,6 +772,7 @@ def _log_road(
             half_sizes=halves,
             colors=colors,
             labels=labels,
+            show_labels=False,  # side by side on a split road they overlap; see info/road
             fill_mode=rr.components.FillMode.Solid,
         ),
         static=True,
@@ -854,9 +857,21 @@ def _panels() -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]]]
     return main, more
 
 
-def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
-    """Time-series panels like the paper's Figs 17/18 (each overlays every prefix), 3D beside."""
+EYE_OFFSET_M = (-9.0, -7.0, 4.5)
+"""Where the 3D view's eye starts, from the car's starting point: behind it, to its right
+and above, about 12 m away (the car is 4.5 m long)."""
+EYE_TARGET_Z_M = 0.5
+"""The height the eye looks at, above the car's starting point (about the wheel centres)."""
+
+
+def blueprint(prefixes: Iterable[str] = ("",), start_xy_m: tuple[float, float] = (0.0, 0.0)
+              ) -> rrb.Blueprint:
+    """Time-series panels like the paper's Figs 17/18 (each overlays every prefix), 3D beside.
+
+    The 3D view frames the first run's car: its eye starts :data:`EYE_OFFSET_M` from
+    ``start_xy_m`` (where the car starts) and orbits the car as it moves (tracking)."""
     ps = [_norm_prefix(p) for p in prefixes] or [""]
+    x0, y0 = (float(v) for v in start_xy_m)
     main, more = _panels()
 
     def view(name: str, rel: list[str]) -> rrb.TimeSeriesView:
@@ -874,8 +889,15 @@ def blueprint(prefixes: Iterable[str] = ("",)) -> rrb.Blueprint:
         name="3D",
         origin="/",
         contents=[f"/{p}world/**" for p in ps],
-        # the camera follows the first run's vehicle
-        eye_controls=rrb.EyeControls3D(kind="Orbital", tracking_entity=f"/{ps[0]}world/vehicle"),
+        # the eye starts near the first run's car and follows it; without a position the
+        # viewer fits the whole scene (a 300 m road strip seen from far away)
+        eye_controls=rrb.EyeControls3D(
+            kind="Orbital",
+            position=[x0 + EYE_OFFSET_M[0], y0 + EYE_OFFSET_M[1], EYE_OFFSET_M[2]],
+            look_target=[x0, y0, EYE_TARGET_Z_M],
+            eye_up=[0.0, 0.0, 1.0],
+            tracking_entity=f"/{ps[0]}world/vehicle",
+        ),
     )
     docs = rrb.Tabs(
         *[
@@ -922,6 +944,16 @@ def _as_named(results: Any) -> list[tuple[str, Any]]:
     return [("", results)]
 
 
+def _start_xy(named: list[tuple[str, Any]]) -> tuple[float, float]:
+    """Where the first run's car starts (the origin if its traces do not say)."""
+    tr = named[0][1].traces
+    try:
+        x, y = float(np.asarray(tr["x_m"])[0]), float(np.asarray(tr["y_m"])[0])
+    except (KeyError, IndexError, TypeError, ValueError):
+        return 0.0, 0.0
+    return (x, y) if math.isfinite(x) and math.isfinite(y) else (0.0, 0.0)
+
+
 def _new_recording(named: list[tuple[str, Any]]) -> rr.RecordingStream:
     # explicit stream, never made the global/thread default, so recordings don't mix
     return rr.RecordingStream(
@@ -951,7 +983,7 @@ def save_rrd(results: Any, path: str | os.PathLike[str], *, blueprint: bool = Tr
     # written whole or not at all: a temporary file beside the target, renamed at the end
     with atomic_path(out) as tmp:
         rec = _new_recording(named)
-        bp = _make_blueprint([p for p, _ in named]) if blueprint else None
+        bp = _make_blueprint([p for p, _ in named], _start_xy(named)) if blueprint else None
         rec.save(tmp, default_blueprint=bp)
         try:
             _log_all(rec, named)
@@ -977,7 +1009,7 @@ def stream(
         raise TypeError(f"connect_url must be a str, got {type(connect_url).__name__}")
     named = _as_named(results)
     rec = _new_recording(named)
-    bp = blueprint([p for p, _ in named])
+    bp = blueprint([p for p, _ in named], _start_xy(named))
     if spawn:
         rec.spawn(default_blueprint=bp)
     else:
