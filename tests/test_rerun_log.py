@@ -268,20 +268,26 @@ def test_blueprint_is_in_file_and_points_at_logged_entities(tmp_path):
     assert reader2.blueprints() == []
 
 
-def test_3d_view_frames_the_first_car_at_its_start():
-    """The 3D view's eye looks at where the first run's car starts, from behind it (the car
-    drives along +x), above the road, a car's length or three away (not the whole road
-    from far away), and follows that car."""
-    x0, y0 = 12.0, -3.0
-    bp = rerun_log.blueprint(["abs/", "coop/"], (x0, y0))
+def test_3d_view_frames_the_first_car_s_path(tmp_path):
+    """The 3D view's eye looks at the middle of the first run's path (its x_m, y_m) from
+    behind the car (it drives along +x) and above, and sees the whole path within 35
+    degrees of its axis (any usual field of view is wider): not the whole road strip
+    from far away, nor a point the car has left."""
+    r = make_result(1)
+    x, y = r.traces["x_m"], r.traces["y_m"]
+    bp = rerun_log.blueprint(["abs/", "coop/"], rerun_log.path_extent({"abs": r}))
     (view,) = [v for v in _views(bp.root_container) if v.class_identifier == "3D"]
     eye = view.properties["EyeControls3D"]
     target = np.asarray(eye.look_target.as_arrow_array().to_pylist()[0])
     pos = np.asarray(eye.position.as_arrow_array().to_pylist()[0])
-    assert target[:2] == pytest.approx([x0, y0]) and 0.0 < target[2] < 1.5
-    d = pos - target
-    assert 8.0 < np.linalg.norm(d) < 20.0  # the car is 4.5 m long
-    assert d[0] < 0.0 and d[2] > 2.0  # behind it and above
+    assert target[0] == pytest.approx((x.min() + x.max()) / 2)
+    assert target[1] == pytest.approx((y.min() + y.max()) / 2)
+    axis = (target - pos) / np.linalg.norm(target - pos)
+    assert axis[0] > 0.0 and pos[2] > 2.0  # from behind and above
+    for px, py in ((x[0], y[0]), (x[-1], y[-1])):
+        ray = np.array([px, py, 0.0]) - pos
+        angle = np.degrees(np.arccos(ray @ axis / np.linalg.norm(ray)))
+        assert angle < 35.0, (px, py, angle)
     assert eye.tracking_entity.as_arrow_array().to_pylist() == ["/abs/world/vehicle"]
 
 

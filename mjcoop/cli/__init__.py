@@ -376,7 +376,7 @@ def _brake(args) -> int:
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.sim.loop import RunOptions, run
 
-    live = live_view(viewer, [cfg])
+    live = live_view(viewer, [cfg], scenario=sc)
     opts = RunOptions(observer=live.observer() if live is not None else None)
     # one run: the bar shows only when it lasts (a realtime HIL run, a long stop)
     with Progress(args, delay_s=2.0) as progress:

@@ -293,18 +293,20 @@ def _probe(host: str, port: int, timeout_s: float, message: str) -> None:
             time.sleep(0.2)
 
 
-def live_view(viewer_url: str | None, cfgs: list, names: list[str] | None = None):
+def live_view(viewer_url: str | None, cfgs: list, names: list[str] | None = None,
+              scenario=None):
     """The live view (:class:`mjcoop.outputs.rerun.LiveStream`) of ``--spawn`` /
     ``--connect`` when every run is a realtime HIL run (its pacer has idle time to send
     in); None otherwise (the runs are sent after they end). ``names``: the runs' names
-    (None: one run, no prefix)."""
+    (None: one run, no prefix); ``scenario``: the 3D view frames its expected stop."""
     if viewer_url is None or not cfgs or any(c is None or c.mode != "realtime" for c in cfgs):
         return None
     os.environ.setdefault("RUST_LOG", "off")  # rerun's own log lines would break the one line
     # lazy: start-up time (a bad flag is refused before numpy loads)
     from mjcoop.outputs import rerun as rerun_log
 
-    return rerun_log.LiveStream(viewer_url, names)
+    extent = rerun_log.expected_extent(scenario) if scenario is not None else (0.0,) * 4
+    return rerun_log.LiveStream(viewer_url, names, path_extent_m=extent)
 
 
 def rerun_outputs(args, viewer_url: str | None, results: dict, live=None) -> None:

@@ -56,7 +56,7 @@ def run_compare(args) -> int:
                 raise InputError("--model: not supported together with --hil")
             cfg.check_log_targets()
     viewer = check_viewer(args)
-    live = live_view(viewer, cfgs, list(CONTROLLERS))
+    live = live_view(viewer, cfgs, list(CONTROLLERS), scenario=sc)
     results: dict[str, Result | None] = {}
     wrote: list = []
     with Progress(args) as progress:

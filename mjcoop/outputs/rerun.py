@@ -65,7 +65,7 @@ def _clean(prefix: str) -> str:
 __all__ = [
     "APPLICATION_ID",
     "CLI_NO_ANALYTICS_ENV",
-    "EYE_OFFSET_M",
+    "EYE_DIRECTION",
     "LIVE_RATE_HZ",
     "LiveStream",
     "RATE_3D_HZ",
@@ -74,6 +74,8 @@ __all__ = [
     "TIMELINE",
     "blueprint",
     "entity_paths",
+    "expected_extent",
+    "path_extent",
     "log_result",
     "save_rrd",
     "stream",
@@ -857,21 +859,27 @@ def _panels() -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]]]
     return main, more
 
 
-EYE_OFFSET_M = (-9.0, -7.0, 4.5)
-"""Where the 3D view's eye starts, from the car's starting point: behind it, to its right
-and above, about 12 m away (the car is 4.5 m long)."""
-EYE_TARGET_Z_M = 0.5
-"""The height the eye looks at, above the car's starting point (about the wheel centres)."""
+EYE_DIRECTION = (-0.35, -0.8, 0.5)
+"""From the framed point toward the 3D view's eye: behind the car (it drives along +x),
+to its right and above (about 30 degrees down)."""
 
 
-def blueprint(prefixes: Iterable[str] = ("",), start_xy_m: tuple[float, float] = (0.0, 0.0)
+def blueprint(prefixes: Iterable[str] = ("",),
+              path_extent_m: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
               ) -> rrb.Blueprint:
     """Time-series panels like the paper's Figs 17/18 (each overlays every prefix), 3D beside.
 
-    The 3D view frames the first run's car: its eye starts :data:`EYE_OFFSET_M` from
-    ``start_xy_m`` (where the car starts) and orbits the car as it moves (tracking)."""
+    The 3D view frames the path of the first run's car, ``path_extent_m`` = (x min,
+    x max, y min, y max): its eye looks at the middle of it from :data:`EYE_DIRECTION`, far
+    enough to see the whole path (at least 12 m: a short stop fills the view with the car),
+    and tracks the car where the viewer does."""
     ps = [_norm_prefix(p) for p in prefixes] or [""]
-    x0, y0 = (float(v) for v in start_xy_m)
+    x_lo, x_hi, y_lo, y_hi = (float(v) for v in path_extent_m)
+    cx, cy = (x_lo + x_hi) / 2, (y_lo + y_hi) / 2
+    span = max(x_hi - x_lo, y_hi - y_lo) + 10.0  # the car's length and a margin
+    dist = max(12.0, 0.75 * span)  # the path seen within +-34 degrees
+    u = np.asarray(EYE_DIRECTION) / np.linalg.norm(EYE_DIRECTION)
+    eye_pos = [cx + dist * u[0], cy + dist * u[1], dist * u[2]]
     main, more = _panels()
 
     def view(name: str, rel: list[str]) -> rrb.TimeSeriesView:
@@ -889,12 +897,13 @@ def blueprint(prefixes: Iterable[str] = ("",), start_xy_m: tuple[float, float] =
         name="3D",
         origin="/",
         contents=[f"/{p}world/**" for p in ps],
-        # the eye starts near the first run's car and follows it; without a position the
-        # viewer fits the whole scene (a 300 m road strip seen from far away)
+        # without a position the viewer fits the whole scene (a road strip tens of metres
+        # longer than the stop, seen from far away); rerun 0.41's viewer did not move the
+        # eye with the tracked entity in a headless screenshot, hence the framing
         eye_controls=rrb.EyeControls3D(
             kind="Orbital",
-            position=[x0 + EYE_OFFSET_M[0], y0 + EYE_OFFSET_M[1], EYE_OFFSET_M[2]],
-            look_target=[x0, y0, EYE_TARGET_Z_M],
+            position=eye_pos,
+            look_target=[cx, cy, 0.0],
             eye_up=[0.0, 0.0, 1.0],
             tracking_entity=f"/{ps[0]}world/vehicle",
         ),
@@ -944,14 +953,30 @@ def _as_named(results: Any) -> list[tuple[str, Any]]:
     return [("", results)]
 
 
-def _start_xy(named: list[tuple[str, Any]]) -> tuple[float, float]:
-    """Where the first run's car starts (the origin if its traces do not say)."""
-    tr = named[0][1].traces
+def path_extent(results: Any) -> tuple[float, float, float, float]:
+    """(x min, x max, y min, y max) of the first run's path (zeros if its traces lack it)."""
+    tr = _as_named(results)[0][1].traces
     try:
-        x, y = float(np.asarray(tr["x_m"])[0]), float(np.asarray(tr["y_m"])[0])
+        x, y = np.asarray(tr["x_m"], dtype=float), np.asarray(tr["y_m"], dtype=float)
+        ext = (float(np.nanmin(x)), float(np.nanmax(x)), float(np.nanmin(y)), float(np.nanmax(y)))
     except (KeyError, IndexError, TypeError, ValueError):
-        return 0.0, 0.0
-    return (x, y) if math.isfinite(x) and math.isfinite(y) else (0.0, 0.0)
+        return 0.0, 0.0, 0.0, 0.0
+    return ext if all(math.isfinite(v) for v in ext) else (0.0, 0.0, 0.0, 0.0)
+
+
+def expected_extent(scenario: Any) -> tuple[float, float, float, float]:
+    """The path extent a straight stop of ``scenario`` is expected to have, for a live view
+    (made before the run): from the start, ``v0 t_brake + v0^2 / (2 a)`` along x, ``a`` the
+    demand or the least road peak mu times g, whichever is less."""
+    try:
+        v0 = float(scenario.speed_mps)
+        a = float(scenario.demand_decel_mps2)
+        mus = [float(p["peak_mu"]) for p in scenario.road.to_dicts()]
+        a = min([a] + [m * 9.81 for m in mus if m > 0])
+        length = v0 * float(scenario.brake_start_s) + v0 * v0 / (2.0 * a)
+    except (AttributeError, KeyError, TypeError, ValueError, ZeroDivisionError):
+        return 0.0, 0.0, 0.0, 0.0
+    return (0.0, length, 0.0, 0.0) if math.isfinite(length) and length > 0 else (0.0,) * 4
 
 
 def _new_recording(named: list[tuple[str, Any]]) -> rr.RecordingStream:
@@ -983,7 +1008,7 @@ def save_rrd(results: Any, path: str | os.PathLike[str], *, blueprint: bool = Tr
     # written whole or not at all: a temporary file beside the target, renamed at the end
     with atomic_path(out) as tmp:
         rec = _new_recording(named)
-        bp = _make_blueprint([p for p, _ in named], _start_xy(named)) if blueprint else None
+        bp = _make_blueprint([p for p, _ in named], path_extent(results)) if blueprint else None
         rec.save(tmp, default_blueprint=bp)
         try:
             _log_all(rec, named)
@@ -1009,7 +1034,7 @@ def stream(
         raise TypeError(f"connect_url must be a str, got {type(connect_url).__name__}")
     named = _as_named(results)
     rec = _new_recording(named)
-    bp = blueprint([p for p, _ in named], _start_xy(named))
+    bp = blueprint([p for p, _ in named], path_extent(results))
     if spawn:
         rec.spawn(default_blueprint=bp)
     else:
@@ -1046,14 +1071,15 @@ class LiveStream:
     """
 
     def __init__(self, connect_url: str, names: Iterable[str] | None = None, *,
-                 rate_hz: float = LIVE_RATE_HZ):
+                 rate_hz: float = LIVE_RATE_HZ,
+                 path_extent_m: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)):
         if not isinstance(connect_url, str):
             raise TypeError(f"connect_url must be a str, got {type(connect_url).__name__}")
         self.prefixes = [""] if names is None else [_clean(n) + "/" for n in names]
         self.rate_hz = float(rate_hz)
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4(),
                                       make_default=False, make_thread_default=False)
-        bp = blueprint(self.prefixes)
+        bp = blueprint(self.prefixes, path_extent_m)  # e.g. expected_extent(scenario)
         self.rec.connect_grpc(connect_url, default_blueprint=bp)
         self.rec.send_blueprint(bp, make_active=True, make_default=True)
         _start(self.rec, self.prefixes)
