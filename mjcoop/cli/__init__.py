@@ -32,6 +32,7 @@ from mjcoop.cli.common import (
     check_output,
     check_viewer,
     hil_config,
+    live_view,
     rerun_outputs,
     say_wrote,
     scenario_from_args,
@@ -180,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--hil-node", choices=("local", "process"), default="local")
     g.add_argument("--duration", type=float, default=5.0, metavar="S",
                    help="simulated seconds of the realtime HIL benchmark")
+    g.add_argument("--connect", default=None, metavar="URL",
+                   help="show the realtime HIL benchmark live on the rerun viewer at URL "
+                        "(its cost in overruns)")
 
 
     add_procedure_parser(sub)
@@ -396,7 +400,8 @@ def _brake(args) -> int:
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.sim.loop import RunOptions, run
 
-    opts = RunOptions()
+    live = live_view(viewer, [cfg], scenario=sc)
+    opts = RunOptions(observer=live.observer() if live is not None else None)
     # one run: the bar shows only when it lasts (a realtime HIL run, a long stop)
     with Progress(args, delay_s=2.0) as progress:
         progress(0, 1, f"brake {sc.controller}")
@@ -409,7 +414,7 @@ def _brake(args) -> int:
         if args.trace:
             progress(1, 1, f"writing {args.trace.name}")
             write_trace(res, args.trace)
-        rerun_outputs(args, viewer, {res.summary["controller"]: res})
+        rerun_outputs(args, viewer, {res.summary["controller"]: res}, live)
         figure = None
         if args.out is not None:
             progress(1, 1, "writing brake.png")
@@ -462,12 +467,16 @@ def _bench(args) -> int:
 
     if args.hil == "realtime":
         # lazy: start-up time (each command loads what it uses)
-        from hil.runner import bench_realtime, format_bench_realtime
+        from hil.runner import HilConfig, bench_realtime, format_bench_realtime
 
         Range(0.5, 120.0, "s").check("--duration", args.duration)
+        viewer = check_viewer(args)
+        live = None
+        if viewer is not None:
+            live = live_view(viewer, [HilConfig(mode="realtime")])
         with Progress(args) as progress:
             progress(0, 1, f"bench realtime HIL, {args.duration:g} s")
-            res = bench_realtime(args.duration, node=args.hil_node)
+            res = bench_realtime(args.duration, node=args.hil_node, live=live)
         print(dumps(res) if args.json else format_bench_realtime(res))
         return 0
     Range(1000, 10_000_000, integer=True).check("--steps", args.steps)
