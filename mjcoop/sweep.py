@@ -34,7 +34,6 @@ import json
 import math
 import os
 import time
-import tomllib
 import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -43,7 +42,7 @@ from typing import Any
 
 from mjcoop import package_version
 from mjcoop.errors import SEED, InputError, Range, check_table
-from mjcoop.inputs.scenario import MAX_FILE_BYTES, Scenario, from_dict, load_toml
+from mjcoop.inputs.scenario import Scenario, from_dict, load_toml, read_toml
 from mjcoop.outputs.files import atomic_open, atomic_path, check_out_dir, make_out_dir
 from mjcoop.outputs.text import jsonable as _jsonable
 from mjcoop.plant.model import build
@@ -344,17 +343,7 @@ def load_spec(path: str | Path) -> Sweep:
     relative to the spec."""
 
     p = Path(path)
-    try:
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise InputError(f"spec: {p} is larger than {MAX_FILE_BYTES // 10**6} MB")
-        doc = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise InputError(f"spec: cannot read {p}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"spec: {p} is not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"spec: {p} is not valid TOML: {exc}") from None
-    return expand(doc, p.parent, p.stem)
+    return expand(read_toml(p, "spec"), p.parent, p.stem)
 
 
 # ------------------------------------------------------------------ one run

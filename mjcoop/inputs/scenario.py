@@ -410,27 +410,35 @@ MAX_FILE_BYTES = 10**7
 """A scenario file is text a person writes: 10 MB is far beyond any."""
 
 
+def read_toml(path: str | Path, what: str = "scenario") -> dict:
+    """The TOML document in ``path``, or :class:`InputError` naming ``what`` (a missing
+    or unreadable file, one over :data:`MAX_FILE_BYTES`, not UTF-8, not TOML, nested too
+    deeply). The one reader of every TOML file mjcoop is given (scenarios, sweep specs)."""
+    p = Path(path)
+    try:
+        if p.stat().st_size > MAX_FILE_BYTES:
+            raise InputError(f"{what}: {p} is larger than {MAX_FILE_BYTES // 10**6} MB")
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{what}: cannot read {p}: {exc.strerror}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what}: {p} is not UTF-8 text (byte {exc.start}); TOML files "
+                         f"are UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{what}: {p} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise InputError(f"{what}: {p} nests tables or arrays too deeply") from None
+
+
 def load_toml(path: str | Path) -> Scenario:
     """Read a scenario file. Raises :class:`InputError` on a missing file, bad TOML or an
     unknown or malformed key."""
     p = Path(path)
-    try:
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise InputError(f"scenario: {p} is larger than {MAX_FILE_BYTES // 10**6} MB")
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"scenario: cannot read {p}: {exc.strerror}") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise InputError(f"scenario: {p} is not UTF-8 text (byte {exc.start}); TOML files "
-                         f"are UTF-8") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"scenario: {p} is not valid TOML: {exc}") from None
-    except RecursionError:
-        raise InputError(f"scenario: {p} nests tables or arrays too deeply") from None
+    doc = read_toml(p)
     sc = from_dict(doc)
     if is_fmu(sc.controller) and not Path(sc.controller).is_absolute():
         # an FMU named in a scenario file sits beside it, wherever the run starts from
