@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from mjcoop import package_version
-from mjcoop.errors import SEED, InputError, Range, check_table
+from mjcoop.errors import SEED, InputError, Range, SimulationDiverged, check_table
 from mjcoop.inputs.scenario import Scenario, from_dict, load_toml, read_toml
 from mjcoop.outputs.files import atomic_open, atomic_path, check_out_dir, make_out_dir
 from mjcoop.outputs.text import jsonable as _jsonable
@@ -550,7 +550,12 @@ def make_pool(workers: int, controllers: Iterable[str] = ("none", "abs", "coop")
                                initializer=warm_worker, initargs=(tuple(controllers), True))
 
 
-def _run_pool(workers: int, jobs, controllers, done, executor=None) -> None:
+def _run_pool(workers: int, jobs, controllers, done, executor=None, job_fn=None) -> None:
+    """The engine's pool: ``job_fn(*job)`` (default :func:`run_row`) for every job on
+    ``workers`` processes (``executor``'s, or a new warm pool), a bounded window of them
+    submitted at a time, ``done(result)`` called here as each finishes; an interrupt or a
+    failure ends the workers at once."""
+    job_fn = job_fn or run_row
     from concurrent.futures import FIRST_COMPLETED, wait
     from concurrent.futures.process import BrokenProcessPool
 
@@ -561,14 +566,14 @@ def _run_pool(workers: int, jobs, controllers, done, executor=None) -> None:
         todo = iter(jobs)
         pending = set()
         for job in itertools.islice(todo, 2 * workers):
-            pending.add(ex.submit(run_row, *job))
+            pending.add(ex.submit(job_fn, *job))
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in finished:
                 done(f.result())
                 nxt = next(todo, None)
                 if nxt is not None:
-                    pending.add(ex.submit(run_row, *nxt))
+                    pending.add(ex.submit(job_fn, *nxt))
     except BaseException as exc:
         # an interrupt or a failed output: stop now, not after the running stops
         # (ProcessPoolExecutor has no public way to end its workers)
@@ -582,6 +587,51 @@ def _run_pool(workers: int, jobs, controllers, done, executor=None) -> None:
         raise
     if executor is None:
         ex.shutdown(wait=True)
+
+
+def result_job(index: int, scenario):
+    """A job that returns the whole :class:`~mjcoop.sim.result.Result` (the procedures
+    need the traces), or the pieces of a divergence, whose exception does not pickle."""
+    try:
+        return index, run(scenario)
+    except SimulationDiverged as exc:
+        return index, ("diverged", exc.time_s, exc.quantity, exc.value)
+
+
+def run_results(scenarios, *, workers: int | None = None, executor=None,
+                progress: Callable[[int, int], None] | None = None) -> list:
+    """Run ``scenarios`` through the engine of :func:`run_scenarios` (its process pool,
+    or ``executor``'s processes; one worker: in this process) and return their whole
+    Results in the scenarios' order; a diverging run raises
+    :class:`~mjcoop.errors.SimulationDiverged` here. ``progress(done, total)`` as runs
+    finish."""
+    n = len(scenarios)
+    out: list = [None] * n
+    count = [0]
+
+    def done(pair):
+        i, res = pair
+        if isinstance(res, tuple):
+            _, t, quantity, value = res
+            raise SimulationDiverged(t, f"{quantity} (run {scenarios[i].name})", value)
+        out[i] = res
+        count[0] += 1
+        if progress is not None:
+            progress(count[0], n)
+
+    if executor is None:
+        workers = default_workers() if workers is None else max(1, int(workers))
+    jobs = [(i, sc) for i, sc in enumerate(scenarios)]
+    if n == 0:
+        return out
+    if executor is None and (workers <= 1 or n == 1):
+        for job in jobs:
+            done(result_job(*job))
+    else:
+        controllers = sorted({sc.controller for sc in scenarios})
+        width = workers if executor is None else getattr(executor, "_max_workers", 2)
+        _run_pool(min(width, n), jobs, controllers, done, executor, job_fn=result_job)
+    return out
 
 
 def _run_dask(client, jobs, controllers, done) -> None:

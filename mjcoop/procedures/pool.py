@@ -1,5 +1,7 @@
-"""Running a procedure's independent manoeuvres in parallel: :func:`run_many` (and the
-:func:`worker_pool` it runs in), the one place the sweep engine can take over later.
+"""Running a procedure's independent manoeuvres in parallel: :func:`run_many`, through
+the sweep engine (:func:`mjcoop.sweep.run_results`: its pool machinery, with jobs that
+return whole Results), and the :func:`worker_pool` a procedure keeps for all its stages
+(forked when the process has one thread, so that the workers start at once).
 
 Each run is a deterministic function of its scenario (the sensor noise has its own
 seed), so the results do not depend on the number of workers or on which worker ran
@@ -13,31 +15,8 @@ import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 
-from mjcoop.errors import SimulationDiverged
-from mjcoop.sim.loop import run
 from mjcoop.sim.result import Result
-
-
-def default_workers() -> int:
-    """The cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def _run_one(scenario):
-    try:
-        return run(scenario)
-    except SimulationDiverged as exc:  # its constructor's arguments do not pickle
-        return ("diverged", exc.time_s, exc.quantity, exc.value)
-
-
-def _checked(scenario, out):
-    if isinstance(out, tuple):
-        _, t, quantity, value = out
-        raise SimulationDiverged(t, f"{quantity} (run {scenario.name})", value)
-    return out
+from mjcoop.sweep import default_workers, run_results
 
 
 def _init_worker() -> None:
@@ -92,38 +71,16 @@ def worker_pool(workers: int | None = None):
 
 def run_many(scenarios: Sequence, workers: int | None = None,
              progress: Callable[[int, int], None] | None = None, pool=None) -> list[Result]:
-    """Run every scenario headless and return the results in the same order.
-    ``workers``: processes to use (default: the cores); 1 runs them here, one after
-    the other. ``pool``: a :func:`worker_pool` to use instead of a new one.
-    ``progress(done, total)`` is called as runs finish."""
+    """Run every scenario headless and return the results in the same order, through the
+    sweep engine (:func:`mjcoop.sweep.run_results`). ``workers``: processes to use
+    (default: the cores); 1 runs them here, one after the other. ``pool``: a
+    :func:`worker_pool` to use instead of a new one. ``progress(done, total)`` is called
+    as runs finish."""
     n = len(scenarios)
     if pool is None:
         workers = default_workers() if workers is None else max(1, int(workers))
-        workers = min(workers, n)
-    if pool is None and workers <= 1:
-        out = []
-        for i, sc in enumerate(scenarios):
-            out.append(_checked(sc, _run_one(sc)))
-            if progress:
-                progress(i + 1, n)
-        return out
-    if pool is None:
-        with worker_pool(workers) as own:
-            return run_many(scenarios, progress=progress, pool=own)
-    from concurrent.futures import as_completed
-
-    results: list[Result | None] = [None] * n
-    futures = {pool.submit(_run_one, sc): i for i, sc in enumerate(scenarios)}
-    try:
-        done = 0
-        for fut in as_completed(futures):
-            i = futures[fut]
-            results[i] = _checked(scenarios[i], fut.result())
-            done += 1
-            if progress:
-                progress(done, n)
-    except BaseException:
-        for fut in futures:
-            fut.cancel()
-        raise
-    return results  # type: ignore[return-value]
+        if min(workers, n) > 1:
+            with worker_pool(min(workers, n)) as own:
+                return run_results(scenarios, executor=own, progress=progress)
+        return run_results(scenarios, workers=1, progress=progress)
+    return run_results(scenarios, executor=pool, progress=progress)
