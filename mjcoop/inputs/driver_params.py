@@ -22,13 +22,14 @@ class DriverParams:
     preview_time_s: float = 1.0
     """T_p: the preview distance is T_p times the speed. Drivers look 0.5-2 s ahead
     (MacAdam 1981; Guo and Guan); 1 s is the middle of that band."""
-    lateral_gain_rad_per_m: float = 0.5
-    """Hand-wheel angle per metre of lateral error at the preview point (29 deg/m)."""
-    heading_gain: float = 3.0
+    lateral_gain_rad_per_m: float = 1.0
+    """Hand-wheel angle per metre of lateral error at the preview point (57 deg/m)."""
+    heading_gain: float = 1.0
     """Hand-wheel angle per radian of heading error, besides the heading's share of the
-    preview error. (Was 0.3 rad/m and 1.0: a proportional driver holds a counter-steer
-    only against a standing error, and on a split-mu stop those gains needed ~9 deg of
-    heading error per 45 deg of hand-wheel, so the car left a 3.5 m lane; docs/coop.md.)"""
+    preview error. (0.3 rad/m and 1.0 first: a proportional driver holds a counter-steer
+    only against a standing error, and on a split-mu stop those gains let the car leave a
+    3.5 m lane; 0.5 rad/m and 3.0 held it with coop but not with the ABS on dry / ice;
+    1.0 and 1.0 hold it with both, docs/abs.md 4.2, docs/coop.md 12.)"""
     reaction_delay_s: float = 0.15
     """Pure delay of the driver's response: the effective time delay of a compensatory
     tracking driver, 0.1-0.2 s (McRuer's crossover model). Not the 0.7-1.5 s reaction to
