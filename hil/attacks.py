@@ -25,8 +25,6 @@ run it in a thread with :meth:`start_thread`). ``main_attack`` is ``python -m hi
 from __future__ import annotations
 
 import argparse
-import os
-import signal
 import sys
 import threading
 import time
@@ -182,17 +180,7 @@ def main_attack(argv: list[str] | None = None) -> int:
     else:
         att = Flooder(bus, args.frames, frame_id=None if args.random_ids else -1,
                       seed=args.seed)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
-    parent = os.getppid()
-
-    def _watch_parent():
-        while not stop.wait(0.5):
-            if os.getppid() != parent:
-                stop.set()
-
-    threading.Thread(target=_watch_parent, daemon=True).start()
+    stop = P.child_stop_event()
     sys.stdout.write(f"attack ready {args.kind}\n")
     sys.stdout.flush()
     try:

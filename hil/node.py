@@ -29,8 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import signal
 import sys
 import threading
 import time
@@ -474,24 +472,7 @@ def main_booster_node(argv: list[str] | None = None) -> int:
         bus.shutdown()
         sys.stderr.write(f"mjcoop hil booster-node: error: {exc}\n")
         return 2
-    stop = threading.Event()
-
-    def _on_signal(*_):
-        stop.set()
-
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        try:
-            signal.signal(sig, _on_signal)
-        except ValueError:  # not the main thread
-            pass
-    parent = os.getppid()
-
-    def _watch_parent():
-        while not stop.wait(0.5):
-            if os.getppid() != parent:
-                stop.set()
-
-    threading.Thread(target=_watch_parent, daemon=True).start()
+    stop = P.child_stop_event()
     sys.stdout.write(f"booster-node ready {args.interface} {args.channel} {args.mode} "
                      f"cycle {node.cycle_s * 1e3:g} ms\n")
     sys.stdout.flush()

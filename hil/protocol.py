@@ -19,6 +19,8 @@ Alive counters are 4 bits, incremented by 1 (mod 16) on every frame a node sends
 from __future__ import annotations
 
 import functools
+import os
+import signal
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -308,6 +310,27 @@ class ThreadedService:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+
+
+def child_stop_event() -> threading.Event:
+    """For a tool that runs as a child process (the booster node, the test attackers): an
+    event set by SIGTERM or SIGINT, or when the parent process has gone (re-parented), so
+    that an orphaned child ends by itself."""
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            signal.signal(sig, lambda *_: stop.set())
+        except ValueError:  # not the main thread
+            pass
+    parent = os.getppid()
+
+    def watch_parent():
+        while not stop.wait(0.5):
+            if os.getppid() != parent:
+                stop.set()
+
+    threading.Thread(target=watch_parent, daemon=True, name="mjcoop-parent-watch").start()
+    return stop
 
 
 def parse_bus_args(items) -> dict:

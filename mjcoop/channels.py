@@ -34,10 +34,13 @@ class Channel:
     """rerun entity path under the run's prefix."""
     label: str
     """rerun series name; ``{w}`` is the wheel."""
+    held: bool = False
+    """Piecewise constant (a block's or the driver's output, the road): drawn as steps and
+    stored at its changes only in a rerun recording."""
 
 
-def _c(name, unit, per_wheel, source, description, entity, label) -> Channel:
-    return Channel(name, unit, per_wheel, source, description, entity, label)
+def _c(name, unit, per_wheel, source, description, entity, label, held=False) -> Channel:
+    return Channel(name, unit, per_wheel, source, description, entity, label, held)
 
 
 CHANNELS: tuple[Channel, ...] = (
@@ -60,11 +63,11 @@ CHANNELS: tuple[Channel, ...] = (
        "MuJoCo computes it after the tyre callback)", "vehicle/accel", "vehicle accel"),
     _c("demand_decel_mps2", "m/s^2", False, "input",
        "driver's demanded deceleration (0 before braking)", "vehicle/demand_decel",
-       "demanded decel"),
+       "demanded decel", held=True),
     _c("booster_pressure_cmd_pa", "Pa", False, "input", "booster pressure command",
-       "booster/pressure_cmd", "booster pressure cmd"),
+       "booster/pressure_cmd", "booster pressure cmd", held=True),
     _c("booster_pressure_pa", "Pa", False, "input", "booster output pressure",
-       "booster/pressure", "booster pressure"),
+       "booster/pressure", "booster pressure", held=True),
     _c("ground_speed_mps", "m/s", False, "kernel",
        "true speed of the centre of mass over the road, |v| in x-y (stop detection and "
        "scoring use this)", "vehicle/ground_speed", "ground speed"),
@@ -72,10 +75,10 @@ CHANNELS: tuple[Channel, ...] = (
        "vehicle/roll", "roll"),
     _c("regen_limit_w", "W", False, "input",
        "the battery's regenerative power limit per motor (the BMS's signal, [battery])",
-       "battery/regen_limit", "regen limit"),
+       "battery/regen_limit", "regen limit", held=True),
     _c("handwheel_angle_rad", "rad", False, "input",
        "driver's hand-wheel angle, left positive (road-wheel angle times "
-       "vehicle.steering.ratio)", "driver/handwheel", "hand-wheel angle"),
+       "vehicle.steering.ratio)", "driver/handwheel", "hand-wheel angle", held=True),
     _c("wheel_speed_rad_s", "rad/s", True, "kernel", "wheel spin rate", "wheel/omega",
        "{w} wheel spin"),
     _c("wheel_linear_speed_mps", "m/s", True, "kernel", "wheel spin rate times rolling radius",
@@ -89,16 +92,16 @@ CHANNELS: tuple[Channel, ...] = (
        "{w} Fx"),
     _c("fy_n", "N", True, "kernel", "tyre lateral force, left positive", "wheel/fy", "{w} Fy"),
     _c("road_mu", "1", True, "kernel", "peak friction coefficient of the road under the wheel",
-       "wheel/road_mu", "{w} road mu"),
+       "wheel/road_mu", "{w} road mu", held=True),
     _c("caliper_pressure_pa", "Pa", True, "input", "caliper pressure", "wheel/pressure",
        "{w} caliper pressure"),
     _c("brake_torque_nm", "N m", True, "input", "friction brake torque capacity (eq 6)",
        "wheel/brake_torque", "{w} brake torque"),
     _c("motor_torque_cmd_nm", "N m", True, "input",
        "motor torque command at the rotor, < 0 braking", "wheel/motor_torque_cmd",
-       "{w} motor torque cmd"),
+       "{w} motor torque cmd", held=True),
     _c("motor_torque_nm", "N m", True, "input", "motor torque at the rotor, < 0 braking",
-       "wheel/motor_torque", "{w} motor torque"),
+       "wheel/motor_torque", "{w} motor torque", held=True),
     _c("wheel_x_m", "m", True, "kernel", "wheel centre, world x", "wheel/x", "{w} wheel x"),
     _c("wheel_y_m", "m", True, "kernel", "wheel centre, world y", "wheel/y", "{w} wheel y"),
 )
@@ -126,10 +129,10 @@ N_INPUTS = sum(_width)
 INPUT_SLOT = {n: int(s) for n, s in zip(INPUTS, np.cumsum([0, *_width[:-1]]))}
 """Where each input channel starts in the input vector."""
 # input vector index -> row column, for the recorder's copy
-INPUT_SRC = np.array([INPUT_SLOT[n] + i for n in INPUTS for i in range(4 if BY_NAME[n].per_wheel else 1)],
-                     dtype=np.int64)
-INPUT_DST = np.array([column(n) + i for n in INPUTS for i in range(4 if BY_NAME[n].per_wheel else 1)],
-                     dtype=np.int64)
+_pairs = [(INPUT_SLOT[n] + i, column(n) + i) for n in INPUTS
+          for i in range(4 if BY_NAME[n].per_wheel else 1)]
+INPUT_SRC = np.array([src for src, _ in _pairs], dtype=np.int64)
+INPUT_DST = np.array([dst for _, dst in _pairs], dtype=np.int64)
 
 
 def plant_units() -> dict[str, str]:

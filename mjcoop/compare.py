@@ -25,13 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mjcoop.outputs.figures import WHEEL_COLORS, robust_limits
+from mjcoop.outputs.figures import WHEEL_COLORS, legend_beside, set_robust_ylim
 from mjcoop.outputs.files import atomic_path, make_out_dir
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import SCORING_SPEED_MPS
 
 CONTROLLERS = ("abs", "coop")
-SLIP_SPEED_MPS = SCORING_SPEED_MPS
 MU_WINDOW_DELAY_S = 0.5
 
 PAPER = {
@@ -70,7 +69,7 @@ def compare_metrics(res: Result) -> dict:
     t = tr["time_s"]
     v = tr["ground_speed_mps"]
     braking = _braking_window(res)
-    fast = braking & (v > SLIP_SPEED_MPS)
+    fast = braking & (v > SCORING_SPEED_MPS)
     slip = tr["slip"]
     out = dict(res.summary)
     for axle, cols in (("front", [0, 1]), ("rear", [2, 3])):
@@ -187,19 +186,6 @@ def _style(i: int) -> dict:
             "ls": "-" if i % 2 == 0 else (0, (4, 3))}
 
 
-def _legend(ax) -> None:
-    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
-              borderaxespad=0.0)
-
-
-def _robust(ax, arrays, include_zero=True) -> None:
-    lo, hi, clipped = robust_limits(arrays, include_zero=include_zero)
-    ax.set_ylim(lo, hi)
-    if clipped:
-        ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
-                ha="right", va="bottom", fontsize=6, color="#666666")
-
-
 def _decel(ax, res, title):
     tr = res.traces
     t, k = _time(res)
@@ -214,7 +200,7 @@ def _decel(ax, res, title):
     ax.set_ylabel("deceleration [m/s^2]")
     ax.set_ylim(bottom=0.0)
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _speeds(ax, res, cols, title):
@@ -229,14 +215,14 @@ def _speeds(ax, res, cols, title):
                 lw=0.9, ls="--", label="V estimated")
     ax.set_ylabel("speed [km/h]")
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _slip(ax, res, title):
     tr = res.traces
     t, k = _time(res)
     v = tr["vehicle_speed_mps"]
-    fast = k & (v > SLIP_SPEED_MPS)
+    fast = k & (v > SCORING_SPEED_MPS)
     for i in range(4):
         s = np.where(fast, tr["slip"][:, i], np.nan)
         ax.plot(t[k], 100.0 * s[k], **_style(i), label=f"slip {WHEELS[i]}")
@@ -244,7 +230,7 @@ def _slip(ax, res, title):
     ax.set_ylabel("slip [%] (above 15 km/h)")
     ax.set_ylim(bottom=min(-2.0, ax.get_ylim()[0]))
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _pressures(ax, res, title):
@@ -258,10 +244,10 @@ def _pressures(ax, res, title):
     for i in range(4):  # all four: on a split road left and right differ
         ax.plot(t[k], tr["caliper_pressure_pa"][k, i] * BAR, **_style(i),
                 label=f"P_fb {WHEELS[i]}")
-    _robust(ax, [tr["booster_pressure_pa"][k] * BAR, tr["caliper_pressure_pa"][k] * BAR])
+    set_robust_ylim(ax, [tr["booster_pressure_pa"][k] * BAR, tr["caliper_pressure_pa"][k] * BAR])
     ax.set_ylabel("pressure [bar]")
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _friction_torque(ax, res, title):
@@ -269,10 +255,10 @@ def _friction_torque(ax, res, title):
     t, k = _time(res)
     for i in range(4):
         ax.plot(t[k], tr["brake_torque_nm"][k, i], **_style(i), label=f"T_fb {WHEELS[i]}")
-    _robust(ax, [tr["brake_torque_nm"][k]])
+    set_robust_ylim(ax, [tr["brake_torque_nm"][k]])
     ax.set_ylabel("friction brake torque [N m]")
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _mu(ax, res, title):
@@ -285,7 +271,7 @@ def _mu(ax, res, title):
     ax.set_ylabel("mu [-]")
     ax.set_ylim(0.0, max(1.0, 1.2 * float(np.nanmax(mu[k])) if k.any() else 1.0))
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _tlimit(ax, res, title):
@@ -293,10 +279,10 @@ def _tlimit(ax, res, title):
     tl = res.controller_traces["t_limit_nm"]
     for i in range(4):
         ax.plot(t[k], tl[k, i], **_style(i), label=f"T_limit {WHEELS[i]}")
-    _robust(ax, [tl[k]])
+    set_robust_ylim(ax, [tl[k]])
     ax.set_ylabel("torque limit (wheel) [N m]")
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def _motor(ax, res, title):
@@ -310,10 +296,10 @@ def _motor(ax, res, title):
         ax.plot(t[k], res.controller_traces["regen_avail_nm"][k, 0], color="grey", lw=0.8,
                 ls="--", label="regen limit (16 kW / 125 N m)")
     ax.axhline(0.0, color="black", lw=0.5)
-    _robust(ax, [-gear * tr["motor_torque_nm"][k]])
+    set_robust_ylim(ax, [-gear * tr["motor_torque_nm"][k]])
     ax.set_ylabel("motor torque at wheel [N m]")
     ax.set_title(title)
-    _legend(ax)
+    legend_beside(ax)
 
 
 def figures(results: dict, out_dir) -> list[Path]:

@@ -44,7 +44,7 @@ from mjcoop import package_version
 from mjcoop.errors import SEED, InputError, Range, SimulationDiverged, check_table
 from mjcoop.inputs.scenario import Scenario, from_dict, load_toml, read_toml
 from mjcoop.outputs.files import atomic_open, atomic_path, check_out_dir, make_out_dir
-from mjcoop.outputs.text import jsonable as _jsonable
+from mjcoop.outputs.text import jsonable
 from mjcoop.plant.model import build
 from mjcoop.sim.controller import make_controller
 from mjcoop.sim.loop import run
@@ -101,7 +101,7 @@ def scenario_hash(sc) -> str:
     (:meth:`Scenario.to_dict`, keys sorted), first 16 hex digits. Equal scenarios, equal
     hash, on any machine."""
 
-    text = json.dumps(_jsonable(sc.to_dict()), sort_keys=True, allow_nan=False,
+    text = json.dumps(jsonable(sc.to_dict()), sort_keys=True, allow_nan=False,
                       separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mjcoop.channels import WHEELS
+from mjcoop.errors import InputError
 from mjcoop.outputs.files import atomic_path
 
 OKABE_ITO = ("#000000", "#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9",
@@ -55,6 +56,21 @@ def robust_limits(values: list[np.ndarray], pad: float = 0.08,
     if span <= 1e-9 * max(1.0, abs(hi), abs(lo)):  # a constant: a unit band around it
         return lo - 1.0, hi + 1.0, clipped
     return lo - pad * span, hi + pad * span, clipped
+
+
+def set_robust_ylim(ax, values: list[np.ndarray], include_zero: bool = True) -> None:
+    """:func:`robust_limits` on ``ax``, and a note in the panel when a spike is clipped."""
+    lo, hi, clipped = robust_limits(values, include_zero=include_zero)
+    ax.set_ylim(lo, hi)
+    if clipped:
+        ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=6, color="#666666")
+
+
+def legend_beside(ax) -> None:
+    """The legend to the right of the axes, outside the data."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False,
+              ncol=1 if len(ax.lines) <= 10 else 2, borderaxespad=0.0)
 
 
 # -- what each panel shows ---------------------------------------------------------------
@@ -177,18 +193,13 @@ def draw_panel(ax, name: str, runs: Mapping[str, object]) -> None:
                 ax.plot(t, y, color=color, ls=ls, lw=1.3 if s_i == 0 else 1.0,
                         label=f"{prefix}{what}")
                 shown.append(y)
-    lo, hi, clipped = robust_limits(shown, include_zero=zero)
-    ax.set_ylim(lo, hi)
-    if clipped:
-        ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
-                ha="right", va="bottom", fontsize=6, color="#666666")
+    set_robust_ylim(ax, shown, include_zero=zero)
     ax.ticklabel_format(axis="y", useOffset=False)
     ax.set_ylabel(ylabel, fontsize=8)
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.tick_params(labelsize=7)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False,
-                  ncol=1 if len(ax.lines) <= 10 else 2, borderaxespad=0.0)
+        legend_beside(ax)
 
 
 def plot_runs(runs: Mapping[str, object], panels: list[str] | None = None, title: str = ""):
@@ -199,8 +210,6 @@ def plot_runs(runs: Mapping[str, object], panels: list[str] | None = None, title
     names = panels or default_panels(runs)
     unknown = [p for p in names if p not in PANELS]
     if unknown:
-        from mjcoop.errors import InputError  # lazy: only on a bad name
-
         raise InputError(f"--signals: unknown panel {unknown[0]!r}; allowed: {', '.join(PANELS)}")
     fig = Figure(figsize=(11, 1.9 * len(names) + 0.8))
     axs = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]

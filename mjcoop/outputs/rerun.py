@@ -250,8 +250,7 @@ _NOT_SERIES = frozenset({"wheel_speed_rad_s", "wheel_x_m", "wheel_y_m"})
 
 # Plant traces that are zero-order-held outputs (the 200 Hz blocks, the controller's
 # commands, road and driver inputs): drawn as steps, stored at their changes only.
-_HELD_PLANT = frozenset({c.name for c in CHANNELS if c.source == "input"} - {
-    "caliper_pressure_pa", "brake_torque_nm"} | {"road_mu"})
+_HELD_PLANT = frozenset(c.name for c in CHANNELS if c.held)
 
 
 def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: str, n: int,

@@ -14,7 +14,9 @@ costs nothing per physics step.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -325,9 +327,6 @@ def dataclass_options(cls, options: dict, where: str):
     checked against the default's type: a bool for a bool, a finite number for a number,
     a string for a string; an unknown key or a bad value is :class:`InputError` naming
     ``where.KEY`` and what is allowed."""
-    import dataclasses  # lazy: only for a controller given options
-    import math  # lazy: only for a controller given options
-
     fields = {f.name: f for f in dataclasses.fields(cls)}
     default = cls()
     changes = {}
@@ -357,8 +356,6 @@ def dataclass_options(cls, options: dict, where: str):
 
 def changed_fields(obj) -> dict:
     """The fields of a dataclass instance that differ from its class's defaults."""
-    import dataclasses  # lazy: only for the summary of a run with options
-
     default = type(obj)()
     return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)
             if getattr(obj, f.name) != getattr(default, f.name)}

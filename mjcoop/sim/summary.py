@@ -45,7 +45,6 @@ from mjcoop.sim.result import WHEELS, Result
 SCORING_SPEED_MPS = 15.0 / 3.6
 """Slip, lock, lift-off and side slip are scored while the car is faster than 15 km/h (the
 one scoring speed: ``compare``, the procedures and the tests use it too)."""
-LOCK_SPEED_MPS = SCORING_SPEED_MPS
 LOCK_WHEEL_SPEED_MPS = 0.5
 """A wheel counts as locked while its circumferential speed is below this (~1.8 km/h)..."""
 LOCK_MIN_DURATION_S = 0.1
@@ -242,7 +241,7 @@ def summarize(res: Result, car, *, wall_time_s: float, steps: int, stopped: bool
     stop_dist = float(path[-1] - path[k0]) if stopped else math.nan
     lim_t, lim_x = physical_limit(sc.road, sc.vehicle, float(v0), float(x0), sc.stop_speed_mps,
                                   sc.demand_decel_mps2)
-    fast = v > LOCK_SPEED_MPS
+    fast = v > SCORING_SPEED_MPS
     fast[:k0] = False
     slip = tr["slip"]
     wl = tr["wheel_linear_speed_mps"]
