@@ -58,9 +58,17 @@ def robust_limits(values: list[np.ndarray], pad: float = 0.08,
     return lo - pad * span, hi + pad * span, clipped
 
 
-def set_robust_ylim(ax, values: list[np.ndarray], include_zero: bool = True) -> None:
-    """:func:`robust_limits` on ``ax``, and a note in the panel when a spike is clipped."""
+def set_robust_ylim(ax, values: list[np.ndarray], include_zero: bool = True,
+                    keep: tuple[float, ...] = ()) -> None:
+    """:func:`robust_limits` on ``ax``, widened to show the values of ``keep`` (the
+    thresholds drawn in the panel: a limit off the scale says nothing), and a note in the
+    panel when a spike is clipped."""
     lo, hi, clipped = robust_limits(values, include_zero=include_zero)
+    keep = [float(k) for k in keep if math.isfinite(k)]
+    if keep:
+        k_lo, k_hi = min(keep), max(keep)
+        margin = 0.05 * (max(hi, k_hi) - min(lo, k_lo))
+        lo, hi = min(lo, k_lo - margin), max(hi, k_hi + margin)
     ax.set_ylim(lo, hi)
     if clipped:
         ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
@@ -70,7 +78,67 @@ def set_robust_ylim(ax, values: list[np.ndarray], include_zero: bool = True) -> 
 def legend_beside(ax) -> None:
     """The legend to the right of the axes, outside the data."""
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False,
-              ncol=1 if len(ax.lines) <= 10 else 2, borderaxespad=0.0)
+              ncol=1 if len(ax.get_legend_handles_labels()[0]) <= 10 else 2,
+              borderaxespad=0.0)
+
+
+def finish_axes(ax, ylabel: str, xlabel: str | None = None, title: str | None = None) -> None:
+    """The panels' common dress: unit-bearing labels, a light grid, small ticks, the
+    legend beside the axes."""
+    ax.set_ylabel(ylabel, fontsize=8)
+    if xlabel is not None:
+        ax.set_xlabel(xlabel, fontsize=8)
+    if title is not None:
+        ax.set_title(title, fontsize=8, loc="left")
+    ax.grid(True, lw=0.3, alpha=0.5)
+    ax.tick_params(labelsize=7)
+    if ax.get_legend_handles_labels()[0]:
+        legend_beside(ax)
+
+
+def mark_threshold(ax, value: float, label: str | None, *, gid: str | None = None,
+                   span: tuple[float, float] | None = None, color: str = "#000000",
+                   ls="--"):
+    """A threshold as a horizontal line at ``value`` (over the x range ``span`` only,
+    where the limit holds for a while); ``gid`` names the requirement it belongs to."""
+    if span is None:
+        line = ax.axhline(value, color=color, ls=ls, lw=0.9, label=label)
+    else:
+        line = ax.plot(span, (value, value), color=color, ls=ls, lw=0.9, label=label)[0]
+    line.set_gid(gid)
+    return line
+
+
+def mark_window(ax, x0: float, x1: float, label: str | None, *, gid: str | None = None,
+                color: str = "#000000", alpha: float = 0.1):
+    """An evaluation window as a shaded span from ``x0`` to ``x1``."""
+    patch = ax.axvspan(x0, x1, color=color, alpha=alpha, lw=0, label=label)
+    patch.set_gid(gid)
+    return patch
+
+
+def mark_times(ax, times, label: str | None = "time points", gid: str | None = None) -> list:
+    """The instants the quantities are read at, as dotted vertical lines (one legend
+    entry)."""
+    lines = []
+    for i, t in enumerate(times):
+        line = ax.axvline(float(t), color="#000000", ls=":", lw=0.8,
+                          label=label if i == 0 else None)
+        line.set_gid(gid)
+        lines.append(line)
+    return lines
+
+
+def new_figure(rows: int, cols: int, width_in: float, height_in: float, title: str = ""):
+    """``(figure, axes[rows, cols])`` with the constrained layout (which makes room for
+    the legends beside the axes), not shown (no pyplot: no GUI backend)."""
+    from matplotlib.figure import Figure  # lazy: start-up time (matplotlib only for figures)
+
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    axs = fig.subplots(rows, cols, squeeze=False)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig, axs
 
 
 # -- what each panel shows ---------------------------------------------------------------
@@ -160,7 +228,8 @@ def brake_start_s(run) -> float | None:
     return float(value) if isinstance(value, (int, float)) else None
 
 
-def _time(run) -> np.ndarray:
+def time_after_brake(run) -> np.ndarray:
+    """The run's time axis from the brake application (from the start when not known)."""
     t = np.asarray(run.traces["time_s"], dtype=float)
     start = brake_start_s(run)
     return t - start if start is not None else t
@@ -172,7 +241,7 @@ def draw_panel(ax, name: str, runs: Mapping[str, object]) -> None:
     multi = len(runs) > 1
     shown: list[np.ndarray] = []
     for r_i, (label, run) in enumerate(runs.items()):
-        t = _time(run)
+        t = time_after_brake(run)
         run_color = OKABE_ITO[r_i % len(OKABE_ITO)]
         for s_i, (what, get) in enumerate(series):
             y = get(run)
@@ -195,11 +264,7 @@ def draw_panel(ax, name: str, runs: Mapping[str, object]) -> None:
                 shown.append(y)
     set_robust_ylim(ax, shown, include_zero=zero)
     ax.ticklabel_format(axis="y", useOffset=False)
-    ax.set_ylabel(ylabel, fontsize=8)
-    ax.grid(True, lw=0.3, alpha=0.5)
-    ax.tick_params(labelsize=7)
-    if ax.get_legend_handles_labels()[0]:
-        legend_beside(ax)
+    finish_axes(ax, ylabel)
 
 
 def plot_runs(runs: Mapping[str, object], panels: list[str] | None = None, title: str = ""):

@@ -67,11 +67,9 @@ class ISO14512(Procedure):
         return reqs, {"time_points_s": list(TIME_POINTS_S), "quantities": table}
 
     def figures(self, done, reqs, extra, out_dir):
-        # lazy: matplotlib only for figures
-        from mjcoop.procedures.plots import iso_time_points_figure
+        from mjcoop.procedures.plots import iso14512_figure  # lazy: matplotlib only for figures
 
-        return [iso_time_points_figure(done, extra, out_dir / "iso14512.png", self.title,
-                                       curved=False)]
+        return [iso14512_figure(done, reqs, extra, out_dir / "iso14512.png", self.title)]
 
 
 def split_quantities(tr, t0: float, points) -> dict:

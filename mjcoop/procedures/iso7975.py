@@ -113,14 +113,13 @@ class ISO7975(Procedure):
                                 "full pedal: a valid run (no spin, roll-over or wheel lift)", "==", True,
                                 full.summary["outcome"] in ("stopped", "not_stopped"), "",
                                 full.summary["outcome"], "full"))
-        return reqs, {"quantities": table, "time_points_s": [0.0, EVAL_AFTER_S]}
+        return reqs, {"quantities": table, "time_points_s": [0.0, EVAL_AFTER_S],
+                      "average_window_s": AVG_S, "lateral_accel_mps2": LAT_ACCEL_MPS2}
 
     def figures(self, done, reqs, extra, out_dir):
-        # lazy: matplotlib only for figures
-        from mjcoop.procedures.plots import iso_time_points_figure
+        from mjcoop.procedures.plots import iso7975_figure  # lazy: matplotlib only for figures
 
-        return [iso_time_points_figure(done, extra, out_dir / "iso7975.png", self.title,
-                                       curved=True)]
+        return [iso7975_figure(done, reqs, extra, out_dir / "iso7975.png", self.title)]
 
 
 def _avg(t, y, tc: float) -> float:
@@ -150,13 +149,15 @@ def turn_quantities(tr, t0: float, after_s: float) -> dict:
     course0 = math.atan2(ms.value_at(t, vy, t0), ms.value_at(t, vx, t0))
     return {
         "radius_m": radius, "v0_mps": v0, "ay0_mps2": ay0, "yaw_rate0_deg_s": math.degrees(r0),
+        "x0_m": x0, "y0_m": y0, "course0_rad": course0,
         "decel_mps2": ms.mean_decel(t, tr["ground_speed_mps"], t0, tn),
         "yaw_rate_ratio": rn / r0,
         "ay_ratio": ayn / ay0,
         "yaw_dev_deg": math.degrees(ms.value_at(t, yaw, tn) - ms.value_at(t, yaw, t0)
                                     - r0 * after_s),
-        "path_dev_m": ms.circle_deviation_m(x0, y0, course0, radius, ms.value_at(t, tr["x_m"], tn),
-                                            ms.value_at(t, tr["y_m"], tn)),
+        "path_dev_m": float(ms.circle_deviation_m(x0, y0, course0, radius,
+                                                  ms.value_at(t, tr["x_m"], tn),
+                                                  ms.value_at(t, tr["y_m"], tn))),
     }
 
 

@@ -187,14 +187,23 @@ def smooth(y, n: int) -> np.ndarray:
     return np.convolve(y, k, mode="same") / np.convolve(np.ones_like(y), k, mode="same")
 
 
+def smoothed_decel_mps2(t, v, window_s: float) -> np.ndarray:
+    """Deceleration (braking positive) of the speed trace ``v``: its derivative by
+    central differences, a centred ``window_s`` moving average."""
+    t = np.asarray(t, dtype=float)
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    return smooth(-np.gradient(np.asarray(v, dtype=float), t), max(1, int(round(window_s / dt))))
+
+
 def circle_deviation_m(x0: float, y0: float, heading0_rad: float, radius_m: float,
-                       x: float, y: float) -> float:
+                       x, y):
     """Distance of (x, y) from the circle the car drove at t0 (through (x0, y0), tangent
     to ``heading0_rad``, signed ``radius_m``: > 0 turning left), positive outward (the
-    car ran wide). ISO 7975's path deviation from the steady-state circle."""
+    car ran wide). ISO 7975's path deviation from the steady-state circle. ``x``, ``y``
+    may be arrays (a trace: the deviation over time)."""
     cx = x0 - radius_m * math.sin(heading0_rad)
     cy = y0 + radius_m * math.cos(heading0_rad)
-    return math.hypot(x - cx, y - cy) - abs(radius_m)
+    return np.hypot(x - cx, y - cy) - abs(radius_m)
 
 
 def corrected_distance_m(distance_m: float, initial_speed_mps: float,

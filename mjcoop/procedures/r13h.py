@@ -55,6 +55,8 @@ RISE_TIME_MAX_S = 1.0
 """mjcoop's number for 'within a reasonable time' (5.3.3)."""
 RISE_SHARE = 0.75
 """...to 0.75 of the car's z_AL on the high surface."""
+RISE_MEAN_S = 0.05
+"""The deceleration is a 50 ms mean of the ground speed's derivative."""
 
 
 def _rig_vehicle(vehicle, axle: str):
@@ -258,7 +260,9 @@ class R13H(Procedure):
                                 "split-mu: |yaw angle| from the initial heading", "<=",
                                 YAW_MAX_DEG, common.yaw_max_deg(sr), "deg",
                                 "the regulation gives no number; 15 deg is mjcoop's", "split"))
-        extra.update({"z_MALS": z_mals, "z_MALS_threshold": thr, "k_H": kh, "k_L": kl})
+        extra.update({"z_MALS": z_mals, "z_MALS_threshold": thr, "k_H": kh, "k_L": kl,
+                      "rise_target_g": RISE_SHARE * z_al_v["high"], "rise_mean_s": RISE_MEAN_S,
+                      "rise_from_s": rear_meets_s(lh_m, lh, base.vehicle)})
         return reqs, extra
 
     def figures(self, done, reqs, extra, out_dir):
@@ -291,15 +295,19 @@ def _passage_kmh(mn, res) -> float:
     return ms.value_at(x_front, tr["ground_speed_mps"], mn.meta["boundary_m"]) * 3.6
 
 
+def rear_meets_s(mn, res, vehicle) -> float:
+    """When the rear axle meets the new surface of a transition run."""
+    tr = res.traces
+    return ms.value_at(tr["x_m"] - vehicle.chassis.cg_to_rear_m, tr["time_s"],
+                       mn.meta["boundary_m"])
+
+
 def _rise_time(mn, res, vehicle, z_target) -> float:
     """From the rear axle meeting the high surface to the deceleration (from the ground
     speed, 50 ms average) reaching ``z_target`` g; nan if it never does."""
-    tr = res.traces
-    t = tr["time_s"]
-    x_rear = tr["x_m"] - vehicle.chassis.cg_to_rear_m
-    t_in = ms.value_at(x_rear, t, mn.meta["boundary_m"])
-    dt = float(t[1] - t[0])
-    decel = ms.smooth(-np.gradient(tr["ground_speed_mps"], t), max(1, int(round(0.05 / dt))))
+    t = res.traces["time_s"]
+    t_in = rear_meets_s(mn, res, vehicle)
+    decel = ms.smoothed_decel_mps2(t, res.traces["ground_speed_mps"], RISE_MEAN_S)
     after = (t >= t_in) & (decel >= z_target * 9.81)
     if not math.isfinite(t_in) or not after.any():
         return math.nan
