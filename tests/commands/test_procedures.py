@@ -269,3 +269,91 @@ def test_r13h_abs_utilisation_of_adhesion(r13h_abs):
     assert k["low"]["k_M"] == pytest.approx(0.3, abs=0.03)
     for name in ("lock_lock_high_40", "lock_lock_low_120", "lock_split", "split_z_mals"):
         assert req[name].passed, (name, req[name].note)
+
+
+# --- the figures: what they mark is what the report scored ------------------------------
+
+def _artists(fig, gid):
+    return [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == gid]
+
+
+def _span_x(patch) -> tuple[float, float]:
+    """Data x extent of an ``axvspan`` (a Rectangle, or a Polygon before matplotlib 3.9)."""
+    if hasattr(patch, "get_width"):
+        return patch.get_x(), patch.get_x() + patch.get_width()
+    xs = np.asarray(patch.get_xy())[:, 0]
+    return float(xs.min()), float(xs.max())
+
+
+def _check_figure_dress(fig):
+    """Every panel has a unit on its y axis, and every legend lies outside its axes."""
+    import re
+
+    fig.canvas.draw()  # the layout: legends placed
+    for ax in fig.axes:
+        assert re.search(r"\[.+\]", ax.get_ylabel()), ax.get_title()
+        leg = ax.get_legend()
+        if leg is not None:
+            lb, ab = leg.get_window_extent(), ax.get_window_extent()
+            assert lb.x0 >= ab.x1, ax.get_title()  # beside, not over the data
+
+
+def test_r13h_figure_marks_the_regulation_s_limits_and_windows(r13h_abs):
+    from mjcoop.procedures.plots import draw_r13h
+
+    res = r13h_abs
+    fig = draw_r13h(res.done, res.requirements, res.extra)
+    _check_figure_dress(fig)
+    # Annex 6 5.3.5: 120 deg of hand-wheel within the first 2 s, 240 deg in all
+    lines = _artists(fig, "split_handwheel_2s")
+    assert sorted(float(ln.get_ydata()[0]) for ln in lines) == [-120.0, 120.0]
+    for ln in lines:
+        assert tuple(ln.get_xdata()) == (0.0, 2.0)
+    assert sorted(float(ln.get_ydata()[0]) for ln in _artists(fig, "split_handwheel_total")) \
+        == [-240.0, 240.0]
+    assert sorted(float(ln.get_ydata()[0]) for ln in _artists(fig, "split_lane")) == [-1.75, 1.75]
+    # the z_AL window runs from 45 to 15 km/h of the car's speed (Appendix 2, 1.2.1), and
+    # is as long as the time the report divides 0.849 by
+    for surf in ("high", "low"):
+        r = res.done[f"zal_{surf}"][1]
+        (patch,) = _artists(fig, f"t_45_15_{surf}")
+        x0, x1 = _span_x(patch)
+        t = r.traces["time_s"] - r.scenario.brake_start_s
+        v = r.traces["ground_speed_mps"] * 3.6
+        assert np.interp(x0, t, v) == pytest.approx(45.0, abs=0.05)
+        assert np.interp(x1, t, v) == pytest.approx(15.0, abs=0.05)
+        assert x1 - x0 == pytest.approx(res.extra["k"][surf]["t_45_15_s"], abs=1e-9)
+    # z_m of each rig is the line 0.566 / t_m (Appendix 2, 1.1.3)
+    for key, rig in res.extra["rig"].items():
+        (ln,) = _artists(fig, f"z_m_{key}")
+        assert float(ln.get_ydata()[0]) == pytest.approx(0.566 / rig["t_m_s"])
+
+
+@pytest.fixture(scope="module")
+def iso14512_abs():
+    from mjcoop.inputs.scenario import Scenario
+    from mjcoop.procedures import registry, run_procedure
+
+    return run_procedure(registry()["iso14512"], Scenario(), "abs")
+
+
+def test_iso14512_figure_marks_the_time_points_and_the_reported_values(iso14512_abs):
+    from mjcoop.procedures.plots import draw_iso14512
+
+    res = iso14512_abs
+    fig = draw_iso14512(res.done, res.requirements, res.extra, "ISO 14512")
+    _check_figure_dress(fig)
+    yaw_ax = next(ax for ax in fig.axes if ax.get_ylabel().startswith("yaw angle"))
+    times = sorted(float(ln.get_xdata()[0]) for ln in yaw_ax.lines if ln.get_linestyle() == ":")
+    from mjcoop.procedures.iso14512 import TIME_POINTS_S
+
+    assert times == sorted(TIME_POINTS_S)  # each read-out instant, once
+    rows = {r.id: r.measured for r in res.requirements}
+    for m, r in res.done.values():
+        (marker,) = [ln for ln in yaw_ax.lines if ln.get_gid() == f"{m.name}_yaw_deg"]
+        for tp, y in zip(marker.get_xdata(), marker.get_ydata()):
+            assert y == pytest.approx(rows[f"{m.name}_yaw_deg_{tp:g}"])  # the report's row
+            # ...and on the drawn curve: the yaw from the heading at t0, read from the trace
+            t = r.traces["time_s"] - r.scenario.brake_start_s
+            yaw = np.degrees(np.unwrap(r.traces["yaw_rad"]))
+            assert y == pytest.approx(np.interp(tp, t, yaw) - np.interp(0.0, t, yaw), abs=1e-6)

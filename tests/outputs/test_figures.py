@@ -85,3 +85,33 @@ def test_plot_overlays_files_and_scenarios(coop_run, tmp_path, capsys):
 def test_brake_out_writes_the_run_s_figure(tmp_path, capsys):
     assert main(["brake", "--speed", "30", "--out", str(tmp_path / "figs"), "--quiet"]) == 0
     assert (tmp_path / "figs" / "brake.png").read_bytes()[:8] == PNG_MAGIC
+
+
+def test_thresholds_stay_on_the_scale_and_a_spike_still_does_not_set_it():
+    from mjcoop.outputs.figures import mark_threshold, new_figure, set_robust_ylim
+
+    fig, axs = new_figure(1, 1, 4.0, 3.0)
+    ax = axs[0, 0]
+    t = np.linspace(0.0, 3.0, 3001)
+    y = 40.0 * np.sin(t)  # a hand-wheel trace within +-40 deg
+    y[1500] = 5000.0  # one sample's spike
+    ax.plot(t, y)
+    line = mark_threshold(ax, 240.0, "limit", gid="limit")
+    set_robust_ylim(ax, [y], keep=(240.0, -240.0))
+    lo, hi = ax.get_ylim()
+    assert lo < -240.0 and 240.0 < hi < 300.0  # both limits shown, the spike not
+    assert tuple(line.get_ydata()) == (240.0, 240.0) and line.get_gid() == "limit"
+    assert any("scale clipped" in x.get_text() for x in ax.texts)
+
+
+def test_plot_runs_labels_units_and_keeps_legends_off_the_data(coop_run):
+    import re
+
+    from mjcoop.outputs.figures import plot_runs
+
+    fig = plot_runs({"coop": coop_run})
+    fig.canvas.draw()
+    for ax in fig.axes:
+        assert re.search(r"\[.+\]", ax.get_ylabel())
+        leg = ax.get_legend()
+        assert leg is not None and leg.get_window_extent().x0 >= ax.get_window_extent().x1
