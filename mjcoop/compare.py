@@ -25,8 +25,17 @@ from pathlib import Path
 
 import numpy as np
 
-from mjcoop.outputs.figures import WHEEL_COLORS, legend_beside, set_robust_ylim
-from mjcoop.outputs.files import atomic_path, make_out_dir
+from mjcoop.outputs.figures import (
+    BAR,
+    KMH,
+    WHEEL_COLORS,
+    finish_axes,
+    legend_beside,
+    new_figure,
+    save_png,
+    set_robust_ylim,
+)
+from mjcoop.outputs.files import make_out_dir
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import SCORING_SPEED_MPS
 
@@ -161,16 +170,6 @@ def _lateral_case(scenario) -> bool:
 
 # ------------------------------------------------------------------ figures
 
-KMH = 3.6
-BAR = 1e-5
-
-
-def _save(fig, path: Path) -> None:
-    """Write whole or not at all: a temporary file beside ``path``, renamed into place."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-
-
 def _time(res: Result):
     tr = res.traces
     t = tr["time_s"] - res.scenario.brake_start_s
@@ -244,7 +243,10 @@ def _pressures(ax, res, title):
     for i in range(4):  # all four: on a split road left and right differ
         ax.plot(t[k], tr["caliper_pressure_pa"][k, i] * BAR, **_style(i),
                 label=f"P_fb {WHEELS[i]}")
-    set_robust_ylim(ax, [tr["booster_pressure_pa"][k] * BAR, tr["caliper_pressure_pa"][k] * BAR])
+    shown = [tr["booster_pressure_pa"][k] * BAR, tr["caliper_pressure_pa"][k] * BAR]
+    if "p_cmd_pa" in res.controller_traces:  # a command's step is data too
+        shown.append(res.controller_traces["p_cmd_pa"][k] * BAR)
+    set_robust_ylim(ax, shown)
     ax.set_ylabel("pressure [bar]")
     ax.set_title(title)
     legend_beside(ax)
@@ -306,11 +308,6 @@ def figures(results: dict, out_dir) -> list[Path]:
     """Write ``fig17_abs.png`` and ``fig18_coop.png`` (the panels of the paper's Figures
     17 and 18) for the results present, plus ``compare_speeds.png`` when both are.
     Returns the paths written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = make_out_dir(Path(out_dir))  # its parent was checked before the runs
     written = []
     for key, (name, title, paper_s, grid, panels) in _FIGURES.items():
@@ -318,38 +315,28 @@ def figures(results: dict, out_dir) -> list[Path]:
         if res is None:
             continue
         rows, cols, size = grid
-        fig, axs = plt.subplots(rows, cols, figsize=size, sharex=True)
         s = res.summary
-        fig.suptitle(f"{title}, {res.scenario.speed_kmh:g} km/h on "
-                     f"{res.scenario.road.describe()}: stop in {_f(s['stopping_time_s'])} s "
-                     f"(paper {paper_s} s)")
+        fig, axs = new_figure(rows, cols, *size, sharex=True,
+                              title=f"{title}, {res.scenario.speed_kmh:g} km/h on "
+                                    f"{res.scenario.road.describe()}: stop in "
+                                    f"{_f(s['stopping_time_s'])} s (paper {paper_s} s)")
         for ax, (draw, label) in zip(axs.flat, panels):
             draw(ax, res, label)
         for ax in axs[-1]:
             ax.set_xlabel("time after brake application [s]")
-        fig.tight_layout()
-        p = out / name
-        _save(fig, p)
-        plt.close(fig)
-        written.append(p)
+        written.append(save_png(fig, out / name))
     if results.get("abs") is not None and results.get("coop") is not None:
-        fig, ax = plt.subplots(figsize=(8, 4.5))
+        fig, axs = new_figure(1, 1, 9.5, 4.5, title="ABS against cooperative control")
+        ax = axs[0, 0]
         for name, c in (("abs", "#D55E00"), ("coop", "#0072B2")):
             r = results[name]
             t, k = _time(r)
             ax.plot(t[k], r.traces["vehicle_speed_mps"][k] * KMH, color=c, lw=1.5,
-                    label=f"{name}: {_f(r.summary['stopping_time_s'])} s")
+                    label=f"{name}: vehicle, stop in {_f(r.summary['stopping_time_s'])} s")
             ax.plot(t[k], r.traces["wheel_linear_speed_mps"][k, 0] * KMH, color=c, lw=0.6,
-                    alpha=0.6)
-        ax.set_xlabel("time after brake application [s]")
-        ax.set_ylabel("vehicle and fl wheel speed [km/h]")
-        ax.set_title("ABS against cooperative control")
-        ax.legend()
-        fig.tight_layout()
-        p = out / "compare_speeds.png"
-        _save(fig, p)
-        plt.close(fig)
-        written.append(p)
+                    alpha=0.6, label=f"{name}: wheel fl (r w)")
+        finish_axes(ax, "speed [km/h]", "time after brake application [s]")
+        written.append(save_png(fig, out / "compare_speeds.png"))
     return written
 
 

@@ -31,6 +31,9 @@ WHEEL_COLORS = {"fl": "#0072B2", "fr": "#56B4E9", "rl": "#D55E00", "rr": "#E69F0
 """Front blues, rear oranges; left dark, right light."""
 WHEEL_LINES = {"fl": "-", "fr": (0, (5, 2)), "rl": (0, (1, 1.5)), "rr": (0, (5, 1.5, 1, 1.5))}
 """Wheels by line style when colours stand for runs."""
+SERIES_COLORS = ("#000000", "#009E73", "#CC79A7", "#666666")
+"""Colours of a one-run panel's whole-car series (booster, its command, ...): none of the
+wheels' colours, so that a command is not read as a wheel."""
 KMH, BAR, DEG = 3.6, 1e-5, 180.0 / math.pi
 ROBUST_QUANTILE = 0.005
 """Axis limits cover the samples between this quantile and its complement, plus a margin;
@@ -129,13 +132,14 @@ def mark_times(ax, times, label: str | None = "time points", gid: str | None = N
     return lines
 
 
-def new_figure(rows: int, cols: int, width_in: float, height_in: float, title: str = ""):
+def new_figure(rows: int, cols: int, width_in: float, height_in: float, title: str = "",
+               sharex: bool = False):
     """``(figure, axes[rows, cols])`` with the constrained layout (which makes room for
     the legends beside the axes), not shown (no pyplot: no GUI backend)."""
     from matplotlib.figure import Figure  # lazy: start-up time (matplotlib only for figures)
 
     fig = Figure(figsize=(width_in, height_in), layout="constrained")
-    axs = fig.subplots(rows, cols, squeeze=False)
+    axs = fig.subplots(rows, cols, squeeze=False, sharex=sharex)
     if title:
         fig.suptitle(title, fontsize=10)
     return fig, axs
@@ -163,6 +167,12 @@ def _decel(run):
     return np.convolve(a, np.ones(n) / n, mode="same") / 9.81  # 20 ms mean, in g
 
 
+def _yaw(run):
+    if "yaw_rad" not in run.traces:
+        return None
+    return np.unwrap(np.asarray(run.traces["yaw_rad"])) * DEG  # a spin reads as turns, not a saw
+
+
 def _lateral(run):
     tr = run.traces
     if "y_m" not in tr:
@@ -187,7 +197,7 @@ PANELS: dict[str, tuple[str, list[tuple[str, Callable]], bool]] = {
     "t_limit": ("torque limit [N m]", [("T_limit", _ctr("t_limit_nm"))], True),
     "decel": ("deceleration [g]", [("20 ms mean", _decel),
                                    ("demand", _tr("demand_decel_mps2", 1 / 9.81))], True),
-    "yaw": ("yaw [deg]", [("yaw", _tr("yaw_rad", DEG))], True),
+    "yaw": ("yaw [deg]", [("yaw, unwrapped", _yaw)], True),
     "yaw_rate": ("yaw rate [deg/s]", [("yaw rate", _tr("yaw_rate_rad_s", DEG))], True),
     "lateral": ("lateral offset [m]", [("from the start line", _lateral)], True),
     "handwheel": ("hand-wheel [deg]", [("angle", _tr("handwheel_angle_rad", DEG))], True),
@@ -214,7 +224,18 @@ def default_panels(runs: Mapping[str, object]) -> list[str]:
 
     if any(lateral_case(r) for r in runs.values()):
         names += ["yaw", "lateral", "handwheel"]
-    return names
+    # a panel that would show zero lines only (no motor torque without a motor-using
+    # controller, no hand-wheel without steering) says nothing: left out
+    return [n for n in names if n not in ("motor_torque", "handwheel") or _any_nonzero(n, runs)]
+
+
+def _any_nonzero(name: str, runs: Mapping[str, object]) -> bool:
+    for run in runs.values():
+        for _, get in PANELS[name][1]:
+            y = get(run)
+            if y is not None and np.nanmax(np.abs(np.asarray(y, dtype=float)), initial=0.0) > 0:
+                return True
+    return False
 
 
 def brake_start_s(run) -> float | None:
@@ -243,6 +264,7 @@ def draw_panel(ax, name: str, runs: Mapping[str, object]) -> None:
     for r_i, (label, run) in enumerate(runs.items()):
         t = time_after_brake(run)
         run_color = OKABE_ITO[r_i % len(OKABE_ITO)]
+        n_wheel_series = 0
         for s_i, (what, get) in enumerate(series):
             y = get(run)
             if y is None:
@@ -250,17 +272,25 @@ def draw_panel(ax, name: str, runs: Mapping[str, object]) -> None:
             y = np.asarray(y, dtype=float)
             prefix = f"{label} " if multi else ""
             if y.ndim == 2:
+                first = n_wheel_series == 0
+                n_wheel_series += 1
                 for w_i, w in enumerate(WHEELS):
-                    color = run_color if multi else WHEEL_COLORS[w]
-                    ls = WHEEL_LINES[w] if multi else ("-" if s_i == 0 else (0, (3, 2)))
-                    ax.plot(t, y[:, w_i], color=color, ls=ls, lw=0.9,
-                            label=f"{prefix}{what} {w}")
+                    if multi:  # the run's colour, wheels by style; a second series paler
+                        style = {"color": run_color, "ls": WHEEL_LINES[w],
+                                 "lw": 0.9 if first else 0.6, "alpha": 1.0 if first else 0.5}
+                    else:
+                        style = {"color": WHEEL_COLORS[w], "lw": 0.9,
+                                 "ls": "-" if s_i == 0 else (0, (3, 2))}
+                    ax.plot(t, y[:, w_i], label=f"{prefix}{what} {w}", **style)
                 shown.append(y)
             else:
-                color = run_color if multi else OKABE_ITO[s_i % len(OKABE_ITO)]
                 ls = ("-", (0, (4, 2)), (0, (1, 1)))[s_i % 3]
-                ax.plot(t, y, color=color, ls=ls, lw=1.3 if s_i == 0 else 1.0,
-                        label=f"{prefix}{what}")
+                if multi:  # broad and pale: not one of the run's thin wheel lines
+                    style = {"color": run_color, "lw": 2.2, "alpha": 0.45}
+                else:
+                    style = {"color": SERIES_COLORS[s_i % len(SERIES_COLORS)],
+                             "lw": 1.3 if s_i == 0 else 1.0}
+                ax.plot(t, y, ls=ls, label=f"{prefix}{what}", **style)
                 shown.append(y)
     set_robust_ylim(ax, shown, include_zero=zero)
     ax.ticklabel_format(axis="y", useOffset=False)
