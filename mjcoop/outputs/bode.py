@@ -23,7 +23,8 @@ import control
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from mjcoop.outputs.files import atomic_path, make_out_dir
+from mjcoop.outputs.figures import save_png
+from mjcoop.outputs.files import make_out_dir
 from mjcoop.plant.actuators import DelayedLTI, models
 
 PAPER = {
@@ -168,9 +169,9 @@ def _new_figure(title: str):
         ax.set_xscale("log")
         ax.grid(True, which="major", alpha=0.6)
         ax.grid(True, which="minor", alpha=0.2)
-    ax_mag.set_ylabel("Magnitude (dB)")
-    ax_ph.set_ylabel("Phase (deg)")
-    ax_ph.set_xlabel("Frequency (rad/s)")
+    ax_mag.set_ylabel("magnitude [dB]")
+    ax_ph.set_ylabel("phase, the delay included [deg]")
+    ax_ph.set_xlabel("frequency [rad/s]")
     return fig, ax_mag, ax_ph
 
 
@@ -182,11 +183,6 @@ def _phase_without_delay(model: DelayedLTI, w: np.ndarray) -> np.ndarray:
     """The rational part's unwrapped phase (the response times e^{+j w tau})."""
     h = np.asarray(model.frequency_response(w)) * np.exp(1j * w * model.delay_s)
     return np.degrees(np.unwrap(np.angle(h)))
-
-
-def _save(fig, path: Path) -> None:
-    with atomic_path(path) as tmp:  # a temporary file beside path, renamed into place
-        fig.savefig(tmp, format="png")
 
 
 def write_figures(out_dir, params=None) -> list[Path]:
@@ -227,7 +223,7 @@ def write_figures(out_dir, params=None) -> list[Path]:
                f"delay-compensated: the exact {1000 * motor.delay_s:.0f} ms delay adds "
                f"-w x {1000 * motor.delay_s:.0f} ms", fontsize=8)
     p = out / "fig4_in_wheel_bode.png"
-    _save(fig, p)
+    save_png(fig, p)
     paths.append(p)
 
     # Fig 5: region A, 10 .. 200 rad/s.
@@ -261,7 +257,7 @@ def write_figures(out_dir, params=None) -> list[Path]:
     ax_mag.legend(loc="lower left")
     ax_ph.legend(loc="lower left")
     p = out / "fig5_region_a.png"
-    _save(fig, p)
+    save_png(fig, p)
     paths.append(p)
 
     # Fig 8: electric booster.
@@ -285,6 +281,6 @@ def write_figures(out_dir, params=None) -> list[Path]:
     ax_mag.legend(loc="lower left")
     ax_ph.legend(loc="lower left")
     p = out / "fig8_booster_bode.png"
-    _save(fig, p)
+    save_png(fig, p)
     paths.append(p)
     return paths

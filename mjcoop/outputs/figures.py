@@ -74,8 +74,9 @@ def set_robust_ylim(ax, values: list[np.ndarray], include_zero: bool = True,
         lo, hi = min(lo, k_lo - margin), max(hi, k_hi + margin)
     ax.set_ylim(lo, hi)
     if clipped:
-        ax.text(0.99, 0.02, "scale clipped: spikes beyond it", transform=ax.transAxes,
-                ha="right", va="bottom", fontsize=6, color="#666666")
+        # beside the axes, under the legend: a note in the panel would sit on the data
+        ax.text(1.01, 0.0, "scale clipped:\nspikes beyond it", transform=ax.transAxes,
+                ha="left", va="bottom", fontsize=6, color="#666666")
 
 
 def legend_beside(ax) -> None:
