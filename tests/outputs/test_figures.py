@@ -60,9 +60,18 @@ def test_a_split_road_gets_the_lateral_panels(coop_run):
     from mjcoop.inputs.scenario import load_toml
 
     assert "yaw" not in default_panels({"coop": coop_run})  # straight, uniform: none
-    split = load_toml(Path(__file__).resolve().parents[2] / "examples" / "split_mu.toml")
+    examples = Path(__file__).resolve().parents[2] / "examples"
+    split = load_toml(examples / "split_mu.toml")
     res = run(dataclasses.replace(split, max_time_s=3.0))  # onto the split patch at 40 m
-    assert {"yaw", "lateral", "handwheel"} <= set(default_panels({"split": res}))
+    names = set(default_panels({"split": res}))
+    assert {"yaw", "lateral"} <= names
+    # nobody steers and no motor brakes (controller none): those panels would be zero lines
+    assert not np.any(res.traces["handwheel_angle_rad"]) and "handwheel" not in names
+    assert not np.any(res.traces["motor_torque_nm"]) and "motor_torque" not in names
+    keep = load_toml(examples / "split_mu_lane_keep.toml")  # the driver corrects
+    res = run(dataclasses.replace(keep, max_time_s=2.0))
+    assert np.any(res.traces["handwheel_angle_rad"])
+    assert {"yaw", "lateral", "handwheel"} <= set(default_panels({"keep": res}))
 
 
 def test_plot_overlays_files_and_scenarios(coop_run, tmp_path, capsys):
