@@ -357,3 +357,27 @@ def test_iso14512_figure_marks_the_time_points_and_the_reported_values(iso14512_
             t = r.traces["time_s"] - r.scenario.brake_start_s
             yaw = np.degrees(np.unwrap(r.traces["yaw_rad"]))
             assert y == pytest.approx(np.interp(tp, t, yaw) - np.interp(0.0, t, yaw), abs=1e-6)
+
+
+def test_iso7975_figure_marks_the_averaging_windows_and_the_circle_condition():
+    from mjcoop.inputs.scenario import Scenario
+    from mjcoop.procedures import iso7975, registry, run_procedure
+    from mjcoop.procedures.plots import draw_iso7975
+
+    res = run_procedure(registry()["iso7975"], Scenario(), "abs")
+    fig = draw_iso7975(res.done, res.requirements, res.extra, "ISO 7975")
+    _check_figure_dress(fig)
+    # the quantities are 0.1 s means centred on t0 and t0 + 1 s (iso7975._avg)
+    for tc in (0.0, iso7975.EVAL_AFTER_S):
+        spans = {_span_x(p) for p in _artists(fig, f"average_{tc:g}")}
+        assert spans and all(x0 == pytest.approx(tc - 0.05) and x1 == pytest.approx(tc + 0.05)
+                             for x0, x1 in spans)
+    # the circle condition at t0: 5 m/s^2 +- the rows' 0.5 m/s^2
+    levels = sorted(float(ln.get_ydata()[0]) for ln in _artists(fig, "ay0"))
+    assert levels == pytest.approx([4.5, 5.5])
+    # the path deviation's marker is the report's number
+    rows = {r.id: r.measured for r in res.requirements}
+    ax = next(a for a in fig.axes if a.get_ylabel().startswith("path deviation"))
+    for name in ("ax2", "full"):
+        (marker,) = [ln for ln in ax.lines if ln.get_gid() == f"{name}_path_dev_m"]
+        assert marker.get_ydata()[0] == pytest.approx(rows[f"{name}_path_dev_m"])
