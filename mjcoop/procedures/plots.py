@@ -479,7 +479,9 @@ def draw_iso7975(done, reqs, extra, title: str):
         a.set_xlim(x_min, x_max)
         finish_axes(a, ylabel, T_AXIS, title_)
 
-    n_avg = lambda r: max(1, int(round(2 * half / float(np.median(np.diff(r.traces["time_s"]))))))  # noqa: E731
+    def n_avg(r) -> int:  # samples in the averaging window
+        return max(1, int(round(2 * half / float(np.median(np.diff(r.traces["time_s"]))))))
+
     a = ax[0, 0]
     windows(a)
     t1 = pts[-1]
