@@ -50,7 +50,11 @@ LOCK_WHEEL_SPEED_MPS = 0.5
 LOCK_MIN_DURATION_S = 0.1
 """...for longer than this."""
 SPIN_YAW_RAD = math.radians(90.0)
-"""``spun``: the heading turned more than this from the heading at brake start..."""
+"""``spun``: the heading turned more than this against the direction of travel since brake
+start (a car that follows a curve turns with it: only the heading's departure from the
+path counts), while moving faster than :data:`COURSE_SPEED_MPS`..."""
+COURSE_SPEED_MPS = 1.0
+"""Below this planar speed the direction of travel is not defined; it is held."""
 SPIN_SIDESLIP_RAD = math.radians(45.0)
 """...or the body slid at more than this angle to its heading above 15 km/h."""
 ROLLOVER_RAD = math.radians(45.0)
@@ -180,14 +184,19 @@ def _verdict(tr, k0: int, fast: np.ndarray, stopped: bool, lane_half_width_m: fl
         return "rolled_over", (f"|{which}| {math.degrees(arr.max()):.0f} deg > "
                                f"{math.degrees(ROLLOVER_RAD):.0f} deg, first at "
                                f"{tr['time_s'][k0 + i]:.2f} s")
-    yaw = np.unwrap(tr["yaw_rad"])
-    dyaw = np.abs(yaw[k0:] - yaw[k0])
-    if dyaw.size and dyaw.max() > SPIN_YAW_RAD:
-        i = int(np.argmax(dyaw > SPIN_YAW_RAD))
-        return "spun", (f"yaw {math.degrees(dyaw.max()):.0f} deg from the heading at brake "
-                        f"start > {math.degrees(SPIN_YAW_RAD):.0f} deg, first at "
-                        f"{tr['time_s'][k0 + i]:.2f} s")
     course = np.arctan2(np.gradient(tr["y_m"]), np.gradient(tr["x_m"]))
+    # the heading against the direction of travel, from brake start, where that
+    # direction is defined (held below COURSE_SPEED_MPS: a car at rest has none)
+    idx = np.flatnonzero(tr["ground_speed_mps"] > COURSE_SPEED_MPS)
+    idx = idx[idx >= k0]
+    rel = np.unwrap(np.angle(np.exp(1j * (tr["yaw_rad"][idx] - course[idx]))))
+    dyaw = np.abs(rel - rel[0]) if rel.size else rel
+    if dyaw.size and dyaw.max() > SPIN_YAW_RAD:
+        i = int(idx[np.argmax(dyaw > SPIN_YAW_RAD)]) - k0
+        return "spun", (f"heading turned {math.degrees(dyaw.max()):.0f} deg against the "
+                        f"direction of travel since brake start > "
+                        f"{math.degrees(SPIN_YAW_RAD):.0f} deg, first at "
+                        f"{tr['time_s'][k0 + i]:.2f} s")
     beta = np.abs(np.angle(np.exp(1j * (tr["yaw_rad"] - course))))
     beta = np.where(fast, beta, 0.0)
     if beta.max(initial=0.0) > SPIN_SIDESLIP_RAD:

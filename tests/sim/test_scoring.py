@@ -131,6 +131,26 @@ def test_split_mu_stop_is_a_stop_in_the_plane_and_a_spin_is_called_one(case):
     assert s["road_peak_mu_min"] < s["road_peak_mu_max"]
 
 
+def test_a_car_that_follows_a_circle_has_not_spun():
+    """ISO 7975's calibration run: steering held, coasting round a 100 m circle for 12 s.
+    The heading turns with the path (v t / R, over 90 deg here) while the body's side
+    slip stays a few degrees: that is not a spin. The same car sliding round through
+    180 deg on a split road is one (the test above)."""
+    angle_deg = math.degrees(VehicleParams().chassis.wheelbase_m / 100.0)
+    sc = from_dict({"speed_kmh": 80.0, "controller": "none", "road": "dry_asphalt",
+                    "max_time_s": 14.0, "brake": {"start_s": 2.0, "demand_g": 0.0},
+                    "steering": [{"t_s": 0.0, "angle_deg": 0.0},
+                                 {"t_s": 1.0, "angle_deg": angle_deg}]})
+    res = run(sc)
+    tr = res.traces
+    k0 = int(np.searchsorted(tr["time_s"], 2.0))
+    yaw = np.unwrap(tr["yaw_rad"])
+    course = np.unwrap(np.arctan2(np.gradient(tr["y_m"]), np.gradient(tr["x_m"])))
+    assert abs(yaw[-1] - yaw[k0]) > math.radians(90.0)  # the old rule's spin
+    assert np.abs(yaw - course)[k0:].max() < math.radians(10.0)  # it follows its path
+    assert res.summary["outcome"] != "spun", res.summary["verdict_reason"]
+
+
 def test_run_that_ends_at_max_time_says_it_still_moves():
     res = run(Scenario(speed_kmh=100.0, road="mu=0.5", demand_g=0.2, max_time_s=3.0))
     s = res.summary
