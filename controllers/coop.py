@@ -425,6 +425,14 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             n_learned += 1.0
             mu_learned += wst[W_MU, i]
     mu_unlearned = mu_learned / n_learned if n_learned > 0.0 else st[S_PROBE]
+    # the lateral acceleration of a turn the driver steers: the gyro's r v where the
+    # steering agrees (v^2 delta / L, same sign; the smaller of the two). On a split
+    # road the driver steers against the yaw, and the low side carries no share of it
+    ay_r = yaw_rate * v
+    ay_d = v * v * steer / L
+    ay_g = 0.0
+    if ay_r * ay_d > 0.0:
+        ay_g = (ay_r if abs(ay_r) < abs(ay_d) else ay_d) / g
     for i in range(4):
         lamf = wst[W_LAMF, i]
         rho = wst[W_RHO, i]
@@ -472,6 +480,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             mu_raw = mu_unlearned
             lt = prm[P_LAMDEF]
             probing = True
+        if wst[W_LEARN, i] > 0.0:
+            # in a turn the tyre also carries its share of the cornering force, about
+            # a_y / g of its load: the road's mu
+            # bounds the two together (friction ellipse), where the longitudinal curve
+            # alone reads low
+            mu_raw = math.sqrt(mu_raw * mu_raw + ay_g * ay_g)
         if mu_raw > prm[P_MUMAX]:
             mu_raw = prm[P_MUMAX]
         elif mu_raw < prm[P_MUMIN]:
@@ -603,6 +617,13 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     d_eq = m_ref * (1.0 / fzf + 1.0 / fzr) / (prm[P_CSTAR] * L)
     r_ref = v * (steer + d_eq) / (L + prm[P_KUS] * v * v)
     r_lim = prm[P_YMU] * mu_car * g / vd
+    # ... but never below the yaw rate of the turn the car makes now: the grip it uses
+    # (braking and cornering, sqrt(a^2 + (r v)^2)) is grip the road has, while mu_car
+    # starts at the cautious probe and grows only as the wheels slip; capped below it,
+    # the reference would steer a cornering car out of its turn and take its braking off
+    r_used = math.sqrt(a * a + (yaw_rate * v) ** 2) / vd
+    if r_lim < r_used:
+        r_lim = r_used
     if r_ref > r_lim:
         r_ref = r_lim
     elif r_ref < -r_lim:

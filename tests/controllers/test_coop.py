@@ -241,3 +241,28 @@ def test_step_runs_standalone_on_a_long_sensor_sequence():
         c.step(k * c.period_s, s, cmd)
         assert math.isfinite(cmd.booster_pressure_cmd_pa)
         assert np.all(np.isfinite(cmd.motor_torque_cmd_nm))
+
+
+@pytest.mark.parametrize("demand_mps2", [2.0, 4.0, 6.0])
+def test_braking_in_a_turn_gives_the_demanded_deceleration(demand_mps2):
+    """ISO 7975's manoeuvre: a steady 100 m circle at 5 m/s^2 on dry asphalt, steering
+    held, then a braking demand. The friction ellipse leaves sqrt((mu g)^2 - a_y^2) =
+    10.3 m/s^2 for braking (peak mu 1.17), so every demand here is reachable and the
+    controller must give it (within 10 %, over 0.5-1.5 s after the brake application,
+    once the booster has built up). coop's yaw reference used to be capped at the yaw
+    rate its cautious starting mu estimate allowed (0.15 g): the yaw control then steered
+    the car out of the turn and took the braking off (1.45 m/s^2 at every demand)."""
+    p = VehicleParams()
+    v0 = math.sqrt(5.0 * 100.0)
+    sc = Scenario(speed_kmh=3.6 * (v0 + 1.2), road="dry_asphalt", controller="coop",
+                  demand_g=demand_mps2 / GRAVITY_MPS2, brake_start_s=4.0, max_time_s=6.0,
+                  steering=((0.0, 0.0), (1.0, 1.0 * p.chassis.wheelbase_m / 100.0 * 1.07)))
+    res = run(sc)
+    tr = res.traces
+    t = tr["time_s"]
+    k = int(np.searchsorted(t, 4.0))
+    ay = float(np.mean((tr["yaw_rate_rad_s"] * tr["ground_speed_mps"])[k - 100:k]))
+    assert 4.0 < ay < 6.0  # the turn it brakes in
+    i, j = np.searchsorted(t, [4.5, 5.5])
+    decel = -(tr["ground_speed_mps"][j] - tr["ground_speed_mps"][i]) / (t[j] - t[i])
+    assert decel == pytest.approx(demand_mps2, rel=0.10)
