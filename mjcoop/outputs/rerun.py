@@ -858,6 +858,13 @@ def _panels() -> tuple[list[tuple[str, list[str]]], list[tuple[str, list[str]]]]
     return main, more
 
 
+LEGEND_CORNERS = {"speeds [km/h]": "RightTop", "ground speed [km/h]": "RightTop"}
+"""A panel's legend sits in a corner of its plot (rerun has no legend beside it): where a
+stop leaves room. Speeds fall to zero, so their top right is empty; the other panels'
+quantities rise to a plateau or cycle, and the bottom right (rerun's default) covers
+least of them in the screenshots checked."""
+
+
 EYE_DIRECTION = (-0.35, -0.8, 0.5)
 """From the framed point toward the 3D view's eye: behind the car (it drives along +x),
 to its right and above (about 30 degrees down)."""
@@ -886,7 +893,8 @@ def blueprint(prefixes: Iterable[str] = ("",),
             name=name,
             origin="/",
             contents=[f"/{p}{r}" for p in ps for r in rel],
-            plot_legend=rrb.PlotLegend(corner="RightBottom", visible=True),
+            plot_legend=rrb.PlotLegend(corner=LEGEND_CORNERS.get(name, "RightBottom"),
+                                       visible=True),
             axis_x=rrb.TimeAxis(link="LinkToGlobal"),
         )
 
