@@ -1,19 +1,21 @@
-"""A controller from another tool: an FMI 2.0 co-simulation FMU run through fmpy.
+"""A controller from another tool: an FMI 2.0 or 3.0 co-simulation FMU run through fmpy.
 
 ``--controller path/to/controller.fmu`` (or ``controller = "x.fmu"`` in a scenario)
 runs the FMU as the braking controller at the FMU's own step size (its default
 experiment's ``stepSize``, which must be a whole number of physics steps: the loop
-checks it). The FMU and mjcoop meet through variable names (docs/fmu.md):
+checks it). The FMI version is read from the model description; both versions meet
+mjcoop through the same variable names (docs/fmu.md):
 
 * **inputs** (causality ``input``): the fields of :class:`mjcoop.sim.controller.Sensors`,
   a four-wheel field as four variables ``NAME_fl NAME_fr NAME_rl NAME_rr``. An FMU
   declares those it reads; every input it declares must be one of them (all four
-  wheels of a four-wheel one). ``booster_fault`` is a Boolean, the others Real.
+  wheels of a four-wheel one). ``booster_fault`` is a Boolean, the others Real (FMI 2)
+  or Float64 (FMI 3), scalars (no FMI 3 dimensions).
 * **outputs** (causality ``output``): the fields of :class:`mjcoop.sim.controller.Commands`:
   ``booster_pressure_cmd_pa`` (required), ``motor_torque_cmd_nm_fl`` .. ``_rr``
   (optional, all four or none; 0 without them), ``caliper_pressure_pa_fl`` .. ``_rr``
-  (optional, all four or none; NaN = the booster line pressure). Any other Real,
-  Integer or Boolean output is published as a controller signal
+  (optional, all four or none; NaN = the booster line pressure), Real / Float64. Any
+  other scalar numeric or Boolean output is published as a controller signal
   (``Result.controller_traces``), with the unit the model description gives it.
 
 Each controller period at time t the loop's sensors are set as the FMU's inputs, the
@@ -39,7 +41,7 @@ from mjcoop.sim.controller import Commands, Controller, ControllerContext, Senso
 
 WHEELS = ("fl", "fr", "rl", "rr")  # the order of every per-wheel sensor and command
 
-# the contract: mjcoop name -> (FMI type, size); sizes 4 are per wheel (NAME_fl ...)
+# the contract: mjcoop name -> (FMI 2 type, size); sizes 4 are per wheel (NAME_fl ...)
 SENSOR_INPUTS: dict[str, tuple[str, int]] = {
     "wheel_speed_rad_s": ("Real", 4),
     "motor_torque_nm": ("Real", 4),
@@ -56,6 +58,15 @@ COMMAND_OUTPUTS: dict[str, tuple[int, bool]] = {  # name -> (size, required)
     "motor_torque_cmd_nm": (4, False),
     "caliper_pressure_pa": (4, False),
 }
+
+
+# the contract's types in each FMI version ("Real" is FMI 3's "Float64")
+_CONTRACT_TYPE = {"2.0": {"Real": "Real", "Boolean": "Boolean"},
+                  "3.0": {"Real": "Float64", "Boolean": "Boolean"}}
+# the output types published as controller signals, in each FMI version
+_SIGNAL_TYPES = {"2.0": ("Real", "Integer", "Boolean", "Enumeration"),
+                 "3.0": ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32",
+                         "UInt32", "Int64", "UInt64", "Boolean", "Enumeration")}
 
 
 def _names(field: str, size: int) -> list[str]:
@@ -76,8 +87,8 @@ def _fmpy():
 
 
 def read_description(path: str | Path):
-    """The FMU's model description, checked to be an FMI 2.0 co-simulation FMU with a
-    binary for this platform; :class:`InputError` otherwise."""
+    """The FMU's model description, checked to be an FMI 2.0 or 3.0 co-simulation FMU
+    with a binary for this platform; :class:`InputError` otherwise."""
     fmpy = _fmpy()
     p = Path(path)
     if not p.is_file():
@@ -86,9 +97,9 @@ def read_description(path: str | Path):
         md = fmpy.read_model_description(str(p))
     except Exception as exc:  # a zip without (valid) modelDescription.xml, a bad file
         raise InputError(f"controller: {p} is not a readable FMU ({exc})") from None
-    if md.fmiVersion != "2.0":
+    if md.fmiVersion not in _CONTRACT_TYPE:
         raise InputError(f"controller: {p.name} is an FMI {md.fmiVersion} FMU; mjcoop runs "
-                         f"FMI 2.0 co-simulation FMUs")
+                         f"FMI 2.0 and 3.0 co-simulation FMUs")
     if md.coSimulation is None:
         raise InputError(f"controller: {p.name} has no co-simulation interface (a model "
                          f"exchange FMU needs a solver); export it for co-simulation")
@@ -100,7 +111,7 @@ def read_description(path: str | Path):
 
 
 def fmu_period_s(path: str | Path) -> float:
-    """The FMU's step size (its default experiment's ``stepSize``)."""
+    """The FMU's step size (its default experiment's ``stepSize``, in FMI 2 and 3)."""
     md = read_description(path)
     step = md.defaultExperiment.stepSize if md.defaultExperiment is not None else None
     if step is None:
@@ -118,6 +129,8 @@ def fmu_period_s(path: str | Path) -> float:
 def _bind(md, fname: str):
     """Check the FMU's variables against the contract. Returns (inputs, outputs,
     signals): lists of (variable, what) with what a contract slot."""
+    types = _CONTRACT_TYPE[md.fmiVersion]
+    real = types["Real"]
     by_name = {v.name: v for v in md.modelVariables}
     inputs, outputs, signals = [], [], []
     known_in = {}
@@ -131,9 +144,11 @@ def _bind(md, fname: str):
             raise InputError(f"controller: {fname}: FMU input {v.name!r} is not one of "
                              f"mjcoop's sensors ({_allowed_inputs()})")
         field, typ, size, i = known_in[v.name]
+        typ = types[typ]
         if v.type != typ:
             raise InputError(f"controller: {fname}: FMU input {v.name!r} is {v.type}; it "
                              f"must be {typ}")
+        _scalar(v, "input", fname)
         if size == 4:
             missing = [n for n in _names(field, 4) if n not in by_name
                        or by_name[n].causality != "input"]
@@ -158,17 +173,29 @@ def _bind(md, fname: str):
                              f"{', '.join(names)})")
         for i, n in enumerate(names):
             v = by_name[n]
-            if v.type != "Real":
+            if v.type != real:
                 raise InputError(f"controller: {fname}: FMU output {n!r} is {v.type}; it must "
-                                 f"be Real")
+                                 f"be {real}")
+            _scalar(v, "output", fname)
             outputs.append((v, (field, i)))
             taken.add(n)
     for v in md.modelVariables:
         if v.causality == "output" and v.name not in taken:
-            if v.type not in ("Real", "Integer", "Boolean", "Enumeration"):
-                continue  # strings: nothing to plot
+            if v.type not in _SIGNAL_TYPES[md.fmiVersion] or _dims(v):
+                continue  # strings, binaries, clocks, arrays: not one channel to plot
             signals.append(v)
     return inputs, outputs, signals
+
+
+def _dims(v) -> list:
+    return getattr(v, "dimensions", None) or []  # FMI 3 arrays; none in FMI 2
+
+
+def _scalar(v, what: str, fname: str) -> None:
+    if _dims(v):
+        raise InputError(f"controller: {fname}: FMU {what} {v.name!r} is an array (FMI 3 "
+                         f"Dimension); the contract takes scalars (NAME_fl .. NAME_rr for "
+                         f"the wheels)")
 
 
 class _State:
@@ -197,13 +224,15 @@ class _State:
 
 
 class FmuController(Controller):
-    """An FMI 2.0 co-simulation FMU as a :class:`Controller` (module docstring)."""
+    """An FMI 2.0 or 3.0 co-simulation FMU as a :class:`Controller` (module docstring)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.md = read_description(self.path)
         self.period_s = fmu_period_s(self.path)
         self.name = f"fmu:{self.md.modelName}"
+        self._v3 = self.md.fmiVersion == "3.0"
+        self._real_type = _CONTRACT_TYPE[self.md.fmiVersion]["Real"]
         self._inputs, self._outputs, self._signal_vars = _bind(self.md, self.path.name)
         self.signal_layout = tuple((v.name, _unit(v), 1) for v in self._signal_vars)
         super().__init__()
@@ -214,46 +243,66 @@ class FmuController(Controller):
 
     # -- setup -------------------------------------------------------------------------
     def _prepare_buffers(self) -> None:
-        """ctypes buffers for every FMI call of a step, with numpy views on them, and the
-        index of each input in :meth:`_gather`'s vector."""
-        # lazy: start-up time
-        from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
+        """ctypes buffers for every FMI call of a step, with numpy views on them, the
+        index of each input in :meth:`_gather`'s vector, and the FMI functions (by name,
+        looked up once in :meth:`reset`) that read and write them."""
+        if self._v3:
+            from fmpy import fmi3 as fmi  # lazy: start-up time
+
+            vr_t, real_t, bool_t = fmi.fmi3ValueReference, fmi.fmi3Float64, fmi.fmi3Boolean
+            set_real, set_bool, get_real = "fmi3SetFloat64", "fmi3SetBoolean", "fmi3GetFloat64"
+            # an FMI 3 enumeration is read as Int64; every other type by its own getter
+            getter = {t: (f"fmi3Get{b}", getattr(fmi, f"fmi3{b}"))
+                      for t in _SIGNAL_TYPES["3.0"]
+                      for b in ("Int64" if t == "Enumeration" else t,)}
+        else:
+            from fmpy import fmi2 as fmi  # lazy: start-up time
+
+            vr_t, real_t, bool_t = fmi.fmi2ValueReference, fmi.fmi2Real, fmi.fmi2Boolean
+            set_real, set_bool, get_real = "fmi2SetReal", "fmi2SetBoolean", "fmi2GetReal"
+            getter = {"Real": ("fmi2GetReal", fmi.fmi2Real),
+                      "Integer": ("fmi2GetInteger", fmi.fmi2Integer),
+                      "Enumeration": ("fmi2GetInteger", fmi.fmi2Integer),
+                      "Boolean": ("fmi2GetBoolean", fmi.fmi2Boolean)}
 
         def buffers(ctype, vrs):
-            vr = (fmi2ValueReference * max(1, len(vrs)))(*vrs)
+            vr = (vr_t * max(1, len(vrs)))(*vrs)
             buf = (ctype * max(1, len(vrs)))()
             return vr, buf, len(vrs)
 
-        real_in = [(v, w) for v, w in self._inputs if v.type == "Real"]
-        self._real_in_vr, self._real_in, self._n_real_in = buffers(
-            fmi2Real, [v.valueReference for v, _ in real_in])
+        # (FMI function name, value references, buffer, count): the calls of a step
+        self._set_spec, self._get_spec = [], []
+        real_in = [(v, w) for v, w in self._inputs if v.type == self._real_type]
+        vr, self._real_in, n = buffers(real_t, [v.valueReference for v, _ in real_in])
+        if n:
+            self._set_spec.append((set_real, vr, self._real_in, n))
         self._real_in_view = np.ctypeslib.as_array(self._real_in)
         self._real_in_idx = np.array([_GATHER[f] + i for _, (f, i) in real_in] or [0],
                                      dtype=np.intp)
+        self._n_real_in = n
         bool_in = [v for v, _ in self._inputs if v.type == "Boolean"]
-        self._bool_in_vr, self._bool_in, self._n_bool_in = buffers(
-            fmi2Boolean, [v.valueReference for v in bool_in])
+        vr, self._bool_in, self._n_bool_in = buffers(bool_t, [v.valueReference for v in bool_in])
+        if self._n_bool_in:
+            self._set_spec.append((set_bool, vr, self._bool_in, self._n_bool_in))
         self._gathered = np.zeros(_GATHER_SIZE)
         # outputs: the booster command first, then the per-wheel blocks in wheel order
-        self._out_vr, self._out, self._n_out = buffers(
-            fmi2Real, [v.valueReference for v, _ in self._outputs])
-        self._out_view = np.ctypeslib.as_array(self._out)
+        vr, out, n = buffers(real_t, [v.valueReference for v, _ in self._outputs])
+        self._get_spec.append((get_real, vr, out, n))
+        self._out_view = np.ctypeslib.as_array(out)
         fields = [w[0] for _, w in self._outputs]
         self._motor_idx = np.array([j for j, f in enumerate(fields) if f == "motor_torque_cmd_nm"],
                                    dtype=np.intp)
         self._caliper_idx = np.array([j for j, f in enumerate(fields)
                                       if f == "caliper_pressure_pa"], dtype=np.intp)
-        kinds = {"Real": [], "Integer": [], "Boolean": []}
+        by_getter: dict[str, list] = {}
         for j, v in enumerate(self._signal_vars):
-            kinds["Integer" if v.type == "Enumeration" else v.type].append((j, v.valueReference))
-        self._sig = []
-        for typ, ctype in (("Real", fmi2Real), ("Integer", fmi2Integer),
-                           ("Boolean", fmi2Boolean)):
-            rows = kinds[typ]
-            if rows:
-                vr, buf, n = buffers(ctype, [r for _, r in rows])
-                self._sig.append((typ, vr, buf, n, np.ctypeslib.as_array(buf),
-                                  np.array([j for j, _ in rows], dtype=np.intp)))
+            by_getter.setdefault(getter[v.type], []).append((j, v.valueReference))
+        self._sig = []  # (numpy view on a getter's buffer, the signals it fills)
+        for (fname, ctype), rows in by_getter.items():
+            vr, buf, n = buffers(ctype, [r for _, r in rows])
+            self._get_spec.append((fname, vr, buf, n))
+            self._sig.append((np.ctypeslib.as_array(buf),
+                              np.array([j for j, _ in rows], dtype=np.intp)))
 
     def _gather(self, sensors: Sensors) -> np.ndarray:
         """Every Real sensor in one vector (layout :data:`_GATHER`)."""
@@ -269,8 +318,8 @@ class FmuController(Controller):
         return g
 
     def _logger(self):
-        """FMI callbacks whose logger keeps the FMU's messages (fmpy's default prints them
-        on stdout, into the one JSON object of ``--json``)."""
+        """FMI 2 callbacks whose logger keeps the FMU's messages (fmpy's default prints
+        them on stdout, into the one JSON object of ``--json``)."""
         from ctypes import byref
 
         from fmpy import calloc, free  # lazy: start-up time
@@ -282,16 +331,13 @@ class FmuController(Controller):
         )
         from fmpy.logging import addLoggerProxy  # lazy: start-up time
 
-        messages = self.messages
+        messages = self.messages  # not self: the callbacks must not keep it alive
 
-        def log(env, instance, status, category, message):
-            text = message.decode("utf-8", "replace") if message else ""
-            if len(messages) >= 100:
-                del messages[0]
-            messages.append(" ".join(text.split()))
+        def logger(env, instance, status, category, message):
+            _keep(messages, message)
 
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(log)
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(cb))
@@ -303,40 +349,84 @@ class FmuController(Controller):
         why = f" ({exc})" if exc is not None and not self.messages else ""
         return InputError(f"controller: {self.path.name}: {what}{why}{last}")
 
-    def reset(self, ctx: ControllerContext) -> None:
-        super().reset(ctx)
-        fmpy = _fmpy()
-        from fmpy.fmi2 import FMU2Slave  # lazy: start-up time
-
-        st = self._state
-        st.close()
-        self.messages.clear()
-        st.unzip_dir = fmpy.extract(str(self.path))
+    def _instantiate(self, unzip_dir: str):
+        """A new FMU instance of the FMU's version, instantiated and initialised at
+        t = 0 (ready to step); :class:`InputError` naming the stage that failed."""
         md = self.md
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=st.unzip_dir,
-                        modelIdentifier=md.coSimulation.modelIdentifier,
-                        instanceName="mjcoop_controller")
+        st = self._state
+        messages = self.messages  # not self: the FMU's callback must not keep it alive
+        if self._v3:
+            from fmpy.fmi3 import FMU3Slave  # lazy: start-up time
+
+            fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzip_dir,
+                            modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName="mjcoop_controller")
+
+            def instantiate():
+                # no event mode, no early return: a plain fixed-step co-simulation
+                fmu.instantiate(logMessage=lambda env, status, category, message:
+                                _keep(messages, message))
+        else:
+            from fmpy.fmi2 import FMU2Slave  # lazy: start-up time
+
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
+                            modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName="mjcoop_controller")
+
+            def instantiate():
+                fmu.instantiate(callbacks=self._logger())
         try:
-            fmu.instantiate(callbacks=self._logger())
+            instantiate()
         except Exception as exc:
             st.close()
             raise self._fail("cannot be instantiated", exc) from None
         st.fmu = fmu
         try:
-            fmu.setupExperiment(startTime=0.0)
-            fmu.enterInitializationMode()
+            if self._v3:
+                fmu.enterInitializationMode(startTime=0.0)
+            else:
+                fmu.setupExperiment(startTime=0.0)
+                fmu.enterInitializationMode()
             fmu.exitInitializationMode()
         except Exception as exc:
             st.close()
             raise self._fail("initialisation failed", exc) from None
+        return fmu
+
+    def reset(self, ctx: ControllerContext) -> None:
+        super().reset(ctx)
+        fmpy = _fmpy()
+        st = self._state
+        st.close()
+        self.messages.clear()
+        st.unzip_dir = fmpy.extract(str(self.path))
+        fmu = self._instantiate(st.unzip_dir)
         self._fmu = fmu
-        self._component = fmu.component
-        self._set_real = fmu.fmi2SetReal
-        self._set_bool = fmu.fmi2SetBoolean
-        self._get_real = fmu.fmi2GetReal
-        self._get_int = fmu.fmi2GetInteger
-        self._get_bool = fmu.fmi2GetBoolean
-        self._do_step = fmu.fmi2DoStep
+        c = fmu.component
+        self._component = c
+        # fmpy's typed FMI functions with their arguments, bound once; FMI 3's getters
+        # and setters take the number of values after the buffer (scalars: the count)
+        tail = (lambda n: (n,)) if self._v3 else (lambda n: ())
+        self._set_calls = tuple((getattr(fmu, f), (c, vr, n, buf, *tail(n)))
+                                for f, vr, buf, n in self._set_spec)
+        self._get_calls = tuple((getattr(fmu, f), (c, vr, n, buf, *tail(n)))
+                                for f, vr, buf, n in self._get_spec)
+        if self._v3:
+            from ctypes import byref
+
+            from fmpy.fmi3 import fmi3Boolean, fmi3Float64  # lazy: start-up time
+
+            # doStep's out-arguments: event handling needed, terminate, early return,
+            # last successful time; only "terminate" matters without event mode
+            self._terminate = fmi3Boolean()
+            outs = (fmi3Boolean(), self._terminate, fmi3Boolean(), fmi3Float64())
+            self._do_step = fmu.fmi3DoStep
+            self._step_tail = (True, *(byref(o) for o in outs))
+            self._step_outs = outs  # kept alive with the references to them
+        else:
+            self._terminate = None
+            self._do_step = fmu.fmi2DoStep
+            self._step_tail = (1,)
         self._steps = 0
 
     def close(self) -> None:
@@ -347,26 +437,26 @@ class FmuController(Controller):
     # -- the controller period ---------------------------------------------------------
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
         # preallocated ctypes buffers (numpy views on them) and fmpy's typed FMI
-        # functions: nothing is allocated per call but the call frames
-        c = self._component
+        # functions bound to them in reset: nothing is allocated per call but the
+        # call frames
         h = self.period_s
         t_comm = self._steps * h  # exact multiples: an FMU may check the time it is given
         try:
             if self._n_real_in:
                 np.take(self._gather(sensors), self._real_in_idx, out=self._real_in_view)
-                self._set_real(c, self._real_in_vr, self._n_real_in, self._real_in)
             if self._n_bool_in:
                 self._bool_in[0] = 1 if sensors.booster_fault else 0
-                self._set_bool(c, self._bool_in_vr, self._n_bool_in, self._bool_in)
-            self._do_step(c, t_comm, h, 1)
-            self._get_real(c, self._out_vr, self._n_out, self._out)
-            for typ, vr, buf, n, view, idx in self._sig:
-                get = self._get_real if typ == "Real" else (
-                    self._get_int if typ == "Integer" else self._get_bool)
-                get(c, vr, n, buf)
-                self.signals[idx] = view
-        except Exception as exc:  # fmpy's FMICallException: status error or fatal
+            for fn, args in self._set_calls:
+                fn(*args)
+            self._do_step(self._component, t_comm, h, *self._step_tail)
+            for fn, args in self._get_calls:
+                fn(*args)
+        except Exception as exc:  # fmpy's FMICallException: status discard, error, fatal
             raise self._fail(f"the FMU step at t = {t_s:.3f} s failed", exc) from None
+        if self._terminate is not None and self._terminate.value:
+            raise self._fail(f"the FMU asked to end the simulation at t = {t_s:.3f} s")
+        for view, idx in self._sig:
+            self.signals[idx] = view
         self._steps += 1
         out = self._out_view
         cmd.booster_pressure_cmd_pa = float(out[0])
@@ -385,6 +475,14 @@ _GATHER = {"wheel_speed_rad_s": 0, "motor_torque_nm": 4, "booster_pressure_pa": 
            "accel_x_mps2": 9, "yaw_rate_rad_s": 10, "steer_angle_rad": 11,
            "demand_decel_mps2": 12, "pedal_pressure_pa": 13}
 _GATHER_SIZE = 14
+
+
+def _keep(messages: list[str], message) -> None:
+    """Keep an FMU log message (the last 100), on one line."""
+    text = message.decode("utf-8", "replace") if message else ""
+    if len(messages) >= 100:
+        del messages[0]
+    messages.append(" ".join(text.split()))
 
 
 def _unit(v) -> str:
