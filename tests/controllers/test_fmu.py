@@ -1,7 +1,8 @@
-"""FMU controllers (controllers/fmu.py): an FMI 2.0 co-simulation FMU, built here with
-pythonfmu, runs through fmpy as the braking controller and gives the same commands and
-stopping distance as the same control law run as a Python ``Controller``; an FMU that
-does not fit the variable-name contract is refused with one line naming the variable.
+"""FMU controllers (controllers/fmu.py): an FMI 2.0 co-simulation FMU built here with
+pythonfmu, and an FMI 3.0 one built with pythonfmu3, runs through fmpy as the braking
+controller and gives the same commands and stopping distance as the same control law
+run as a Python ``Controller``; an FMU that does not fit the variable-name contract is
+refused with one line naming the variable. Every test runs for both FMI versions.
 
 The reference of the round trip is the Python path: ``NoController`` for the pedal
 pass-through FMU, and a ``Controller`` calling the very function the FMU's script
@@ -21,7 +22,6 @@ import numpy as np
 import pytest
 
 pytest.importorskip("fmpy")
-pytest.importorskip("pythonfmu")
 
 from mjcoop.cli import main  # noqa: E402
 from mjcoop.inputs.scenario import Scenario  # noqa: E402
@@ -64,28 +64,45 @@ def law(s):
 '''
 
 
+# the two builders' names: FMI 2.0 (pythonfmu) and FMI 3.0 (pythonfmu3)
+BUILDERS = {
+    "2.0": dict(module="pythonfmu", v="2", real="Real", int="Integer", extra=""),
+    "3.0": dict(module="pythonfmu3", v="3", real="Float64", int="Int32",
+                # FMI 3 names its independent variable; an FMU declares it (pythonfmu3's
+                # examples do) and mjcoop ignores it
+                extra="self.time = 0.0\nself.register_variable(Float64('time', "
+                      "causality=Fmi3Causality.independent, "
+                      "variability=Fmi3Variability.continuous))"),
+}
+
+
 def _script(cls: str, inputs: list[str], outputs: list[str], step_s: float, body: str,
-            bool_inputs=(), int_outputs=()) -> str:
-    reg = []
+            bool_inputs=(), int_outputs=(), fmi="2.0", raw=()) -> str:
+    b = BUILDERS[fmi]
+    v, real, integer = b["v"], b["real"], b["int"]
+    reg = [b["extra"]] if b["extra"] else []
     for n in inputs:
         reg.append(f"self.{n} = 0.0\n"
-                   f"self.register_variable(Real({n!r}, causality=Fmi2Causality.input))")
+                   f"self.register_variable({real}({n!r}, causality=Fmi{v}Causality.input))")
     for n in bool_inputs:
         reg.append(f"self.{n} = False\n"
-                   f"self.register_variable(Boolean({n!r}, causality=Fmi2Causality.input, "
-                   f"variability=Fmi2Variability.discrete))")
+                   f"self.register_variable(Boolean({n!r}, causality=Fmi{v}Causality.input, "
+                   f"variability=Fmi{v}Variability.discrete))")
     for n in outputs:
         reg.append(f"self.{n} = 0.0\n"
-                   f"self.register_variable(Real({n!r}, causality=Fmi2Causality.output))")
+                   f"self.register_variable({real}({n!r}, causality=Fmi{v}Causality.output))")
     for n in int_outputs:
         reg.append(f"self.{n} = 0\n"
-                   f"self.register_variable(Integer({n!r}, causality=Fmi2Causality.output, "
-                   f"variability=Fmi2Variability.discrete))")
+                   f"self.register_variable({integer}({n!r}, causality=Fmi{v}Causality.output, "
+                   f"variability=Fmi{v}Variability.discrete))")
+    reg.extend(raw)  # registrations written out (FMI 3 only: other types, arrays)
+    imports = f"Boolean, DefaultExperiment, Fmi{v}Causality, Fmi{v}Slave, Fmi{v}Variability"
+    imports += f", {integer}, {real}" + (", Dimension" if fmi == "3.0" else "")
     return (
-        "from pythonfmu import (Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, "
-        "Fmi2Variability, Integer, Real)\n"
+        f"from {b['module']} import ({imports})\n"
+        + ("import numpy as np\n" if fmi == "3.0" else "")
         + LAW
-        + f"\n\nclass {cls}(Fmi2Slave):\n"
+        + f"\n\nclass {cls}(Fmi{v}Slave):\n"
         + "    def __init__(self, **kwargs):\n"
         + "        super().__init__(**kwargs)\n"
         + f"        self.default_experiment = DefaultExperiment(start_time=0.0, step_size={step_s!r})\n"
@@ -114,7 +131,7 @@ CMD_OUT = ["booster_pressure_cmd_pa"]
 MOTOR_OUT = ["motor_torque_cmd_nm_" + w for w in WHEELS]
 
 FMUS = {
-    # name: (inputs, outputs, step, body, bool inputs, integer outputs)
+    # name: (inputs, outputs, step, body, bool inputs, integer outputs), both versions
     "Pedal": (["pedal_pressure_pa"], CMD_OUT + MOTOR_OUT, 0.01, PASS_THROUGH, (), ()),
     "PerWheel": (REAL_SENSORS, CMD_OUT + MOTOR_OUT + ["slip_max"], 0.002, PER_WHEEL,
                  ("booster_fault",), ("mode",)),
@@ -127,32 +144,55 @@ FMUS = {
     "OddStep": (["pedal_pressure_pa"], CMD_OUT, 0.0015, PASS_THROUGH, (), ()),
     "FailsLate": (["pedal_pressure_pa"], CMD_OUT, 0.01, FAILS_LATE, (), ()),
 }
+# FMI 3 only: the contract's Real is Float64 and its variables are scalars
+FMUS3 = {
+    # name: (registrations beyond a Float64 booster_pressure_cmd_pa output)
+    "IntegerInput": ["self.pedal_pressure_pa = 0\nself.register_variable(Int32("
+                     "'pedal_pressure_pa', causality=Fmi3Causality.input))"],
+    "ArrayInput": ["self.pedal_pressure_pa = np.zeros(2)\nself.register_variable(Float64("
+                   "'pedal_pressure_pa', causality=Fmi3Causality.input, "
+                   "dimensions=[Dimension(start='2')]))"],
+}
 
 
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    """Every FMU above, built by pythonfmu in one child process (offline)."""
-    d = tmp_path_factory.mktemp("fmus")
+@pytest.fixture(scope="module", params=["2.0", "3.0"], ids=["fmi2", "fmi3"])
+def fmus(request, tmp_path_factory):
+    """Every FMU above, in one FMI version, built by pythonfmu (FMI 2.0) or pythonfmu3
+    (FMI 3.0) in one child process (offline)."""
+    fmi = request.param
+    module = BUILDERS[fmi]["module"]
+    pytest.importorskip(module)
+    d = tmp_path_factory.mktemp("fmus" + BUILDERS[fmi]["v"])
+    # the model (and script module) names differ between the versions: Python FMUs of
+    # both builders share this process's interpreter, where a second module "Pedal"
+    # would be the first one
+    suffix = "" if fmi == "2.0" else "3"
     scripts = []
-    for name, (inputs, outputs, step, body, bools, ints) in FMUS.items():
-        src = _script(name, inputs, outputs, step, body, bools, ints)
+    specs = dict(FMUS)
+    if fmi == "3.0":
+        specs.update({n: ([], CMD_OUT, 0.01, "return True", (), (), raw)
+                      for n, raw in FMUS3.items()})
+    for name, (inputs, outputs, step, body, bools, ints, *raw) in specs.items():
+        src = _script(name + suffix, inputs, outputs, step, body, bools, ints, fmi, *raw)
         if "INPUTS" in body:
             src = src.replace(LAW, LAW + f"\nINPUTS = {inputs!r}\n", 1)
-        p = d / f"{name}.py"
+        p = d / f"{name}{suffix}.py"
         p.write_text(src)
         scripts.append(str(p))
-    code = ("import sys\nfrom pythonfmu import FmuBuilder\n"
+    code = (f"import sys\nfrom {module} import FmuBuilder\n"
             "for s in sys.argv[2:]:\n    FmuBuilder.build_FMU(s, dest=sys.argv[1])\n")
     subprocess.run([sys.executable, "-c", code, str(d), *scripts], check=True,
                    capture_output=True, timeout=120)
-    out = {name: d / f"{name}.fmu" for name in FMUS}
+    out = {name: d / f"{name}{suffix}.fmu" for name in specs}
     assert all(p.is_file() for p in out.values())
     out["_dir"] = d
+    out["_fmi"] = fmi
+    out["_suffix"] = suffix
     return out
 
 
 def _law_module(fmus):
-    spec = importlib.util.spec_from_file_location("fmu_twin_law", fmus["_dir"] / "PerWheel.py")
+    spec = importlib.util.spec_from_file_location("fmu_twin_law", fmus["PerWheel"].with_suffix(".py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.law
@@ -191,11 +231,19 @@ COMMANDS = ("booster_pressure_cmd_pa", "motor_torque_cmd_nm", "caliper_pressure_
             "booster_pressure_pa", "motor_torque_nm")
 
 
+def test_the_fmus_are_of_their_fmi_version(fmus):
+    import fmpy
+
+    for name in FMUS:
+        md = fmpy.read_model_description(str(fmus[name]))
+        assert md.fmiVersion == fmus["_fmi"] and md.coSimulation is not None, name
+
+
 def test_pass_through_fmu_is_the_none_controller(fmus):
     sc = dict(speed_kmh=40.0, road="mu=0.5")
     a = run(Scenario(**sc, controller=str(fmus["Pedal"])))
     b = run(Scenario(**sc, controller="none"))
-    assert a.summary["controller"] == "fmu:Pedal"
+    assert a.summary["controller"] == "fmu:Pedal" + fmus["_suffix"]
     for k in COMMANDS:
         assert np.array_equal(a.traces[k], b.traces[k], equal_nan=True), k
     assert a.summary["stopping_distance_m"] == b.summary["stopping_distance_m"]
@@ -229,6 +277,40 @@ def test_per_wheel_fmu_matches_its_python_twin(fmus):
     assert ctl and ctl[0].period_s == pytest.approx(0.002)
 
 
+def test_every_sensor_reaches_its_input_and_every_output_its_command(fmus):
+    """Controller-level: random sensors, the booster fault on and off (a run raises it
+    only over CAN), each period's commands and signals as the Python twin's."""
+    from controllers.fmu import FmuController
+    from mjcoop.inputs.params import VehicleParams
+    from mjcoop.sim.controller import Commands, ControllerContext, Sensors
+
+    ctx = ControllerContext(vehicle=VehicleParams(), rolling_radius_m=0.3,
+                            physics_timestep_s=0.001)
+    fmu, twin = FmuController(fmus["PerWheel"]), PerWheelTwin(_law_module(fmus))
+    fmu.reset(ctx)
+    twin.reset(ctx)
+    rng = np.random.default_rng(7)
+    a, b = Commands(), Commands()
+    try:
+        for k in range(40):
+            s = Sensors(wheel_speed_rad_s=rng.uniform(20.0, 40.0, 4),
+                        motor_torque_nm=rng.uniform(-300.0, 0.0, 4),
+                        booster_pressure_pa=rng.uniform(0.0, 8e6),
+                        accel_x_mps2=rng.uniform(-10.0, 0.0), yaw_rate_rad_s=rng.normal(0, 0.1),
+                        steer_angle_rad=rng.normal(0, 0.05),
+                        demand_decel_mps2=rng.uniform(0.0, 10.0),
+                        pedal_pressure_pa=rng.uniform(0.0, 1e7), booster_fault=k % 3 == 1)
+            fmu.step(k * 0.002, s, a)
+            twin.step(k * 0.002, s, b)
+            assert a.booster_pressure_cmd_pa == b.booster_pressure_cmd_pa, k
+            assert (a.booster_pressure_cmd_pa == 0.0) == s.booster_fault, k
+            assert np.array_equal(a.motor_torque_cmd_nm, b.motor_torque_cmd_nm), k
+            assert np.isnan(a.caliper_pressure_pa).all()
+            assert np.array_equal(fmu.signals, twin.signals), k
+    finally:
+        fmu.close()
+
+
 @pytest.mark.parametrize("fmu, names", [
     ("MissingWheel", ["wheel_speed_rad_s_rr", "missing"]),
     ("UnknownInput", ["brake_pedal_travel_m", "is not one of mjcoop's sensors"]),
@@ -245,6 +327,21 @@ def test_an_fmu_that_does_not_fit_is_one_line_exit_2(capsys, tmp_path, fmus, fmu
     for n in names:
         assert n in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fmu, names", [
+    ("IntegerInput", ["'pedal_pressure_pa' is Int32; it must be Float64"]),
+    ("ArrayInput", ["'pedal_pressure_pa' is an array", "scalars"]),
+])
+def test_an_fmi3_variable_outside_the_contract_is_one_line_exit_2(capsys, fmus, fmu, names):
+    if fmus["_fmi"] != "3.0":
+        pytest.skip("FMI 3 types and arrays")
+    code = main(["brake", "--speed", "40", "--controller", str(fmus[fmu])])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith("mjcoop brake: error: controller")
+    for n in names:
+        assert n in err, err
 
 
 def test_a_failing_fmu_step_names_the_time(capsys, tmp_path, fmus):
@@ -265,5 +362,5 @@ def test_a_scenario_names_its_fmu_beside_it(capsys, tmp_path, fmus, monkeypatch)
     assert code == 0, err
     doc = json.loads(out)
     ref = run(Scenario(speed_kmh=40.0, controller="none")).summary
-    assert doc["controller"] == "fmu:Pedal"
+    assert doc["controller"] == "fmu:Pedal" + fmus["_suffix"]
     assert doc["stopping_distance_m"] == ref["stopping_distance_m"]
