@@ -87,8 +87,9 @@ class Scenario:
     steering : breakpoints ``((t_s, road_wheel_angle_rad), ...)``, linearly
         interpolated and held after the last; empty = straight. Only with
         ``driver.mode = "open_loop"``.
-    controller : ``none``, ``abs``, ``coop``, or the path of an FMI 2.0 co-simulation FMU
-        (``NAME.fmu``, controllers/fmu.py; in a scenario file, relative to the file).
+    controller : ``none``, ``abs``, ``coop``, or the path of an FMI 2.0 or 3.0
+        co-simulation FMU (``NAME.fmu``, controllers/fmu.py; in a scenario file,
+        relative to the file).
     stop_speed_kmh : the run ends when the car is slower than this after braking starts.
     max_time_s : the run ends here in any case.
     lane_half_width_m : half-width of the lane, centred on the car's initial position

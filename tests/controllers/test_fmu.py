@@ -68,8 +68,8 @@ def law(s):
 BUILDERS = {
     "2.0": dict(module="pythonfmu", v="2", real="Real", int="Integer", extra=""),
     "3.0": dict(module="pythonfmu3", v="3", real="Float64", int="Int32",
-                # FMI 3 names its independent variable; an FMU declares it (pythonfmu3's
-                # examples do) and mjcoop ignores it
+                # FMI 3 requires exactly one independent variable (fmpy's validation
+                # refuses the FMU without); mjcoop leaves it alone
                 extra="self.time = 0.0\nself.register_variable(Float64('time', "
                       "causality=Fmi3Causality.independent, "
                       "variability=Fmi3Variability.continuous))"),
