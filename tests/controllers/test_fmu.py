@@ -97,7 +97,7 @@ def _script(cls: str, inputs: list[str], outputs: list[str], step_s: float, body
                    f"variability=Fmi{v}Variability.discrete))")
     reg.extend(raw)  # registrations written out (FMI 3 only: other types, arrays)
     imports = f"Boolean, DefaultExperiment, Fmi{v}Causality, Fmi{v}Slave, Fmi{v}Variability"
-    imports += f", {integer}, {real}" + (", Dimension" if fmi == "3.0" else "")
+    imports += f", {integer}, {real}" + (", Dimension, Fmi3StepResult" if fmi == "3.0" else "")
     return (
         f"from {b['module']} import ({imports})\n"
         + ("import numpy as np\n" if fmi == "3.0" else "")
@@ -144,14 +144,19 @@ FMUS = {
     "OddStep": (["pedal_pressure_pa"], CMD_OUT, 0.0015, PASS_THROUGH, (), ()),
     "FailsLate": (["pedal_pressure_pa"], CMD_OUT, 0.01, FAILS_LATE, (), ()),
 }
-# FMI 3 only: the contract's Real is Float64 and its variables are scalars
+# FMI 3 only: the contract's Real is Float64 and its variables are scalars; a step may
+# ask the importer to end the simulation
+PEDAL_IN = ["self.pedal_pressure_pa = 0.0\nself.register_variable(Float64("
+            "'pedal_pressure_pa', causality=Fmi3Causality.input))"]
 FMUS3 = {
-    # name: (registrations beyond a Float64 booster_pressure_cmd_pa output)
-    "IntegerInput": ["self.pedal_pressure_pa = 0\nself.register_variable(Int32("
-                     "'pedal_pressure_pa', causality=Fmi3Causality.input))"],
-    "ArrayInput": ["self.pedal_pressure_pa = np.zeros(2)\nself.register_variable(Float64("
-                   "'pedal_pressure_pa', causality=Fmi3Causality.input, "
-                   "dimensions=[Dimension(start='2')]))"],
+    # name: (registrations beyond a Float64 booster_pressure_cmd_pa output, do_step body)
+    "IntegerInput": (["self.pedal_pressure_pa = 0\nself.register_variable(Int32("
+                      "'pedal_pressure_pa', causality=Fmi3Causality.input))"], "return True"),
+    "ArrayInput": (["self.pedal_pressure_pa = np.zeros(2)\nself.register_variable(Float64("
+                    "'pedal_pressure_pa', causality=Fmi3Causality.input, "
+                    "dimensions=[Dimension(start='2')]))"], "return True"),
+    "Terminates": (PEDAL_IN, "self.booster_pressure_cmd_pa = self.pedal_pressure_pa\n"
+                             "return Fmi3StepResult(terminateSimulation=current_time >= 0.5)"),
 }
 
 
@@ -170,8 +175,8 @@ def fmus(request, tmp_path_factory):
     scripts = []
     specs = dict(FMUS)
     if fmi == "3.0":
-        specs.update({n: ([], CMD_OUT, 0.01, "return True", (), (), raw)
-                      for n, raw in FMUS3.items()})
+        specs.update({n: ([], CMD_OUT, 0.01, body, (), (), raw)
+                      for n, (raw, body) in FMUS3.items()})
     for name, (inputs, outputs, step, body, bools, ints, *raw) in specs.items():
         src = _script(name + suffix, inputs, outputs, step, body, bools, ints, fmi, *raw)
         if "INPUTS" in body:
@@ -349,6 +354,15 @@ def test_a_failing_fmu_step_names_the_time(capsys, tmp_path, fmus):
     out, err = capsys.readouterr()
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and "FMU step at t = 0.5" in err, err
+
+
+def test_an_fmi3_step_that_asks_to_terminate_names_the_time(capsys, fmus):
+    if fmus["_fmi"] != "3.0":
+        pytest.skip("terminateSimulation is FMI 3's")
+    code = main(["brake", "--speed", "40", "--controller", str(fmus["Terminates"]), "--json"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "asked to end the simulation at t = 0.500 s" in err, err
 
 
 def test_a_scenario_names_its_fmu_beside_it(capsys, tmp_path, fmus, monkeypatch):
