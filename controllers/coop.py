@@ -113,6 +113,11 @@ class CoopTuning:
     """Rise of the assumed mu while a wheel has not yet shown slip (0.15 to 1.15 in 0.17 s)."""
     mu_rise_rate_per_s: float = 8.0
     """Slew limit of mu_est upward; downward it follows within ``mu_fall_tau_s``."""
+    mu_rise_relative_per_s: float = 0.0
+    """...or this times mu_est, whichever is faster: the rise's overshoot, from the
+    booster's lag, is a fraction of the road's mu, so a high-mu road may be found as
+    fast, relatively, as mu = 0.5 is at 8 /s (dry asphalt's onset was the most distance
+    lost, issue 12; 0 switches it off)."""
     mu_fall_tau_s: float = 0.05
     mu_max: float = 1.4
     mu_min: float = 0.02
@@ -148,9 +153,21 @@ class CoopTuning:
     22.6 rad/s, zeta 0.8). 0 switches the lead off."""
     booster_lead_filter_s: float = 0.01
     """Low-pass on the target's rate of change used by the lead."""
+    motor_lead: bool = True
+    """The motors cancel the friction of the line pressure extrapolated by their own
+    delay plus time constant (the calibration's), not the present one. False: eq 23 as
+    written."""
+    pressure_rate_filter_s: float = 0.01
+    """Low-pass on the measured pressure's rate of change used by ``motor_lead``."""
     overslip: float = 0.2
     """A wheel slipping beyond this (and twice its target) hands its slip trim to the
-    booster: its motor alone, reversed to the limit, cannot take the friction back."""
+    booster: its motor alone, reversed to the limit, cannot take the friction back..."""
+    overslip_mu_fraction: float = 1.0
+    """...once its identified curve has fallen below this fraction of its peak at that
+    slip: the one line pressure it releases costs the other wheels braking (a rear wheel
+    unloaded by the pitch overshoot cost the fronts kb_f / kb_r = 2.5 times its own
+    gain, issue 12), so a wheel on a flat stretch of its curve keeps sliding there (the
+    deep-slip dump still guards against a lock); 1 hands over at ``overslip`` alone."""
     dump_slip: float = 0.6
     """A wheel slipping beyond this caps the booster pressure at 0 until it spins up (its
     observer stands still below ``wheel_speed_min_rad_s``; on a road that turned
@@ -181,6 +198,9 @@ class CoopTuning:
     dyc_rear_first: bool = True
     """The yaw control takes braking off the rear wheel of a side first (as a rear
     select-low); False: the front wheel first."""
+    dyc_release_s: float = 0.1
+    """The yaw control takes a wheel's braking off over at least this long (about one
+    period of the wheel against its tyre's carcass at low speed; 0: at once)."""
     yaw_moment_max_nm: float = 6000.0
     """Bound of the yaw-moment demand."""
     yaw_moment_allowed_nm: float = 3500.0
@@ -213,18 +233,20 @@ class CoopTuning:
  P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
- P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP) = range(77)
-N_P = 77
+ P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP,
+ P_MUUPREL, P_OVERFRAC, P_TMOT, P_DPMLP, P_DYCREL) = range(82)
+N_P = 82
 
 # -------------------------------------------------------------- scalar state
-S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI = range(12)
-N_S = 12
+(S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
+ S_DPM) = range(14)
+N_S = 14
 
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
  W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
- W_DYC, W_TTGT) = range(26)
-N_W = 26
+ W_DYC, W_TTGT, W_DYCP, W_TPREV) = range(28)
+N_W = 28
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -296,6 +318,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     if st[S_INIT] == 0.0:
         st[S_INIT] = 1.0
         st[S_AF] = a
+        st[S_PM] = p_meas
         vs = 0.0
         for i in range(4):
             vs += w[i] * prm[P_RNOM]
@@ -482,7 +505,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if braking and not low and informative and i != rel_w:
             mu = wst[W_MU, i]
             if mu_raw > mu:
-                up = mu + prm[P_MUUP] * dt
+                rate = prm[P_MUUPREL] * mu
+                if rate < prm[P_MUUP]:
+                    rate = prm[P_MUUP]
+                up = mu + rate * dt
                 mu = mu_raw if mu_raw < up else up
             else:
                 mu += prm[P_MUDOWN] * (mu_raw - mu)
@@ -558,7 +584,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if t_des < 0.0 or not braking:
             t_des = 0.0
         if i == rel_w:  # the reference wheel rolls free: its motor cancels the friction
-            t_des = 0.0
+            # (its braking taken off over ``dyc_release_s``, as the yaw control's)
+            t_rel = wst[W_TPREV, i] - t_tgt * prm[P_DYCREL]
+            t_rel = t_rel if t_rel > 0.0 else 0.0
+            t_des = t_des if t_des < t_rel else t_rel
             trim = 0.0
             wst[W_PINT, i] = pint0
         wst[W_TRIM, i] = trim
@@ -665,8 +694,17 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if prm[P_REARFIRST] == 0.0:
             j0 = side
             j1 = side + 2
-        c0 = wst[W_TDES, j0] / wst[W_RR, j0]  # the most braking force each can give up
-        c1 = wst[W_TDES, j1] / wst[W_RR, j1]
+        # the most braking force each can give up; taken off over at least
+        # ``dyc_release_s``: a step release rings the wheel against its tyre's carcass
+        # (sigma 0.25 m: ~115 rad/s, damping v / (2 sigma w_n), 0.15 at 8 m/s), past
+        # free rolling and ahead of the car (issue 10: 2.2 % on split mu), too fast for
+        # the motor's 20 ms to damp
+        c0 = wst[W_TDES, j0]
+        c1 = wst[W_TDES, j1]
+        l0 = wst[W_DYCP, j0] + c0 * prm[P_DYCREL]
+        l1 = wst[W_DYCP, j1] + c1 * prm[P_DYCREL]
+        c0 = (c0 if c0 < l0 else l0) / wst[W_RR, j0]
+        c1 = (c1 if c1 < l1 else l1) / wst[W_RR, j1]
         if c0 < 0.0:
             c0 = 0.0
         if c1 < 0.0:
@@ -678,6 +716,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         wst[W_DYC, j1] = f1 * wst[W_RR, j1]
         wst[W_TDES, j0] -= wst[W_DYC, j0]
         wst[W_TDES, j1] -= wst[W_DYC, j1]
+    for i in range(4):
+        wst[W_DYCP, i] = wst[W_DYC, i] if wst[W_DYC, i] > 0.0 else 0.0
+        wst[W_TPREV, i] = wst[W_TDES, i]
     # ---- booster, eq 19-22: ideal curve at the maximum (or demanded) deceleration
     p_cmd = 0.0
     if braking:
@@ -721,7 +762,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             # the cap keeps every wheel's friction torque within what its motor can take
             # back; a wheel slipping far beyond its target (its motor reversed to the
             # limit) also hands its slip trim to the booster
-            over = wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
+            over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
+                    and shape_mu(tab, int(wst[W_SEL, i]), wst[W_LAM, i]) < prm[P_OVERFRAC])
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
             if wst[W_LAM, i] > prm[P_DUMPSLIP]:
                 # a wheel all but stopped (a road that turned slippery under it): its
@@ -749,10 +791,19 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     else:
         st[S_PT] = 0.0
         st[S_DPT] = 0.0
-    # ---- motors, eq 23 with the measured friction torque
+    # ---- motors, eq 23 with the measured friction torque, as it will be when the
+    # motor's torque arrives (its delay and time constant later): against a falling
+    # line pressure the cancellation of the present friction turns into drive on a
+    # wheel the yaw control has taken all braking off (issue 10: the wheel ran 1.9 %
+    # ahead of its car, its motor 19 N m above its 444 N m of friction)
+    st[S_DPM] += prm[P_DPMLP] * ((p_meas - st[S_PM]) / dt - st[S_DPM])
+    st[S_PM] = p_meas
+    p_mot = p_meas + prm[P_TMOT] * st[S_DPM]
+    if p_mot < 0.0:
+        p_mot = 0.0
     for i in range(4):
         kb = kbf if i < 2 else kbr
-        t_m = wst[W_TDES, i] - kb * p_meas  # wheel-side braking torque for the motor
+        t_m = wst[W_TDES, i] - kb * p_mot  # wheel-side braking torque for the motor
         tq = -t_m / gear
         hi_m = motor_cmd[i] / gear
         lo_m = -wst[W_RGW, i] / gear
@@ -936,6 +987,12 @@ class CoopController(Controller):
         q[P_SPLIT] = tu.split_mu_ratio
         q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
         q[P_DUMPSLIP] = tu.dump_slip
+        q[P_MUUPREL] = tu.mu_rise_relative_per_s
+        q[P_OVERFRAC] = tu.overslip_mu_fraction
+        md = p.motor_dynamics
+        q[P_TMOT] = (md.time_constant_s + md.delay_s) if tu.motor_lead else 0.0
+        q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
+        q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm

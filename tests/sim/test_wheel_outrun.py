@@ -89,18 +89,7 @@ def largest_excess(res) -> tuple[float, float, int, float]:
     return float(excess[k]), float(t[k[0]]), int(k[1]), float(v[k])
 
 
-# Known to fail (an acceptance figure of issue 10 not met): with the cooperative
-# controller on examples/split_mu.toml (open loop, the car yaws) the yaw control takes all
-# braking off the rear right wheel and its motor cancels the friction it estimates with
-# the nominal pad gain, a few % more than the caliper makes: the wheel is driven, 1.93 %
-# past its car at 7.6 m/s (measured at the end of the third session; before the yaw
-# control and the radius estimate were merged: 2.56 % at 10.2 m/s, front right). Capping
-# the motor's share of the friction at 95 % made the fronts lock below 3 m/s instead.
-# Strict, so that the mark goes when controllers/coop.py changes it.
-KNOWN = {("split_mu", "coop"): "coop: a wheel 1.93 % ahead at 7.6 m/s on split mu"}
-CASES = [pytest.param(c, k, marks=pytest.mark.xfail(reason=KNOWN[c, k], strict=True))
-         if (c, k) in KNOWN else (c, k)
-         for c in EXAMPLES + tuple(SURFACES) for k in CONTROLLERS]
+CASES = [(c, k) for c in EXAMPLES + tuple(SURFACES) for k in CONTROLLERS]
 
 
 @pytest.mark.parametrize("case,controller", CASES)
