@@ -113,11 +113,6 @@ class CoopTuning:
     """Rise of the assumed mu while a wheel has not yet shown slip (0.15 to 1.15 in 0.17 s)."""
     mu_rise_rate_per_s: float = 8.0
     """Slew limit of mu_est upward; downward it follows within ``mu_fall_tau_s``."""
-    mu_rise_relative_per_s: float = 0.0
-    """...or this times mu_est, whichever is faster: the rise's overshoot, from the
-    booster's lag, is a fraction of the road's mu, so a high-mu road may be found as
-    fast, relatively, as mu = 0.5 is at 8 /s (dry asphalt's onset was the most distance
-    lost, issue 12; 0 switches it off)."""
     mu_fall_tau_s: float = 0.05
     mu_max: float = 1.4
     mu_min: float = 0.02
@@ -162,12 +157,14 @@ class CoopTuning:
     overslip: float = 0.2
     """A wheel slipping beyond this (and twice its target) hands its slip trim to the
     booster: its motor alone, reversed to the limit, cannot take the friction back..."""
-    overslip_mu_fraction: float = 1.0
-    """...once its identified curve has fallen below this fraction of its peak at that
-    slip: the one line pressure it releases costs the other wheels braking (a rear wheel
-    unloaded by the pitch overshoot cost the fronts kb_f / kb_r = 2.5 times its own
-    gain, issue 12), so a wheel on a flat stretch of its curve keeps sliding there (the
-    deep-slip dump still guards against a lock); 1 hands over at ``overslip`` alone."""
+    overslip_rear: float = 1.0
+    """...for a rear wheel, beyond this instead (1: never; ``dump_slip`` still guards it
+    against a lock): the one line pressure it would release costs each front
+    kb_f / kb_r = 2.5 times the brake torque it gives back to the rear, and the rear it
+    happens to is the one the pitch overshoot has unloaded for ~0.2 s after brake
+    application (dry asphalt: 536 N of a steady 1270 N) on the flat part of a high-mu
+    curve, where sliding at 0.3-0.6 slip still gives 83-95 % of the peak (issue 12: the
+    hand-over dipped the car from 1.14 to 0.54 g, 1.3 m of the 100-0 km/h stop)."""
     dump_slip: float = 0.6
     """A wheel slipping beyond this caps the booster pressure at 0 until it spins up (its
     observer stands still below ``wheel_speed_min_rad_s``; on a road that turned
@@ -201,6 +198,9 @@ class CoopTuning:
     dyc_release_s: float = 0.1
     """The yaw control takes a wheel's braking off over at least this long (about one
     period of the wheel against its tyre's carcass at low speed; 0: at once)."""
+    dyc_release_slip: float = 0.01
+    """...and stops taking it off while the wheel's slip, extrapolated by the motor's
+    lag, is below this (-1: never stops)."""
     yaw_moment_max_nm: float = 6000.0
     """Bound of the yaw-moment demand."""
     yaw_moment_allowed_nm: float = 3500.0
@@ -234,7 +234,7 @@ class CoopTuning:
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
  P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP,
- P_MUUPREL, P_OVERFRAC, P_TMOT, P_DPMLP, P_DYCREL) = range(82)
+ P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_DYCFLOOR) = range(82)
 N_P = 82
 
 # -------------------------------------------------------------- scalar state
@@ -505,10 +505,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if braking and not low and informative and i != rel_w:
             mu = wst[W_MU, i]
             if mu_raw > mu:
-                rate = prm[P_MUUPREL] * mu
-                if rate < prm[P_MUUP]:
-                    rate = prm[P_MUUP]
-                up = mu + rate * dt
+                up = mu + prm[P_MUUP] * dt
                 mu = mu_raw if mu_raw < up else up
             else:
                 mu += prm[P_MUDOWN] * (mu_raw - mu)
@@ -703,6 +700,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         c1 = wst[W_TDES, j1]
         l0 = wst[W_DYCP, j0] + c0 * prm[P_DYCREL]
         l1 = wst[W_DYCP, j1] + c1 * prm[P_DYCREL]
+        # ...and no further while the wheel, spinning up, would be past free rolling by
+        # the time the motor's torque arrives (its slip extrapolated by the motor's lag)
+        if wst[W_LAM, j0] - (wst[W_WACC, j0] - a) * prm[P_TMOT] / vd < prm[P_DYCFLOOR]:
+            l0 = wst[W_DYCP, j0]
+        if wst[W_LAM, j1] - (wst[W_WACC, j1] - a) * prm[P_TMOT] / vd < prm[P_DYCFLOOR]:
+            l1 = wst[W_DYCP, j1]
         c0 = (c0 if c0 < l0 else l0) / wst[W_RR, j0]
         c1 = (c1 if c1 < l1 else l1) / wst[W_RR, j1]
         if c0 < 0.0:
@@ -762,8 +765,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             # the cap keeps every wheel's friction torque within what its motor can take
             # back; a wheel slipping far beyond its target (its motor reversed to the
             # limit) also hands its slip trim to the booster
-            over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
-                    and shape_mu(tab, int(wst[W_SEL, i]), wst[W_LAM, i]) < prm[P_OVERFRAC])
+            over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i]
+                    and wst[W_LAM, i] > (prm[P_OVERSLIP] if i < 2 else prm[P_OVERREAR]))
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
             if wst[W_LAM, i] > prm[P_DUMPSLIP]:
                 # a wheel all but stopped (a road that turned slippery under it): its
@@ -987,12 +990,12 @@ class CoopController(Controller):
         q[P_SPLIT] = tu.split_mu_ratio
         q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
         q[P_DUMPSLIP] = tu.dump_slip
-        q[P_MUUPREL] = tu.mu_rise_relative_per_s
-        q[P_OVERFRAC] = tu.overslip_mu_fraction
+        q[P_OVERREAR] = tu.overslip_rear
         md = p.motor_dynamics
         q[P_TMOT] = (md.time_constant_s + md.delay_s) if tu.motor_lead else 0.0
         q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
         q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
+        q[P_DYCFLOOR] = tu.dyc_release_slip
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
