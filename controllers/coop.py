@@ -195,12 +195,11 @@ class CoopTuning:
     dyc_rear_first: bool = True
     """The yaw control takes braking off the rear wheel of a side first (as a rear
     select-low); False: the front wheel first."""
-    dyc_release_s: float = 0.1
-    """The yaw control takes a wheel's braking off over at least this long (about one
-    period of the wheel against its tyre's carcass at low speed; 0: at once)."""
-    dyc_release_slip: float = 0.01
-    """...and stops taking it off while the wheel's slip, extrapolated by the motor's
-    lag, is below this (-1: never stops)."""
+    dyc_release_s: float = 0.15
+    """The yaw control (and the radius estimate's reference wheel) takes a wheel's
+    braking off over at least this long (0: at once): a few periods of the wheel against
+    its tyre's carcass at low speed (~55 ms at 8 m/s). On examples/split_mu.toml the
+    wheel ran past its car by 1.29 % at 0.1 s, 0.89 % at 0.15 s."""
     yaw_moment_max_nm: float = 6000.0
     """Bound of the yaw-moment demand."""
     yaw_moment_allowed_nm: float = 3500.0
@@ -234,8 +233,8 @@ class CoopTuning:
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
  P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP,
- P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_DYCFLOOR) = range(82)
-N_P = 82
+ P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL) = range(81)
+N_P = 81
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
@@ -700,12 +699,6 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         c1 = wst[W_TDES, j1]
         l0 = wst[W_DYCP, j0] + c0 * prm[P_DYCREL]
         l1 = wst[W_DYCP, j1] + c1 * prm[P_DYCREL]
-        # ...and no further while the wheel, spinning up, would be past free rolling by
-        # the time the motor's torque arrives (its slip extrapolated by the motor's lag)
-        if wst[W_LAM, j0] - (wst[W_WACC, j0] - a) * prm[P_TMOT] / vd < prm[P_DYCFLOOR]:
-            l0 = wst[W_DYCP, j0]
-        if wst[W_LAM, j1] - (wst[W_WACC, j1] - a) * prm[P_TMOT] / vd < prm[P_DYCFLOOR]:
-            l1 = wst[W_DYCP, j1]
         c0 = (c0 if c0 < l0 else l0) / wst[W_RR, j0]
         c1 = (c1 if c1 < l1 else l1) / wst[W_RR, j1]
         if c0 < 0.0:
@@ -995,7 +988,6 @@ class CoopController(Controller):
         q[P_TMOT] = (md.time_constant_s + md.delay_s) if tu.motor_lead else 0.0
         q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
         q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
-        q[P_DYCFLOOR] = tu.dyc_release_slip
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
