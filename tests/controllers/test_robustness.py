@@ -44,12 +44,7 @@ def _true_ratio(case: str) -> float:
     return static_rolling_radius_m(plant) / static_rolling_radius_m(VehicleParams())
 
 
-_NOT_MET = pytest.mark.xfail(strict=True, reason=(
-    "not met: the released reference wheel's left/right braking difference is answered by "
-    "the yaw control (0.838 with it, 0.901 with dyc = false)"))
-
-
-@pytest.mark.parametrize("road", [pytest.param("dry_asphalt", marks=_NOT_MET), "mu=0.5", "snow"])
+@pytest.mark.parametrize("road", ["dry_asphalt", "mu=0.5", "snow"])
 @pytest.mark.parametrize("case", RADIUS_CASES)
 def test_coop_survives_a_tyre_radius_drift(radius_runs, case, road):
     s = radius_runs[(case, road)].summary
@@ -61,8 +56,10 @@ def test_coop_survives_a_tyre_radius_drift(radius_runs, case, road):
 @pytest.mark.parametrize("road", ("mu=0.5", "snow"))
 @pytest.mark.parametrize("case", RADIUS_CASES)
 def test_coop_slip_stays_bounded_with_a_tyre_radius_drift(radius_runs, case, road):
-    """(On dry asphalt coop's slip peaks at 0.33 even on the nominal car, at brake
-    application: not a radius effect, not tested here.)"""
+    """(On dry asphalt coop's rear slip peaks at 0.58 even on the nominal car, at brake
+    application: the rear unloaded by the pitch overshoot, which no longer hands its trim
+    to the booster, controllers/coop.py ``overslip_rear``; not a radius effect, not
+    tested here.)"""
     s = radius_runs[(case, road)].summary
     assert max(s["max_slip"].values()) <= 0.25, (case, road, s["max_slip"])
 
