@@ -148,9 +148,23 @@ class CoopTuning:
     22.6 rad/s, zeta 0.8). 0 switches the lead off."""
     booster_lead_filter_s: float = 0.01
     """Low-pass on the target's rate of change used by the lead."""
+    motor_lead: bool = True
+    """The motors cancel the friction of the line pressure extrapolated by their own
+    delay plus time constant (the calibration's), not the present one. False: eq 23 as
+    written."""
+    pressure_rate_filter_s: float = 0.01
+    """Low-pass on the measured pressure's rate of change used by ``motor_lead``."""
     overslip: float = 0.2
     """A wheel slipping beyond this (and twice its target) hands its slip trim to the
-    booster: its motor alone, reversed to the limit, cannot take the friction back."""
+    booster: its motor alone, reversed to the limit, cannot take the friction back..."""
+    overslip_rear: float = 1.0
+    """...for a rear wheel, beyond this instead (1: never; ``dump_slip`` still guards it
+    against a lock): the one line pressure it would release costs each front
+    kb_f / kb_r = 2.5 times the brake torque it gives back to the rear, and the rear it
+    happens to is the one the pitch overshoot has unloaded for ~0.2 s after brake
+    application (dry asphalt: 536 N of a steady 1270 N) on the flat part of a high-mu
+    curve, where sliding at 0.3-0.6 slip still gives 83-95 % of the peak (issue 12: the
+    hand-over dipped the car from 1.14 to 0.54 g, 1.3 m of the 100-0 km/h stop)."""
     dump_slip: float = 0.6
     """A wheel slipping beyond this caps the booster pressure at 0 until it spins up (its
     observer stands still below ``wheel_speed_min_rad_s``; on a road that turned
@@ -181,6 +195,11 @@ class CoopTuning:
     dyc_rear_first: bool = True
     """The yaw control takes braking off the rear wheel of a side first (as a rear
     select-low); False: the front wheel first."""
+    dyc_release_s: float = 0.15
+    """The yaw control (and the radius estimate's reference wheel) takes a wheel's
+    braking off over at least this long (0: at once): a few periods of the wheel against
+    its tyre's carcass at low speed (~55 ms at 8 m/s). On examples/split_mu.toml the
+    wheel ran past its car by 1.29 % at 0.1 s, 0.89 % at 0.15 s."""
     yaw_moment_max_nm: float = 6000.0
     """Bound of the yaw-moment demand."""
     yaw_moment_allowed_nm: float = 3500.0
@@ -213,18 +232,20 @@ class CoopTuning:
  P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
- P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP) = range(77)
-N_P = 77
+ P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP,
+ P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL) = range(81)
+N_P = 81
 
 # -------------------------------------------------------------- scalar state
-S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI = range(12)
-N_S = 12
+(S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
+ S_DPM) = range(14)
+N_S = 14
 
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
  W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
- W_DYC, W_TTGT) = range(26)
-N_W = 26
+ W_DYC, W_TTGT, W_DYCP, W_TPREV) = range(28)
+N_W = 28
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -296,6 +317,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     if st[S_INIT] == 0.0:
         st[S_INIT] = 1.0
         st[S_AF] = a
+        st[S_PM] = p_meas
         vs = 0.0
         for i in range(4):
             vs += w[i] * prm[P_RNOM]
@@ -572,7 +594,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if t_des < 0.0 or not braking:
             t_des = 0.0
         if i == rel_w:  # the reference wheel rolls free: its motor cancels the friction
-            t_des = 0.0
+            # (its braking taken off over ``dyc_release_s``, as the yaw control's)
+            t_rel = wst[W_TPREV, i] - t_tgt * prm[P_DYCREL]
+            t_rel = t_rel if t_rel > 0.0 else 0.0
+            t_des = t_des if t_des < t_rel else t_rel
             trim = 0.0
             wst[W_PINT, i] = pint0
         wst[W_TRIM, i] = trim
@@ -686,8 +711,17 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if prm[P_REARFIRST] == 0.0:
             j0 = side
             j1 = side + 2
-        c0 = wst[W_TDES, j0] / wst[W_RR, j0]  # the most braking force each can give up
-        c1 = wst[W_TDES, j1] / wst[W_RR, j1]
+        # the most braking force each can give up; taken off over at least
+        # ``dyc_release_s``: a step release rings the wheel against its tyre's carcass
+        # (sigma 0.25 m: ~115 rad/s, damping v / (2 sigma w_n), 0.15 at 8 m/s), past
+        # free rolling and ahead of the car (issue 10: 2.2 % on split mu), too fast for
+        # the motor's 20 ms to damp
+        c0 = wst[W_TDES, j0]
+        c1 = wst[W_TDES, j1]
+        l0 = wst[W_DYCP, j0] + c0 * prm[P_DYCREL]
+        l1 = wst[W_DYCP, j1] + c1 * prm[P_DYCREL]
+        c0 = (c0 if c0 < l0 else l0) / wst[W_RR, j0]
+        c1 = (c1 if c1 < l1 else l1) / wst[W_RR, j1]
         if c0 < 0.0:
             c0 = 0.0
         if c1 < 0.0:
@@ -699,6 +733,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         wst[W_DYC, j1] = f1 * wst[W_RR, j1]
         wst[W_TDES, j0] -= wst[W_DYC, j0]
         wst[W_TDES, j1] -= wst[W_DYC, j1]
+    for i in range(4):
+        wst[W_DYCP, i] = wst[W_DYC, i] if wst[W_DYC, i] > 0.0 else 0.0
+        wst[W_TPREV, i] = wst[W_TDES, i]
     # ---- booster, eq 19-22: ideal curve at the maximum (or demanded) deceleration
     p_cmd = 0.0
     if braking:
@@ -742,7 +779,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             # the cap keeps every wheel's friction torque within what its motor can take
             # back; a wheel slipping far beyond its target (its motor reversed to the
             # limit) also hands its slip trim to the booster
-            over = wst[W_LAM, i] > 2.0 * wst[W_LAMT, i] and wst[W_LAM, i] > prm[P_OVERSLIP]
+            over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i]
+                    and wst[W_LAM, i] > (prm[P_OVERSLIP] if i < 2 else prm[P_OVERREAR]))
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
             if wst[W_LAM, i] > prm[P_DUMPSLIP]:
                 # a wheel all but stopped (a road that turned slippery under it): its
@@ -770,10 +808,19 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     else:
         st[S_PT] = 0.0
         st[S_DPT] = 0.0
-    # ---- motors, eq 23 with the measured friction torque
+    # ---- motors, eq 23 with the measured friction torque, as it will be when the
+    # motor's torque arrives (its delay and time constant later): against a falling
+    # line pressure the cancellation of the present friction turns into drive on a
+    # wheel the yaw control has taken all braking off (issue 10: the wheel ran 1.9 %
+    # ahead of its car, its motor 19 N m above its 444 N m of friction)
+    st[S_DPM] += prm[P_DPMLP] * ((p_meas - st[S_PM]) / dt - st[S_DPM])
+    st[S_PM] = p_meas
+    p_mot = p_meas + prm[P_TMOT] * st[S_DPM]
+    if p_mot < 0.0:
+        p_mot = 0.0
     for i in range(4):
         kb = kbf if i < 2 else kbr
-        t_m = wst[W_TDES, i] - kb * p_meas  # wheel-side braking torque for the motor
+        t_m = wst[W_TDES, i] - kb * p_mot  # wheel-side braking torque for the motor
         tq = -t_m / gear
         hi_m = motor_cmd[i] / gear
         lo_m = -wst[W_RGW, i] / gear
@@ -957,6 +1004,11 @@ class CoopController(Controller):
         q[P_SPLIT] = tu.split_mu_ratio
         q[P_REARFIRST] = 1.0 if tu.dyc_rear_first else 0.0
         q[P_DUMPSLIP] = tu.dump_slip
+        q[P_OVERREAR] = tu.overslip_rear
+        md = p.motor_dynamics
+        q[P_TMOT] = (md.time_constant_s + md.delay_s) if tu.motor_lead else 0.0
+        q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
+        q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
