@@ -238,8 +238,11 @@ N_P = 81
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
- S_DPM) = range(14)
-N_S = 14
+ S_DPM, S_AYR, S_AYD) = range(16)
+N_S = 16
+AY_TAU_S = 0.5
+"""Low-pass of the two lateral accelerations of a steered turn (gyro, steering): a steady
+turn passes, a driver's corrections against a yaw disturbance average out."""
 
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
@@ -448,12 +451,23 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             mu_learned += wst[W_MU, i]
     mu_unlearned = mu_learned / n_learned if n_learned > 0.0 else st[S_PROBE]
     # the lateral acceleration of a turn the driver steers: the gyro's r v where the
-    # steering agrees (v^2 delta / L, same sign; the smaller of the two). On a split
-    # road the driver steers against the yaw, and the low side carries no share of it
-    ay_r = yaw_rate * v
-    ay_d = v * v * steer / L
+    # steering agrees (v^2 delta / L, same sign, within a factor 2; the smaller of the
+    # two; both low-passed over AY_TAU_S). On a split
+    # road the driver steers against the yaw, mostly; and where he does not, on a split
+    k_ay = dt / AY_TAU_S
+    st[S_AYR] += k_ay * (yaw_rate * v - st[S_AYR])
+    st[S_AYD] += k_ay * (v * v * steer / L - st[S_AYD])
+    ay_r = st[S_AYR]
+    ay_d = st[S_AYD]
+    # road (the sides' last estimates apart by the split ratio) the low side carries
+    # little of the cornering force: none is credited there
+    ml = ((wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2])
+          / (wst[W_FZ, 0] + wst[W_FZ, 2]))
+    mr = ((wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3])
+          / (wst[W_FZ, 1] + wst[W_FZ, 3]))
     ay_g = 0.0
-    if ay_r * ay_d > 0.0:
+    if (ay_r * ay_d > 0.0
+            and ml >= prm[P_SPLIT] * mr and mr >= prm[P_SPLIT] * ml):
         ay_g = (ay_r if abs(ay_r) < abs(ay_d) else ay_d) / g
     for i in range(4):
         lamf = wst[W_LAMF, i]
@@ -642,13 +656,14 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     d_eq = m_ref * (1.0 / fzf + 1.0 / fzr) / (prm[P_CSTAR] * L)
     r_ref = v * (steer + d_eq) / (L + prm[P_KUS] * v * v)
     r_lim = prm[P_YMU] * mu_car * g / vd
-    # ... but never below the yaw rate of the turn the car makes now: the grip it uses
-    # (braking and cornering, sqrt(a^2 + (r v)^2)) is grip the road has, while mu_car
-    # starts at the cautious probe and grows only as the wheels slip; capped below it,
-    # the reference would steer a cornering car out of its turn and take its braking off
-    r_used = math.sqrt(a * a + (yaw_rate * v) ** 2) / vd
-    if r_lim < r_used:
-        r_lim = r_used
+    # ... but never below the yaw rate of the turn the driver steers and the car makes
+    # (a_y from the gyro and the steering, as in the mu estimate): that grip the road
+    # has, while mu_car starts at the cautious probe and grows only as the wheels slip;
+    # capped below it, the reference would steer a cornering car out of its turn and
+    # take its braking off
+    r_turn = abs(ay_g) * g / vd
+    if r_lim < r_turn:
+        r_lim = r_turn
     if r_ref > r_lim:
         r_ref = r_lim
     elif r_ref < -r_lim:

@@ -206,14 +206,18 @@ class _State:
     def __init__(self):
         self.fmu = None
         self.unzip_dir = None
+        self.failed = False  # a call returned discard, error or fatal
 
     def close(self):
         fmu, self.fmu = self.fmu, None
         if fmu is not None:
-            try:
-                fmu.terminate()
-            except Exception:
-                pass
+            # FMI's state machine: after an error only freeInstance (and reset) may be
+            # called; a terminate there corrupted pythonfmu's heap (an abort at exit)
+            if not self.failed:
+                try:
+                    fmu.terminate()
+                except Exception:
+                    pass
             try:
                 fmu.freeInstance()
             except Exception:
@@ -381,6 +385,7 @@ class FmuController(Controller):
             st.close()
             raise self._fail("cannot be instantiated", exc) from None
         st.fmu = fmu
+        st.failed = False
         try:
             if self._v3:
                 fmu.enterInitializationMode(startTime=0.0)
@@ -389,6 +394,7 @@ class FmuController(Controller):
                 fmu.enterInitializationMode()
             fmu.exitInitializationMode()
         except Exception as exc:
+            st.failed = True
             st.close()
             raise self._fail("initialisation failed", exc) from None
         return fmu
@@ -452,6 +458,7 @@ class FmuController(Controller):
             for fn, args in self._get_calls:
                 fn(*args)
         except Exception as exc:  # fmpy's FMICallException: status discard, error, fatal
+            self._state.failed = True
             raise self._fail(f"the FMU step at t = {t_s:.3f} s failed", exc) from None
         if self._terminate is not None and self._terminate.value:
             raise self._fail(f"the FMU asked to end the simulation at t = {t_s:.3f} s")
