@@ -198,6 +198,24 @@ def _scalar(v, what: str, fname: str) -> None:
                          f"the wheels)")
 
 
+_PYTHON_FMUS = [False]
+
+
+def _hosts_python(md) -> bool:
+    """An FMU made by PythonFMU (pythonfmu, pythonfmu3) runs its Python model in this
+    interpreter. Its library is not unloaded, and a process that loaded one should not
+    tear the interpreter down (:func:`python_fmu_loaded`): with one loaded, 1-2 of 16
+    test processes aborted at exit with a corrupted heap (libgfortran's exit handler
+    found it), with or without the unload."""
+    return (md.generationTool or "").startswith("PythonFMU")
+
+
+def python_fmu_loaded() -> bool:
+    """Whether this process has instantiated an FMU made by PythonFMU (the ``mjcoop``
+    command and the test suite then leave with ``os._exit`` after their output)."""
+    return _PYTHON_FMUS[0]
+
+
 class _State:
     """What an instance holds outside Python's heap: the FMU instance and the folder it
     was extracted to; released by :meth:`close` (also when the controller is
@@ -207,19 +225,25 @@ class _State:
         self.fmu = None
         self.unzip_dir = None
         self.failed = False  # a call returned discard, error or fatal
+        self.keep_library = False
 
     def close(self):
         fmu, self.fmu = self.fmu, None
         if fmu is not None:
             # FMI's state machine: after an error only freeInstance (and reset) may be
-            # called; a terminate there corrupted pythonfmu's heap (an abort at exit)
+            # called
             if not self.failed:
                 try:
                     fmu.terminate()
                 except Exception:
                     pass
             try:
-                fmu.freeInstance()
+                if self.keep_library:
+                    free = fmu.fmi3FreeInstance if hasattr(fmu, "fmi3FreeInstance") \
+                        else fmu.fmi2FreeInstance
+                    free(fmu.component)
+                else:
+                    fmu.freeInstance()  # and unloads its library
             except Exception:
                 pass
         d, self.unzip_dir = self.unzip_dir, None
@@ -406,6 +430,9 @@ class FmuController(Controller):
         st.close()
         self.messages.clear()
         st.unzip_dir = fmpy.extract(str(self.path))
+        st.keep_library = _hosts_python(self.md)
+        if st.keep_library:
+            _PYTHON_FMUS[0] = True
         fmu = self._instantiate(st.unzip_dir)
         self._fmu = fmu
         c = fmu.component

@@ -32,9 +32,25 @@ def pytest_configure(config):
     set_hypothesis_home_dir(_HYPOTHESIS_HOME[-1])
 
 
+_EXIT_STATUS = [0]
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS[0] = int(exitstatus)
+
+
 def pytest_unconfigure(config):
     for d in _HYPOTHESIS_HOME:
         shutil.rmtree(d, ignore_errors=True)
+    # the FMU tests load FMUs made by pythonfmu, whose Python models run in this
+    # interpreter: its teardown then aborted 1-2 of 16 processes (a corrupted heap,
+    # status 134 after every test had passed). Leave as the mjcoop command does
+    # (controllers.fmu.python_fmu_loaded), with pytest's own status, its report written.
+    fmu = sys.modules.get("controllers.fmu")
+    if fmu is not None and fmu.python_fmu_loaded():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[0])
 
 
 @pytest.fixture(scope="session")

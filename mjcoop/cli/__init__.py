@@ -277,10 +277,28 @@ def _quiet_stdout() -> None:
         os.dup2(devnull, sys.stdout.fileno())
 
 
+_EXIT_CODE = [0]  # the process's status, for an exit that skips the interpreter's teardown
+
+
+def _leave_if_python_fmu() -> None:
+    """An FMU made by PythonFMU runs its Python model in this interpreter through its
+    library; with one loaded, 1-2 of 16 processes aborted in the interpreter's teardown
+    (a corrupted heap, found by libgfortran's exit handler: SIGABRT, status 134, after a
+    run that had written everything). Such a process ends here, after every other exit
+    handler, its outputs flushed, with the command's status."""
+    fmu = sys.modules.get("controllers.fmu")
+    if fmu is not None and fmu.python_fmu_loaded():
+        for f in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                f.flush()
+        os._exit(_EXIT_CODE[0])
+
+
 def _as_process() -> None:
     """Start-up and exit settings for a process that is this command (the console script,
     ``python -m mjcoop.cli``), never for a caller in its own process (which passes argv).
     Measured in issue 14."""
+    atexit.register(_leave_if_python_fmu)  # first registered: called last
     # nothing here renders: MuJoCo need not load GLFW (0.1-0.15 s of `import mujoco`)
     os.environ.setdefault("MUJOCO_GL", "disable")
     # every matrix here is tiny: OpenBLAS' worker threads (one per core, started when
@@ -302,6 +320,12 @@ def _as_process() -> None:
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
         _as_process()
+        _EXIT_CODE[0] = code = _main(argv)
+        return code
+    return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     warnings.showwarning = _one_line_warning  # one line each, no source excerpt
     if args.command == "hil":  # long-running tools with their own signal handling
