@@ -1,14 +1,16 @@
 """The one channel table: every plant trace a run records, its unit, shape and source.
 
-The recorder's row layout (:mod:`mjcoop.plant.tire`), the input vector that the loop and
+The recorder's row layout (:mod:`mjcoop.sim.recorder`), the input vector that the loop and
 the actuator chain fill (:mod:`mjcoop.plant.chain`), a :class:`~mjcoop.sim.result.Result`'s
 units, the trace files' headers (:mod:`mjcoop.outputs.export`) and rerun's entity paths
 (:mod:`mjcoop.outputs.rerun`) are all derived from :data:`CHANNELS`; nothing else lists them.
 
-Sources: ``kernel`` channels are computed by the tyre callback from MuJoCo's state at each
-step; ``input`` channels are written by the loop (driver, demand) or the actuator chain
-(booster, calipers, motors) into the input vector at their own rate and copied into every
-row (a held value between updates).
+Sources: the recorder kernel (:mod:`mjcoop.sim.recorder`) writes one row per physics step,
+inside MuJoCo's passive callback after the tyre kernel: ``recorder`` channels it reads from
+MuJoCo's state, ``tyre`` channels it copies from the tyre kernel's per-wheel outputs
+(:mod:`mjcoop.plant.tire`); ``input`` channels are written by the loop (driver, demand) or
+the actuator chain (booster, calipers, motors) into the input vector at their own rate and
+copied into every row (a held value between updates).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ class Channel:
     unit: str
     per_wheel: bool
     source: str
-    """``kernel`` (MuJoCo state, each step) or ``input`` (held between updates)."""
+    """``recorder`` (MuJoCo's state, each step), ``tyre`` (the tyre kernel's outputs, each
+    step) or ``input`` (held between updates)."""
     description: str
     entity: str
     """rerun entity path under the run's prefix."""
@@ -44,21 +47,21 @@ def _c(name, unit, per_wheel, source, description, entity, label, held=False) ->
 
 
 CHANNELS: tuple[Channel, ...] = (
-    _c("time_s", "s", False, "kernel", "simulation time", "", "time"),
-    _c("x_m", "m", False, "kernel", "chassis centre of mass, world x (initial heading)",
+    _c("time_s", "s", False, "recorder", "simulation time", "", "time"),
+    _c("x_m", "m", False, "recorder", "chassis centre of mass, world x (initial heading)",
        "vehicle/x", "x"),
-    _c("y_m", "m", False, "kernel", "chassis centre of mass, world y (left of initial heading)",
+    _c("y_m", "m", False, "recorder", "chassis centre of mass, world y (left of initial heading)",
        "vehicle/y", "y"),
-    _c("z_m", "m", False, "kernel", "chassis centre of mass height", "vehicle/z", "z"),
-    _c("yaw_rad", "rad", False, "kernel", "chassis yaw angle", "vehicle/yaw", "yaw"),
-    _c("pitch_rad", "rad", False, "kernel", "chassis pitch angle, nose down positive",
+    _c("z_m", "m", False, "recorder", "chassis centre of mass height", "vehicle/z", "z"),
+    _c("yaw_rad", "rad", False, "recorder", "chassis yaw angle", "vehicle/yaw", "yaw"),
+    _c("pitch_rad", "rad", False, "recorder", "chassis pitch angle, nose down positive",
        "vehicle/pitch", "pitch"),
-    _c("yaw_rate_rad_s", "rad/s", False, "kernel", "chassis yaw rate", "vehicle/yaw_rate",
+    _c("yaw_rate_rad_s", "rad/s", False, "recorder", "chassis yaw rate", "vehicle/yaw_rate",
        "yaw rate"),
-    _c("vehicle_speed_mps", "m/s", False, "kernel",
+    _c("vehicle_speed_mps", "m/s", False, "recorder",
        "true speed of the centre of mass along the heading (what the wheels roll at)",
        "vehicle/speed", "vehicle speed"),
-    _c("vehicle_accel_mps2", "m/s^2", False, "kernel",
+    _c("vehicle_accel_mps2", "m/s^2", False, "recorder",
        "longitudinal accelerometer, < 0 braking (the sensor's value of the previous step: "
        "MuJoCo computes it after the tyre callback)", "vehicle/accel", "vehicle accel"),
     _c("demand_decel_mps2", "m/s^2", False, "input",
@@ -68,10 +71,10 @@ CHANNELS: tuple[Channel, ...] = (
        "booster/pressure_cmd", "booster pressure cmd", held=True),
     _c("booster_pressure_pa", "Pa", False, "input", "booster output pressure",
        "booster/pressure", "booster pressure", held=True),
-    _c("ground_speed_mps", "m/s", False, "kernel",
+    _c("ground_speed_mps", "m/s", False, "recorder",
        "true speed of the centre of mass over the road, |v| in x-y (stop detection and "
        "scoring use this)", "vehicle/ground_speed", "ground speed"),
-    _c("roll_rad", "rad", False, "kernel", "chassis roll angle, right side down positive",
+    _c("roll_rad", "rad", False, "recorder", "chassis roll angle, right side down positive",
        "vehicle/roll", "roll"),
     _c("regen_limit_w", "W", False, "input",
        "the battery's regenerative power limit per motor (the BMS's signal, [battery])",
@@ -79,19 +82,19 @@ CHANNELS: tuple[Channel, ...] = (
     _c("handwheel_angle_rad", "rad", False, "input",
        "driver's hand-wheel angle, left positive (road-wheel angle times "
        "vehicle.steering.ratio)", "driver/handwheel", "hand-wheel angle", held=True),
-    _c("wheel_speed_rad_s", "rad/s", True, "kernel", "wheel spin rate", "wheel/omega",
+    _c("wheel_speed_rad_s", "rad/s", True, "recorder", "wheel spin rate", "wheel/omega",
        "{w} wheel spin"),
-    _c("wheel_linear_speed_mps", "m/s", True, "kernel", "wheel spin rate times rolling radius",
+    _c("wheel_linear_speed_mps", "m/s", True, "recorder", "wheel spin rate times rolling radius",
        "wheel/speed", "{w} wheel speed"),
-    _c("slip", "1", True, "kernel", "longitudinal slip (v - r w) / v, braking positive",
+    _c("slip", "1", True, "tyre", "longitudinal slip (v - r w) / v, braking positive",
        "wheel/slip", "{w} slip"),
-    _c("slip_angle_rad", "rad", True, "kernel", "tyre slip angle", "wheel/slip_angle",
+    _c("slip_angle_rad", "rad", True, "tyre", "tyre slip angle", "wheel/slip_angle",
        "{w} slip angle"),
-    _c("fz_n", "N", True, "kernel", "tyre normal load", "wheel/fz", "{w} Fz"),
-    _c("fx_n", "N", True, "kernel", "tyre longitudinal force, forward positive", "wheel/fx",
+    _c("fz_n", "N", True, "tyre", "tyre normal load", "wheel/fz", "{w} Fz"),
+    _c("fx_n", "N", True, "tyre", "tyre longitudinal force, forward positive", "wheel/fx",
        "{w} Fx"),
-    _c("fy_n", "N", True, "kernel", "tyre lateral force, left positive", "wheel/fy", "{w} Fy"),
-    _c("road_mu", "1", True, "kernel", "peak friction coefficient of the road under the wheel",
+    _c("fy_n", "N", True, "tyre", "tyre lateral force, left positive", "wheel/fy", "{w} Fy"),
+    _c("road_mu", "1", True, "tyre", "peak friction coefficient of the road under the wheel",
        "wheel/road_mu", "{w} road mu", held=True),
     _c("caliper_pressure_pa", "Pa", True, "input", "caliper pressure", "wheel/pressure",
        "{w} caliper pressure"),
@@ -102,8 +105,8 @@ CHANNELS: tuple[Channel, ...] = (
        "{w} motor torque cmd", held=True),
     _c("motor_torque_nm", "N m", True, "input", "motor torque at the rotor, < 0 braking",
        "wheel/motor_torque", "{w} motor torque", held=True),
-    _c("wheel_x_m", "m", True, "kernel", "wheel centre, world x", "wheel/x", "{w} wheel x"),
-    _c("wheel_y_m", "m", True, "kernel", "wheel centre, world y", "wheel/y", "{w} wheel y"),
+    _c("wheel_x_m", "m", True, "recorder", "wheel centre, world x", "wheel/x", "{w} wheel x"),
+    _c("wheel_y_m", "m", True, "recorder", "wheel centre, world y", "wheel/y", "{w} wheel y"),
 )
 BY_NAME = {c.name: c for c in CHANNELS}
 

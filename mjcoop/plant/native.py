@@ -17,7 +17,7 @@ leave a numba cache that is wrong for another MuJoCo build. Instead:
   time (:func:`time_address`): its offset is measured on the live struct, not compiled in.
 
 Only one run at a time may own the slot (MuJoCo's callbacks are process-global anyway;
-see mjcoop.plant.tire.exclusive).
+see mjcoop.sim.callback.exclusive).
 """
 
 from __future__ import annotations

@@ -1,9 +1,13 @@
-"""Tyre forces, applied to MuJoCo through its passive-force callback.
+"""Tyre forces: the compiled (numba) kernel that MuJoCo's passive-force callback runs first.
 
-Each step MuJoCo calls ``mjcb_passive`` inside ``mj_step``; the callback runs a compiled
-(numba) kernel that reads the wheel kinematics MuJoCo has just computed and writes each
-tyre's force into ``xfrc_applied`` at the contact point, plus the aerodynamic drag on the
-chassis. MuJoCo integrates the result: there is no side integrator of the car's motion.
+Each step MuJoCo calls ``mjcb_passive`` inside ``mj_step``; the run's callback
+(:mod:`mjcoop.sim.callback`) calls :func:`tire_kernel`, which reads the wheel kinematics
+MuJoCo has just computed and writes each tyre's force into ``xfrc_applied`` at the contact
+point, plus the aerodynamic drag on the chassis, and each wheel's tyre quantities (load,
+forces, slip, slip angle, road mu) into its output rows. It writes nothing else: the
+recorder and the state checks are the simulation's (:mod:`mjcoop.sim.recorder`,
+:mod:`mjcoop.sim.checks`). MuJoCo integrates the result: there is no side integrator of
+the car's motion.
 
 Per wheel (road plane z = 0, wheel axle = the wheel body's y axis):
 
@@ -53,15 +57,10 @@ and longitudinal forces pitch and yaw the chassis through the suspension joints.
 
 from __future__ import annotations
 
-import threading
-
-import mujoco
 import numba
 import numpy as np
 
-from mjcoop.channels import CHANNELS, INPUT_DST, INPUT_SRC, N_COLUMNS, N_INPUTS, column
 from mjcoop.inputs.params import VehicleParams
-from mjcoop.plant import native
 
 # Layout of the per-wheel output row of the kernel.
 OUT_FZ, OUT_FX, OUT_FY, OUT_SLIP, OUT_ALPHA, OUT_MU, OUT_KAPPA_T, OUT_VX = range(8)
@@ -93,37 +92,26 @@ def param_vector(p: VehicleParams) -> np.ndarray:
     return v
 
 
-# Layout of the state vector.
-S_LAST_T, S_ROW, S_REC_T, S_BAD, S_BAD_VALUE, S_SPEED = 8, 9, 10, 11, 12, 13
-# The stop and the divergence at the exact step, for a loop that steps MuJoCo several steps
-# per call: the first row (= physics step) at or after S_BRAKE_ROW whose ground speed is
-# below S_V_STOP (-1: none yet), and the row and time at which S_BAD was first set.
-S_STOP_ROW, S_BRAKE_ROW, S_V_STOP, S_BAD_ROW, S_BAD_T = 14, 15, 16, 17, 18
-N_STATE = 19
-# What the kernel records from MuJoCo's state, in the order it computes them; the columns
-# come from the channel table (mjcoop.channels), as does the copy of the input vector.
-KERNEL_SCALARS = ("time_s", "x_m", "y_m", "z_m", "yaw_rad", "pitch_rad", "yaw_rate_rad_s",
-                  "vehicle_speed_mps", "vehicle_accel_mps2", "ground_speed_mps", "roll_rad")
-KERNEL_WHEELS = ("wheel_speed_rad_s", "wheel_linear_speed_mps", "slip", "slip_angle_rad", "fz_n",
-                 "fx_n", "fy_n", "road_mu", "wheel_x_m", "wheel_y_m")
-_kernel = {c.name for c in CHANNELS if c.source == "kernel"}
-if set(KERNEL_SCALARS) | set(KERNEL_WHEELS) != _kernel or len(KERNEL_SCALARS) + len(KERNEL_WHEELS) != len(_kernel):
-    raise ImportError("mjcoop.plant.tire: the kernel's channels differ from mjcoop.channels'")
-_RECORD_LAYOUT = np.array([column(n) for n in KERNEL_SCALARS + KERNEL_WHEELS]
-                          + [len(INPUT_SRC), *INPUT_SRC, *INPUT_DST], dtype=np.int64)
-_NK = len(KERNEL_SCALARS) + len(KERNEL_WHEELS)
-BAD_NAMES = ("", "tyre normal load fz_n", "tyre force fx_n", "tyre force fy_n",
-             "vehicle speed", "chassis height z_m", "wheel speed", "MuJoCo state")
+# Layout of the tyre's state vector: the transient slips q_x(4), q_y(4) (lateral scaled by
+# C_a / C_k), then the time of the last call (the slips advance when it moves on).
+T_LAST_T = 8
+N_TIRE_STATE = 9
+
+
+def reset_state(state: np.ndarray) -> None:
+    """No carcass deflection, no time seen yet."""
+    state[:] = 0.0
+    state[T_LAST_T] = np.nan
 
 
 @numba.njit(cache=True, fastmath=False)
 def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, chassis,
-                prm, road_starts, road_coef, state, out, rec, qvel, sensordata, act,
-                spin_dofs, acc_adr, r_roll, kcol, in_src, in_dst):  # pragma: no cover - compiled
-    """Compute and apply tyre and drag forces; record one row per new time.
+                prm, road_starts, road_coef, state, out):  # pragma: no cover - compiled
+    """Compute the tyre and drag forces and write them into ``xfrc``; each wheel's
+    quantities into ``out`` (the OUT_* columns).
 
-    ``state``: the transient slips q_x(4), q_y(4) (lateral scaled by C_a / C_k), then the
-    S_* slots."""
+    ``state``: the tyre's state vector (T_LAST_T, :func:`reset_state`); the transient
+    slips advance when ``time`` has moved on since the last call."""
     r0 = prm[P_R0]
     kz = prm[P_KZ]
     cz = prm[P_CZ]
@@ -132,14 +120,9 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
     vfloor = prm[P_VFLOOR]
     damp = prm[P_DAMP]
     froll = prm[P_FROLL]
-    dt = time - state[S_LAST_T]
+    dt = time - state[T_LAST_T]
     advance = dt > 0.0
-    was_bad = state[S_BAD] != 0.0
-    if dt < 0.0 and state[S_BAD] == 0.0:
-        # time went backwards: MuJoCo found a non-finite state and reset the data
-        state[S_BAD] = 7.0
-        state[S_BAD_VALUE] = state[S_LAST_T]
-    state[S_LAST_T] = time
+    state[T_LAST_T] = time
     root = chassis
     cx = subtree_com[root, 0]
     cy = subtree_com[root, 1]
@@ -260,235 +243,3 @@ def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, 
     sp = np.sqrt(vx * vx + vy * vy)
     xfrc[b, 0] = -prm[P_DRAG] * sp * vx
     xfrc[b, 1] = -prm[P_DRAG] * sp * vy
-    # heading, speed, divergence check
-    hx = xmat[b, 0]
-    hy = xmat[b, 3]
-    hn = np.sqrt(hx * hx + hy * hy)
-    speed = (cvel[b, 3] * hx + cvel[b, 4] * hy) / hn
-    # the run ends on the speed over the road: a car sliding sideways reads ~0 along
-    # its heading while it still moves
-    ground = np.sqrt(cvel[b, 3] * cvel[b, 3] + cvel[b, 4] * cvel[b, 4])
-    state[S_SPEED] = ground
-    if state[S_BAD] == 0.0:
-        for i in range(4):
-            for j, code in ((OUT_FZ, 1.0), (OUT_FX, 2.0), (OUT_FY, 3.0)):
-                v = out[i, j]
-                if not np.isfinite(v) or abs(v) > 1e6:
-                    state[S_BAD] = code
-                    state[S_BAD_VALUE] = v
-            v = qvel[spin_dofs[i]]
-            if not np.isfinite(v) or abs(v) > 1e4:
-                state[S_BAD] = 6.0
-                state[S_BAD_VALUE] = v
-        if not np.isfinite(speed) or abs(speed) > 1e3:
-            state[S_BAD] = 4.0
-            state[S_BAD_VALUE] = speed
-        z = subtree_com[b, 2]
-        if not np.isfinite(z) or abs(z) > 10.0:
-            state[S_BAD] = 5.0
-            state[S_BAD_VALUE] = z
-    if not was_bad and state[S_BAD] != 0.0:
-        state[S_BAD_ROW] = state[S_ROW]
-        state[S_BAD_T] = time
-    # recorder: one row per simulated instant
-    if time != state[S_REC_T]:
-        row = int(state[S_ROW])
-        if row < rec.shape[0]:
-            r = rec[row]
-            r[kcol[0]] = time
-            r[kcol[1]] = cx
-            r[kcol[2]] = cy
-            r[kcol[3]] = cz0
-            r[kcol[4]] = np.arctan2(hy, hx)
-            r[kcol[5]] = -np.arcsin(min(1.0, max(-1.0, xmat[b, 6])))
-            r[kcol[6]] = cvel[b, 2]
-            r[kcol[7]] = speed
-            r[kcol[8]] = sensordata[acc_adr]
-            r[kcol[9]] = ground
-            r[kcol[10]] = np.arctan2(xmat[b, 7], xmat[b, 8])
-            for q in range(in_src.size):  # the held inputs, as the channel table lays them out
-                r[in_dst[q]] = act[in_src[q]]
-            for i in range(4):
-                w = qvel[spin_dofs[i]]
-                r[kcol[11] + i] = w
-                r[kcol[12] + i] = w * r_roll
-                r[kcol[13] + i] = out[i, OUT_SLIP]
-                r[kcol[14] + i] = out[i, OUT_ALPHA]
-                r[kcol[15] + i] = out[i, OUT_FZ]
-                r[kcol[16] + i] = out[i, OUT_FX]
-                r[kcol[17] + i] = out[i, OUT_FY]
-                r[kcol[18] + i] = out[i, OUT_MU]
-                r[kcol[19] + i] = xpos[wheel_bodies[i], 0]
-                r[kcol[20] + i] = xpos[wheel_bodies[i], 1]
-            state[S_ROW] = row + 1
-            state[S_REC_T] = time
-            if state[S_STOP_ROW] < 0.0 and row >= state[S_BRAKE_ROW] and ground < state[S_V_STOP]:
-                state[S_STOP_ROW] = row
-
-
-@numba.njit(cache=True, inline="always")
-def tire_step(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, qvel, sensordata, pack, rec,
-              ipack):  # pragma: no cover - compiled
-    """The run's own arrays travel packed in one float and one int buffer, unpacked here as
-    views. Inlined into the compiled callback (:func:`_passive`): one compilation fewer
-    when numba's cache is cold."""
-    npatch = ipack[10]
-    o = ipack[11:19]
-    prm = pack[o[0]:o[1]]
-    road_starts = pack[o[1]:o[2]]
-    road_coef = pack[o[2]:o[3]].reshape((npatch, 2, 5))
-    state = pack[o[3]:o[4]]
-    out = pack[o[4]:o[5]].reshape((4, N_OUT))
-    act = pack[o[5]:o[6]]
-    r_roll = pack[o[6]]
-    kcol = ipack[19:19 + _NK]  # the record layout (_RECORD_LAYOUT) follows the offsets
-    nin = ipack[19 + _NK]
-    in_src = ipack[20 + _NK:20 + _NK + nin]
-    in_dst = ipack[20 + _NK + nin:20 + _NK + 2 * nin]
-    tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, ipack[0:4], ipack[4], prm,
-                road_starts, road_coef, state, out, rec, qvel, sensordata, act, ipack[5:9],
-                ipack[9], r_roll, kcol, in_src, in_dst)
-
-
-# Layout of a run's context array, which the native callback reads through the slot of
-# mjcoop.plant.native: the MjData it serves, the address of its time, its arrays' and the
-# run's buffers' addresses, then their sizes.
-(C_DATA, C_TIME, C_XPOS, C_XMAT, C_XIPOS, C_CVEL, C_COM, C_XFRC, C_QVEL, C_SENS, C_PACK, C_REC,
- C_IPACK, C_NBODY, C_NV, C_NSENS, C_NPACK, C_NROWS, C_NCOLS, C_NIPACK) = range(20)
-N_CTX = 20
-_PASSIVE_SIG = numba.types.void(numba.types.voidptr, numba.types.voidptr)
-
-
-def _passive(m_ptr, d_ptr):  # pragma: no cover - compiled
-    """MuJoCo's passive callback, compiled: the run's arrays from its context, then
-    :func:`tire_step`. Another MjData than the run's is left alone."""
-    a = native.context_address()
-    if a == 0:
-        return
-    c = native.i64_array_1d(a, (N_CTX,))
-    if native.address_of(d_ptr) != c[C_DATA]:
-        return
-    nb = c[C_NBODY]
-    a1 = native.f64_array_1d
-    a2 = native.f64_array_2d
-    tire_step(a1(c[C_TIME], (1,))[0], a2(c[C_XPOS], (nb, 3)), a2(c[C_XMAT], (nb, 9)),
-              a2(c[C_XIPOS], (nb, 3)), a2(c[C_CVEL], (nb, 6)), a2(c[C_COM], (nb, 3)),
-              a2(c[C_XFRC], (nb, 6)), a1(c[C_QVEL], (c[C_NV],)), a1(c[C_SENS], (c[C_NSENS],)),
-              a1(c[C_PACK], (c[C_NPACK],)), a2(c[C_REC], (c[C_NROWS], c[C_NCOLS])),
-              native.i64_array_1d(c[C_IPACK], (c[C_NIPACK],)))
-
-
-_native: list = [None]
-
-
-def native_passive():
-    """The compiled callback (compiled, or loaded from numba's cache, on first use: not at
-    import, so that commands that do not run cost nothing)."""
-    if _native[0] is None:
-        _native[0] = numba.cfunc(_PASSIVE_SIG, cache=True)(_passive)
-    return _native[0]
-
-
-_lock = threading.Lock()
-_owner: list[int | None] = [None]
-
-
-class exclusive:
-    """Hold MuJoCo's process-global callbacks for one run: from building the model to
-    the end of the loop. A run in another thread waits; a second run entered from the
-    same thread (e.g. from inside a controller) is refused."""
-
-    def __enter__(self):
-        me = threading.get_ident()
-        if _owner[0] == me:
-            raise RuntimeError(
-                "another mjcoop run is active in this thread; MuJoCo's callbacks are "
-                "process-global, so runs cannot be nested or interleaved"
-            )
-        _lock.acquire()
-        _owner[0] = me
-        return self
-
-    def __exit__(self, *exc) -> None:
-        _owner[0] = None
-        _lock.release()
-
-
-class TireForces:
-    """Tyre state and the passive callback of one run.
-
-    Use as a context manager inside :class:`exclusive`: it installs the callback on
-    enter and restores the previous one on exit. The callback ignores any ``MjData``
-    but its own.
-    """
-    def __init__(self, car, data: mujoco.MjData, road, n_rows: int = 1):
-        self.car = car
-        self.data = data
-        prm = param_vector(car.params)
-        starts, coef = road.as_arrays()
-        parts = [prm, starts, coef.ravel(), np.zeros(N_STATE), np.zeros(4 * N_OUT),
-                 np.zeros(N_INPUTS), np.array([car.rolling_radius_m])]
-        offsets = np.cumsum([0] + [len(x) for x in parts])
-        self.pack = np.concatenate(parts)
-        views = [self.pack[offsets[i]:offsets[i + 1]] for i in range(len(parts))]
-        self.prm, self.road_starts = views[0], views[1]
-        self.road_coef = views[2].reshape(coef.shape)
-        self.state = views[3]
-        self.out = views[4].reshape(4, N_OUT)
-        self.act = views[5]
-        self.ipack = np.array([*car.wheel_bodies, car.chassis_body, *car.spin_dofs,
-                               car.accel_sensor_adr, len(starts), *offsets, *_RECORD_LAYOUT],
-                              dtype=np.int64)
-        self.rec = np.zeros((max(int(n_rows), 1), N_COLUMNS))
-        self._prev = None
-        self.reset()
-        d = data
-        self._args = (d.xpos, d.xmat, d.xipos, d.cvel, d.subtree_com, d.xfrc_applied, d.qvel,
-                      d.sensordata, self.pack, self.rec, self.ipack)
-        ctx = np.zeros(N_CTX, dtype=np.int64)
-        ctx[C_DATA] = d._address
-        ctx[C_TIME] = native.time_address(d)
-        for i, a in enumerate(self._args):
-            ctx[C_XPOS + i] = a.ctypes.data
-        ctx[C_NBODY:] = (d.xpos.shape[0], d.qvel.size, d.sensordata.size, self.pack.size,
-                         self.rec.shape[0], self.rec.shape[1], self.ipack.size)
-        self._ctx = ctx
-        self._prev_ctx = 0
-
-    def reset(self) -> None:
-        self.state[:] = 0.0
-        self.state[S_LAST_T] = np.nan
-        self.state[S_REC_T] = np.nan
-        self.state[S_STOP_ROW] = -1.0
-
-    @property
-    def rows(self) -> int:
-        return int(self.state[S_ROW])
-
-    def compute(self) -> None:
-        """Evaluate the forces at the current state without advancing the slip state."""
-        d = self.data
-        keep = self.state[[S_LAST_T, S_ROW, S_REC_T]]
-        self.state[S_LAST_T] = d.time
-        self.state[S_REC_T] = d.time
-        # through the compiled callback itself (one compilation of the kernel, not two)
-        prev = native.set_context(self._ctx.ctypes.data)
-        try:
-            native_passive().ctypes(None, d._address)
-        finally:
-            native.set_context(prev)
-        self.state[[S_LAST_T, S_ROW, S_REC_T]] = keep
-
-    def __enter__(self):
-        if _owner[0] != threading.get_ident():
-            raise RuntimeError("TireForces must be entered inside mjcoop.plant.tire.exclusive()")
-        cb = self._cb = native_passive().ctypes  # a C function pointer: MuJoCo calls it, no Python
-        self._prev = mujoco.get_mjcb_passive()
-        self._prev_ctx = native.set_context(self._ctx.ctypes.data)
-        mujoco.set_mjcb_passive(cb)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        mujoco.set_mjcb_passive(self._prev)
-        native.set_context(self._prev_ctx)
-        self._prev = None

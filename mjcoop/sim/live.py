@@ -15,17 +15,17 @@ from __future__ import annotations
 import numpy as np
 
 from mjcoop.channels import CHANNELS, column, plant_units
-from mjcoop.plant.tire import S_ROW
+from mjcoop.sim.recorder import R_ROW
 
 
 class LiveRun:
     """Views of one running run's records (see the module docstring)."""
 
-    def __init__(self, scenario, tire, controller, sig_t: np.ndarray, sig_buf: np.ndarray):
+    def __init__(self, scenario, callback, controller, sig_t: np.ndarray, sig_buf: np.ndarray):
         self.scenario = scenario
         self.controller_name = controller.name
-        self._state = tire.state
-        rec = tire.rec
+        self._state = callback.record_state
+        rec = callback.rec
         self.plant_time_s = rec[:, column("time_s")]
         """The physics steps' times (a view of the recorder's time column)."""
         self.plant: dict[str, np.ndarray] = {
@@ -43,7 +43,7 @@ class LiveRun:
 
     def plant_rows(self) -> int:
         """Rows of :attr:`plant` written so far."""
-        return int(self._state[S_ROW])
+        return int(self._state[R_ROW])
 
     def controller_rows(self) -> int:
         """Rows of :attr:`controller` written so far (the times not NaN: NaN sorts last)."""

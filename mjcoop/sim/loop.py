@@ -8,15 +8,17 @@ Per physics step (``timestep_s``, 1 kHz by default):
    (the open-loop breakpoints, or every driver period the lane-keeping driver's road-wheel
    angle, mjcoop.sim.driver); the results go into MuJoCo (``ctrl`` for the motors and steering servos, the spin
    joints' ``dof_frictionloss`` for the brakes);
-3. ``mj_step``: inside it MuJoCo calls the tyre-force callback (mjcoop.plant.tire, compiled
-   C: no Python), which also records the row of traces for this instant into a
-   preallocated array and flags a divergence and the stop at the step they happen. Between
+3. ``mj_step``: inside it MuJoCo calls the run's passive callback (mjcoop.sim.callback,
+   compiled C: no Python): the tyre forces (mjcoop.plant.tire), the state checks that flag a
+   divergence and the stop at the step they happen (mjcoop.sim.checks), and the recorder,
+   which writes the row of traces for this instant into a preallocated array
+   (mjcoop.sim.recorder). Between
    two ticks of 1. and 2. only physics happens, so one ``mj_step(m, d, n)`` call makes the
    ``n`` steps; the steps a call makes after the stop are cut from the traces, so the
    result is the one a step-by-step loop gives.
 
 The hot path holds no allocation, no name lookup and no logging: ids are resolved once
-(mjcoop.plant.model), recording is a row write inside the compiled kernel.
+(mjcoop.plant.model), recording is a row write inside the compiled callback.
 """
 
 from __future__ import annotations
@@ -33,18 +35,16 @@ from mjcoop.errors import SimulationDiverged, whole_steps
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
 from mjcoop.plant.chain import ActuatorChain, IdealActuator
-from mjcoop.plant.tire import (
+from mjcoop.sim.callback import PassiveCallback, exclusive
+from mjcoop.sim.checks import (
     BAD_NAMES,
-    S_BAD,
-    S_BAD_ROW,
-    S_BAD_T,
-    S_BAD_VALUE,
-    S_BRAKE_ROW,
-    S_ROW,
-    S_STOP_ROW,
-    S_V_STOP,
-    TireForces,
-    exclusive,
+    C_BAD,
+    C_BAD_ROW,
+    C_BAD_T,
+    C_BAD_VALUE,
+    C_BRAKE_ROW,
+    C_STOP_ROW,
+    C_V_STOP,
 )
 from mjcoop.sim.controller import (
     Commands,
@@ -56,6 +56,7 @@ from mjcoop.sim.controller import (
 )
 from mjcoop.sim.driver import LaneKeepDriver
 from mjcoop.sim.live import LiveRun
+from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
 
@@ -118,12 +119,12 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     n_ctrl = n_steps // ctrl_every + 2
     # NaN: not stepped yet (a live observer counts the rows written by it)
     sig_t, sig_buf = np.full(n_ctrl, np.nan), np.zeros((n_ctrl, ctrl.signals.size))
-    tire = TireForces(car, d, sc.road, n_rows=n_steps + 2)
+    cb = PassiveCallback(car, d, sc.road, n_rows=n_steps + 2)
 
     sensors = Sensors()
     cmd = Commands()
-    act = tire.act
-    st = tire.state
+    act = cb.act
+    st = cb.check_state
     steer_t, steer_a = sc.steering_table()
     steering = bool(sc.steering)
     ratio = p.steering.ratio
@@ -168,17 +169,17 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     noise4 = np.zeros(4)
     noise3 = np.zeros(3)
 
-    with tire:
+    with cb:
         model_mod.initial_state(car, d, sc.speed_mps)
         if driver is not None:
             driver.lane_y_m = float(qpos[qy]) + sc.lane_offset_m
         chain.apply(cmd, act)  # compiles/loads the kernels before the clock starts
-        tire.compute()
-        # the kernel flags the stop and a divergence at the step they happen
-        st[S_BRAKE_ROW] = brake_step
-        st[S_V_STOP] = v_stop
+        cb.compute()
+        # the callback's checks flag the stop and a divergence at the step they happen
+        st[C_BRAKE_ROW] = brake_step
+        st[C_V_STOP] = v_stop
         if opts.observer is not None:
-            opts.observer.start(LiveRun(sc, tire, ctrl, sig_t, sig_buf))
+            opts.observer.start(LiveRun(sc, cb, ctrl, sig_t, sig_buf))
         wall0 = _time.perf_counter()
         j = 0
         k = 0
@@ -241,25 +242,25 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 n = 1
             else:
                 # physics alone until the next tick of the controller or the blocks: one
-                # call, the kernel records every step
+                # call, the recorder records every step
                 n = min(ctrl_every - k % ctrl_every, chain_every - k % chain_every, n_steps - k)
             step(m, d, n)
             k += n
-            if st[S_BAD] != 0.0 or st[S_STOP_ROW] >= 0.0:
-                stop_row = st[S_STOP_ROW] if st[S_STOP_ROW] >= 0.0 else math.inf
-                if st[S_BAD] != 0.0 and st[S_BAD_ROW] <= stop_row:
+            if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
+                stop_row = st[C_STOP_ROW] if st[C_STOP_ROW] >= 0.0 else math.inf
+                if st[C_BAD] != 0.0 and st[C_BAD_ROW] <= stop_row:
                     _diverged(d, st, dt)
                 stopped_step = int(stop_row)
                 break
-        if stopped_step >= 0 and tire.rows > stopped_step + 1:
+        if stopped_step >= 0 and cb.rows > stopped_step + 1:
             # the steps of the last call after the stop are cut; the one after the stop is
             # the final instant (what mj_forward records below, computed by the same step)
-            st[S_ROW] = stopped_step + 2
+            cb.record_state[R_ROW] = stopped_step + 2
         else:
             mujoco.mj_forward(m, d)  # records the final instant
         k = stopped_step if stopped_step >= 0 else n_steps - 1
     wall = _time.perf_counter() - wall0
-    res = _result(sc, car, ctrl, tire, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
+    res = _result(sc, car, ctrl, cb, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
     res.summary.update(booster.summary_keys())  # e.g. a CAN booster's counters
     return res
 
@@ -272,20 +273,20 @@ def _options_of(ctrl) -> dict | None:
 
 
 def _diverged(d, st, dt):
-    code = int(st[S_BAD])
+    code = int(st[C_BAD])
     if code == 7:
         what = "MuJoCo state"
         for w in ("BADQACC", "BADQVEL", "BADQPOS"):
             stat = d.warning[getattr(mujoco.mjtWarning, f"mjWARN_{w}")]
             if stat.number:
                 what = f"{w[3:].lower()} of dof {stat.lastinfo} (non-finite or huge)"
-        raise SimulationDiverged(float(st[S_BAD_VALUE]), what, math.nan)
+        raise SimulationDiverged(float(st[C_BAD_VALUE]), what, math.nan)
     # the time at the end of the step that found it (MuJoCo may have stepped on since)
-    raise SimulationDiverged(float(st[S_BAD_T]) + dt, BAD_NAMES[code], float(st[S_BAD_VALUE]))
+    raise SimulationDiverged(float(st[C_BAD_T]) + dt, BAD_NAMES[code], float(st[C_BAD_VALUE]))
 
 
-def _result(sc, car, ctrl, tire, sig_buf, sig_t, wall, steps, stopped) -> Result:
-    traces = split_rows(tire.rec[:tire.rows])
+def _result(sc, car, ctrl, cb, sig_buf, sig_t, wall, steps, stopped) -> Result:
+    traces = split_rows(cb.rec[:cb.rows])
     units = plant_units()
     # controller signals, zero-order held onto the physics time base
     t = traces["time_s"]

@@ -148,10 +148,10 @@ def test_nonsense_in_a_scenario_is_refused_in_one_line(tmp_path, case):
 def test_a_run_too_long_for_memory_is_refused_saying_what_to_change(tmp_path):
     """600 s at 0.1 ms used 3.3 GB: more steps than the stated bound are refused."""
     from mjcoop.inputs.scenario import MAX_STEPS, ROW_BYTES
-    from mjcoop.plant.tire import TireForces
+    from mjcoop.sim.callback import PassiveCallback
 
     # the bound counts the recorder's real row: the width of the array the kernel fills
-    assert ROW_BYTES == TireForces.__init__.__globals__["N_COLUMNS"] * 8
+    assert ROW_BYTES == PassiveCallback.__init__.__globals__["N_COLUMNS"] * 8
     f = scenario(tmp_path, "max_time_s = 600\n[vehicle.sim]\ntimestep_s = 0.0001\n")
     code, _, err = cli("brake", "--scenario", f)
     assert_one_line(code, err, match="6,000,000 physics steps, more than 600,000")

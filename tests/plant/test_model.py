@@ -11,7 +11,7 @@ import pytest
 from mjcoop.inputs.params import VehicleParams
 from mjcoop.inputs.road import Road
 from mjcoop.plant import model as model_mod
-from mjcoop.plant.tire import TireForces, exclusive
+from mjcoop.sim.callback import PassiveCallback, exclusive
 
 
 def test_vehicle_xml_compiles_without_warnings(root):
@@ -57,7 +57,7 @@ def test_steps_with_in_range_controls_without_warnings():
     m = car.model
     d = mujoco.MjData(m)
     rng = np.random.default_rng(0)
-    with exclusive(), TireForces(car, d, Road.uniform("dry_asphalt")):
+    with exclusive(), PassiveCallback(car, d, Road.uniform("dry_asphalt")):
         model_mod.initial_state(car, d, 15.0)
         for k in range(3000):
             if k % 10 == 0:
@@ -74,7 +74,7 @@ def test_car_at_rest_stays_at_rest():
     car = model_mod.build()
     m = car.model
     d = mujoco.MjData(m)
-    tire = TireForces(car, d, Road.uniform("mu=0.5"))
+    tire = PassiveCallback(car, d, Road.uniform("mu=0.5"))
     with exclusive(), tire:
         model_mod.initial_state(car, d, 0.0)
         m.dof_frictionloss[car.spin_dofs] = 1000.0

@@ -20,7 +20,7 @@ from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 from mjcoop.inputs.road import Road
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
-from mjcoop.plant.tire import TireForces, exclusive
+from mjcoop.sim.callback import PassiveCallback, exclusive
 from mjcoop.sim.loop import run
 
 P = VehicleParams()
@@ -55,7 +55,7 @@ def locked_stop(speed_mps: float, road: str, seconds: float):
     m = car.model
     d = mujoco.MjData(m)
     n = int(round(seconds / car.timestep_s))
-    tire = TireForces(car, d, Road.uniform(road), n_rows=n + 2)
+    tire = PassiveCallback(car, d, Road.uniform(road), n_rows=n + 2)
     with exclusive(), tire:
         model_mod.initial_state(car, d, speed_mps)
         d.qvel[car.spin_dofs] = 0.0

@@ -14,7 +14,7 @@ import pytest
 from mjcoop.inputs.road import Road
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
-from mjcoop.plant.tire import TireForces, exclusive
+from mjcoop.sim.callback import PassiveCallback, exclusive
 from mjcoop.sim.loop import RunOptions, run
 
 
@@ -44,7 +44,7 @@ def test_the_callback_leaves_another_mjdata_alone():
     car = model_mod.build()
     m = car.model
     ours, other = mujoco.MjData(m), mujoco.MjData(m)
-    with exclusive(), TireForces(car, ours, Road.uniform("mu=0.5")):
+    with exclusive(), PassiveCallback(car, ours, Road.uniform("mu=0.5")):
         model_mod.initial_state(car, ours, 20.0)
         model_mod.initial_state(car, other, 20.0)
         mujoco.mj_step(m, ours, 50)
