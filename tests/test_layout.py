@@ -84,7 +84,8 @@ GRAPH = {name: _imports(name, path, set(_modules())) for name, path in _modules(
 def test_the_graph_is_built_from_the_source():
     # a check of the check: the modules every run needs are there, with their known edges
     assert "mjcoop.sim.loop" in GRAPH and "controllers.abs" in GRAPH and "hil.runner" in GRAPH
-    assert "mjcoop.plant.tire" in {t for t, *_ in GRAPH["mjcoop.sim.loop"]}
+    assert "mjcoop.sim.callback" in {t for t, *_ in GRAPH["mjcoop.sim.loop"]}
+    assert "mjcoop.plant.tire" in {t for t, *_ in GRAPH["mjcoop.sim.callback"]}
     assert "mjcoop.sim.controller" in {t for t, *_ in GRAPH["controllers.abs"]}
     assert layer("mjcoop.inputs.scenario") == 1 and layer("mjcoop.cli.common") == 6
     assert layer("mjcoop.table") == 5 and layer("controllers.coop") is None
