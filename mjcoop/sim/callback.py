@@ -5,7 +5,10 @@ Each step MuJoCo calls ``mjcb_passive`` inside ``mj_step``. The run's callback i
 arrays through the context slot of :mod:`mjcoop.plant.native`) that calls, in this order,
 the tyre kernel (:func:`mjcoop.plant.tire.tire_kernel`: forces into ``xfrc_applied``, the
 tyre quantities into its outputs), the divergence check (:mod:`mjcoop.sim.checks`), the
-recorder (:func:`mjcoop.sim.recorder.record_row`) and the stop detection. The composition
+recorder (:func:`mjcoop.sim.recorder.record_row`) and the stop detection; the last three
+are inlined into it (numba's ``inline="always"``), so the split costs no calls per step
+over the one kernel it replaced (a plain call passes each array as a handful of
+scalars). The composition
 lives here, in the simulation layer, because it joins a plant kernel with the simulation's
 own: the plant does not import the simulation.
 

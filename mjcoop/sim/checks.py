@@ -33,7 +33,7 @@ def reset_state(state: np.ndarray) -> None:
     state[C_STOP_ROW] = -1.0
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, inline="always")
 def check_divergence(time, xmat, cvel, subtree_com, qvel, chassis, spin_dofs, out, state,
                      row):  # pragma: no cover - compiled
     """Flag the first divergence in ``state`` (C_BAD...), found at ``row``; ``out`` is the
@@ -73,7 +73,7 @@ def check_divergence(time, xmat, cvel, subtree_com, qvel, chassis, spin_dofs, ou
         state[C_BAD_T] = time
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, inline="always")
 def detect_stop(cvel, chassis, state, row):  # pragma: no cover - compiled
     """Note ``row`` (the row just recorded; -1: none) as the stop if it is the first at or
     after the braking row whose speed over the road is below the stop speed."""

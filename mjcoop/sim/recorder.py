@@ -49,7 +49,7 @@ columns, then the input vector's count, indices and row columns. It travels with
 buffers (not compiled in: numba's cache would keep a stale one)."""
 
 
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath=False, inline="always")
 def record_row(time, xpos, xmat, cvel, subtree_com, qvel, sensordata, wheel_bodies, chassis,
                spin_dofs, acc_adr, r_roll, out, act, rec, state, layout):  # pragma: no cover - compiled
     """Write the row of this instant into ``rec`` (none if ``time`` is the last row's or the
