@@ -227,7 +227,8 @@ def test_a_changed_sensor_changes_the_commands():
 
 
 FORBIDDEN = ("mujoco", "numba", "mjcoop.plant.tire", "mjcoop.inputs.road", "mjcoop.sim.loop", "mjcoop.plant.model",
-             "mjcoop.sim.summary", "mjcoop.sim.result", "mjcoop.plant.chain", "mjcoop.inputs.scenario")
+             "mjcoop.sim.summary", "mjcoop.sim.result", "mjcoop.plant.chain", "mjcoop.inputs.scenario",
+             "mjcoop.sim.callback", "mjcoop.sim.recorder", "mjcoop.sim.checks")
 
 
 def test_module_imports_nothing_of_the_simulator():

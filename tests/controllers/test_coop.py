@@ -137,7 +137,8 @@ def test_replayed_sensors_give_identical_commands_outside_the_simulator():
 
 
 FORBIDDEN = ("mujoco", "mjcoop.plant.tire", "mjcoop.sim.loop", "mjcoop.plant.model", "mjcoop.plant.chain",
-             "mjcoop.sim.summary", "mjcoop.sim.result")
+             "mjcoop.sim.summary", "mjcoop.sim.result", "mjcoop.sim.callback", "mjcoop.sim.recorder",
+             "mjcoop.sim.checks")
 ROAD_ALLOWED = {"BURCKHARDT", "SCALED_BASE"}
 
 
