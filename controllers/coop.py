@@ -450,17 +450,16 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             n_learned += 1.0
             mu_learned += wst[W_MU, i]
     mu_unlearned = mu_learned / n_learned if n_learned > 0.0 else st[S_PROBE]
-    # the lateral acceleration of a turn the driver steers: the gyro's r v where the
-    # steering agrees (v^2 delta / L, same sign, within a factor 2; the smaller of the
-    # two; both low-passed over AY_TAU_S). On a split
-    # road the driver steers against the yaw, mostly; and where he does not, on a split
+    # the lateral acceleration of a turn the driver steers: the gyro's r v and the
+    # steering's v^2 delta / L, both low-passed over AY_TAU_S, agreeing in sign (the
+    # smaller of the two). On a split road the driver steers against the yaw, mostly,
+    # and the low side carries little of any cornering force: where the sides' last
+    # estimates are apart by the split ratio, none is credited
     k_ay = dt / AY_TAU_S
     st[S_AYR] += k_ay * (yaw_rate * v - st[S_AYR])
     st[S_AYD] += k_ay * (v * v * steer / L - st[S_AYD])
     ay_r = st[S_AYR]
     ay_d = st[S_AYD]
-    # road (the sides' last estimates apart by the split ratio) the low side carries
-    # little of the cornering force: none is credited there
     ml = ((wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2])
           / (wst[W_FZ, 0] + wst[W_FZ, 2]))
     mr = ((wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3])
@@ -518,9 +517,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             probing = True
         if wst[W_LEARN, i] > 0.0:
             # in a turn the tyre also carries its share of the cornering force, about
-            # a_y / g of its load: the road's mu
-            # bounds the two together (friction ellipse), where the longitudinal curve
-            # alone reads low
+            # a_y / g of its load: the road's mu bounds the two together (friction
+            # ellipse), where the longitudinal curve alone reads low
             mu_raw = math.sqrt(mu_raw * mu_raw + ay_g * ay_g)
         if mu_raw > prm[P_MUMAX]:
             mu_raw = prm[P_MUMAX]
