@@ -362,6 +362,33 @@ def _mean_decel_since_t0(res) -> tuple[np.ndarray, np.ndarray]:
     return t[keep], (v0 - tr["ground_speed_mps"][keep]) / t[keep]
 
 
+def _decel_panel(a, runs, extra, colors, x_max: float, pts) -> None:
+    """The mean deceleration since brake application of each run, the reported values
+    as markers (``pts``: the time points to mark, or None)."""
+    shown = []
+    for i, (m, r) in enumerate(runs):
+        t, d = _mean_decel_since_t0(r)
+        keep = t <= x_max
+        a.plot(t[keep], d[keep], color=colors[i], lw=1.0, label=_run_label(m))
+        shown.append(d[keep])
+    _points(a, runs, extra, "decel_mps2", 1.0, colors)
+    if pts is not None:
+        mark_times(a, pts)
+    set_robust_ylim(a, shown)
+    finish_axes(a, "mean deceleration since t0 [m/s^2]", T_AXIS,
+                "mean deceleration over [t0, t]")
+
+
+def _speed_panel(a, runs, colors, pts) -> None:
+    """Each run's car speed to standstill, the time points marked."""
+    shown = []
+    for i, (m, r) in enumerate(runs):
+        shown += _speeds(a, r, colors[i], f"{m.name}: ", wheels=False)
+    mark_times(a, pts)
+    set_robust_ylim(a, shown)
+    finish_axes(a, "speed [km/h]", T_AXIS, "the runs to standstill")
+
+
 def _points(ax, runs, extra, key: str, scale: float, colors, values=None) -> None:
     """The reported values at the time points, as markers on their curves (``gid``:
     the run and the quantity). ``values(q)``: [(time point, value)] where a quantity is
@@ -407,24 +434,8 @@ def draw_iso14512(done, reqs, extra, title: str):
         set_robust_ylim(a, shown)
         finish_axes(a, ylabel, T_AXIS, title_)
     a = ax[1, 1]
-    shown = []
-    for i, (m, r) in enumerate(runs):
-        t, d = _mean_decel_since_t0(r)
-        keep = t <= x_max
-        a.plot(t[keep], d[keep], color=colors[i], lw=1.0, label=_run_label(m))
-        shown.append(d[keep])
-    _points(a, runs, extra, "decel_mps2", 1.0, colors)
-    mark_times(a, pts)
-    set_robust_ylim(a, shown)
-    finish_axes(a, "mean deceleration since t0 [m/s^2]", T_AXIS,
-                "mean deceleration over [t0, t]")
-    a = ax[2, 0]
-    shown = []
-    for i, (m, r) in enumerate(runs):
-        shown += _speeds(a, r, colors[i], f"{m.name}: ", wheels=False)
-    mark_times(a, pts)
-    set_robust_ylim(a, shown)
-    finish_axes(a, "speed [km/h]", T_AXIS, "the runs to standstill")
+    _decel_panel(a, runs, extra, colors, x_max, pts)
+    _speed_panel(ax[2, 0], runs, colors, pts)
     for a in ax[:2].flat:
         a.set_xlim(-0.5, x_max)
     _full_wheels(ax[2, 1], done, reqs, pts)
@@ -530,24 +541,9 @@ def draw_iso7975(done, reqs, extra, title: str):
                 path_dev, "path_dev_m")
     a = ax[2, 0]
     mark_times(a, pts[1:], label=f"t0 + {pts[-1]:g} s")
-    shown = []
-    for i, (m, r) in enumerate(runs):
-        t, d = _mean_decel_since_t0(r)
-        keep = t <= x_max
-        a.plot(t[keep], d[keep], color=colors[i], lw=1.0, label=_run_label(m))
-        shown.append(d[keep])
-    _points(a, runs, extra, "decel_mps2", 1.0, colors)
-    set_robust_ylim(a, shown)
+    _decel_panel(a, runs, extra, colors, x_max, None)
     a.set_xlim(x_min, x_max)
-    finish_axes(a, "mean deceleration since t0 [m/s^2]", T_AXIS,
-                "mean deceleration over [t0, t]")
-    a = ax[2, 1]
-    shown = []
-    for i, (m, r) in enumerate(runs):
-        shown += _speeds(a, r, colors[i], f"{m.name}: ", wheels=False)
-    mark_times(a, pts)
-    set_robust_ylim(a, shown)
-    finish_axes(a, "speed [km/h]", T_AXIS, "the runs to standstill")
+    _speed_panel(ax[2, 1], runs, colors, pts)
     a = ax[3, 0]
     for i, (m, r) in enumerate(runs):
         q = extra["quantities"][m.name]
