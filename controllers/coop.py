@@ -557,6 +557,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
                 trg = prm[P_PREGEN] / wr
             if prm[P_PDRIVE] / wr < tdr:
                 tdr = prm[P_PDRIVE] / wr
+        # a motor brakes a wheel that turns forward; at a standstill its braking torque
+        # would turn the wheel backwards (snow: -8 m/s, 0.2 s after the stop), so it
+        # fades out below wheel_speed_min_rad_s, where the friction brake holds the car
+        if w[i] < wmin:
+            trg *= w[i] / wmin if w[i] > 0.0 else 0.0
         wst[W_RGW, i] = gear * trg  # wheel-side regenerative torque available
         mu_i = wst[W_MU, i]
         limited = mu_dem >= mu_i

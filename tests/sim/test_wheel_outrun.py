@@ -115,3 +115,17 @@ def test_a_free_rolling_tyre_rolls_at_its_loaded_radius():
     np.testing.assert_allclose(res.traces["wheel_linear_speed_mps"][k] / v[k], r_fixed / h,
                                rtol=1e-3)
     assert np.all(r_fixed[:, :2] > h[:, :2]) and np.all(r_fixed[:, 2:] < h[:, 2:])
+
+
+@pytest.mark.parametrize("controller", ["abs", "coop"])
+@pytest.mark.parametrize("road", ["dry_asphalt", "mu=0.5", "snow"])
+def test_no_wheel_turns_backwards_at_the_stop(road, controller):
+    """A car braked to rest on a level road: no torque turns a wheel backwards (the
+    friction brake only resists motion; a motor's braking torque held at a standstill
+    would). coop's motors held theirs and spun a snow wheel to -8 m/s in the 0.2 s the
+    run goes on after the stop. 0.3 m/s leaves room for the tyre's carcass unwinding."""
+    res = run(Scenario(speed_kmh=100.0, road=road, controller=controller,
+                       stop_speed_kmh=0.36))
+    assert res.summary["stopped"]
+    v_wheel = res.traces["wheel_linear_speed_mps"]
+    assert v_wheel.min() > -0.3, float(v_wheel.min())
