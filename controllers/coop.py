@@ -223,6 +223,12 @@ class CoopTuning:
     """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
     reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
     estimate off."""
+    radius_max_slip: float = 0.01
+    """A radius measurement whose reference wheel still slips more than this is discarded
+    (:func:`controllers.radius.radius_params`' ``lam_max``, 0.03 there). The wheel is let
+    go over ``dyc_release_s``; at 3 % a wheel still braked was read (pad mu -25 %,
+    mu = 0.5: k 1.017, the speed estimate then ran 25 % high at 2 m/s, the slip trim took
+    all braking off and the car rolled on for 115 s)."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -1037,7 +1043,8 @@ class CoopController(Controller):
         self.ida[:] = 0.0
         self.idb[:] = 0.0
         self.rprm = radius_params(dt, t.relaxation_length_m,
-                                  release_fraction=tu.radius_release_fraction)
+                                  release_fraction=tu.radius_release_fraction,
+                                  lam_max=tu.radius_max_slip)
         self.rad[:] = radius_state()
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._fallback_nm = np.zeros(4)

@@ -138,3 +138,15 @@ def test_estimator_waits_while_the_motor_cannot_hold_the_wheel_free():
         mu = 0.9 if n > 500 else 1.0  # a drift is suspected, but the motor cannot
         v = radius_step(rp, rs, n > 0, v, -8.0, vw, 0.0, 1500.0, 5.0, 16.0, 125.0, 16000.0, mu)
         assert rs[RS_PHASE] != PH_RELEASE
+
+
+@pytest.mark.parametrize("road", ["mu=0.5", "snow"])
+def test_coop_stops_with_weaker_pads(road):
+    """Pads 25 % weaker than the calibration (issue 16's mismatch set; coop >= 0.90).
+    A radius measurement taken while the released reference wheel was still braked read
+    the rolling radius 1.7 % large; the speed estimate then ran 25 % high at 2 m/s, the
+    slip trim took all braking off, and on mu = 0.5 the car rolled on for 115 s."""
+    s = run(mismatch.scenario("pad mu -25 %", road, "coop")).summary
+    assert s["outcome"] == "stopped", s["verdict_reason"]
+    assert s["efficiency"] >= 0.90
+    assert not any(s["wheel_locked"].values())
