@@ -301,6 +301,16 @@ def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cov
     return num / (m * (1.0 - (mu_f - mu_r) * h / L))
 
 
+@numba.njit(cache=True, inline="always")
+def _split(wst, ratio):  # pragma: no cover - compiled
+    """The sides' load-weighted mu estimates apart by more than ``ratio``: a split road."""
+    ml = ((wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2])
+          / (wst[W_FZ, 0] + wst[W_FZ, 2]))
+    mr = ((wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3])
+          / (wst[W_FZ, 1] + wst[W_FZ, 3]))
+    return ml < ratio * mr or mr < ratio * ml
+
+
 @numba.njit(cache=True)
 def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
                 motor_cmd, caliper_cmd, sig, rprm, rad):  # pragma: no cover - compiled
@@ -466,13 +476,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     st[S_AYD] += k_ay * (v * v * steer / L - st[S_AYD])
     ay_r = st[S_AYR]
     ay_d = st[S_AYD]
-    ml = ((wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2])
-          / (wst[W_FZ, 0] + wst[W_FZ, 2]))
-    mr = ((wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3])
-          / (wst[W_FZ, 1] + wst[W_FZ, 3]))
     ay_g = 0.0
-    if (ay_r * ay_d > 0.0
-            and ml >= prm[P_SPLIT] * mr and mr >= prm[P_SPLIT] * ml):
+    if ay_r * ay_d > 0.0 and not _split(wst, prm[P_SPLIT]):
         ay_g = (ay_r if abs(ay_r) < abs(ay_d) else ay_d) / g
     for i in range(4):
         lamf = wst[W_LAMF, i]
@@ -774,14 +779,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         fzr_s = m * g - fzf_s
         lo_p = 0.0
         hi_p = prm[P_PMAX]
-        mu_sl = wst[W_MU, 0] * wst[W_FZ, 0] + wst[W_MU, 2] * wst[W_FZ, 2]
-        mu_sl /= wst[W_FZ, 0] + wst[W_FZ, 2]
-        mu_sr = wst[W_MU, 1] * wst[W_FZ, 1] + wst[W_MU, 3] * wst[W_FZ, 3]
-        mu_sr /= wst[W_FZ, 1] + wst[W_FZ, 3]
         # (with the yaw control only: without it the high side's extra braking is a yaw
         # moment nothing limits)
-        split = prm[P_DYC] > 0.0 and ((mu_sl < prm[P_SPLIT] * mu_sr)
-                                      or (mu_sr < prm[P_SPLIT] * mu_sl))
+        split = prm[P_DYC] > 0.0 and _split(wst, prm[P_SPLIT])
         for i in range(4):
             if i < 2:
                 t_opt = wst[W_RR, i] * (mu_f - prm[P_FR]) * 0.5 * fzf_s  # F_opt_xf r / 2
