@@ -126,6 +126,13 @@ class Controller(ABC):
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
         """Read ``sensors``, write ``cmd``; may update ``self.signals`` in place."""
 
+    def native_step(self):
+        """The compiled twin of :meth:`step`, for the loop's compiled tick: ``(address,
+        context)`` of a ``@cfunc`` (the interface of :mod:`mjcoop.sim.native_step`), or
+        None (the default: the loop calls :meth:`step` from Python). Asked once per run,
+        after :meth:`reset`."""
+        return None
+
     def signal_slices(self) -> dict[str, tuple[slice, str, int]]:
         out, i = {}, 0
         for name, unit, n in self.signal_layout:
@@ -246,6 +253,29 @@ class NoController(Controller):
             self.motor_fallback.step(t_s, sensors, cmd.motor_torque_cmd_nm)
         else:
             cmd.motor_torque_cmd_nm[:] = 0.0
+
+    def native_step(self):
+        return _none_native().address, _NO_CONTEXT
+
+
+_NO_CONTEXT = np.zeros(1, dtype=np.int64)
+_none_cfunc: list = [None]
+
+
+def _none_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
+    # the compiled path never has a booster fault (only a booster other than the
+    # model's reports one, and such a run takes the Python path)
+    cmd[0] = sens[13]  # K_BOOSTER <- S_PEDAL
+    for i in range(4):
+        cmd[1 + i] = np.nan  # K_CALIPER: the booster line
+        cmd[5 + i] = 0.0  # K_MOTOR
+
+
+def _none_native():
+    if _none_cfunc[0] is None:
+        from mjcoop.sim.native_step import compile_step  # lazy: numba only for a run
+        _none_cfunc[0] = compile_step(_none_step)
+    return _none_cfunc[0]
 
 
 def g_to_mps2(g: float) -> float:
