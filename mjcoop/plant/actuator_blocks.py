@@ -318,68 +318,87 @@ class BoosterBlock(Block):
                                        allow_zero=True)
         a_c, b_c, _ = booster_matrices(params)
         a, b = zoh(a_c, b_c, self.period_s)
-        self._a11, self._a12 = float(a[0, 0]), float(a[0, 1])
-        self._a21, self._a22 = float(a[1, 0]), float(a[1, 1])
-        self._b1, self._b2 = float(b[0, 0]), float(b[1, 0])
-        self._rate = float(params.rate_limit_pa_s)
-        self._dp_max = self._rate * self.period_s
-        self._pmax = float(params.max_pressure_pa)
+        rate = float(params.rate_limit_pa_s)
+        # read by the compiled step (_booster_step)
+        self._prm = np.array([float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1]),
+                              float(b[0, 0]), float(b[1, 0]), rate, rate * self.period_s,
+                              float(params.max_pressure_pa)])
+        self._st = np.zeros(2)
+        self._buf = np.zeros(max(self.delay_steps, 1))
+        self._ctr = np.zeros(2, dtype=np.int64)  # delay-line index, NaN commands
         self.reset()
 
     def reset(self) -> None:
-        self._buf = [0.0] * self.delay_steps
-        self._i = 0
-        self._p = 0.0
-        self._v = 0.0
-        self.nan_commands = 0
+        self._buf[:] = 0.0
+        self._st[:] = 0.0
+        self._ctr[:] = 0
+
+    @property
+    def nan_commands(self) -> int:
+        return int(self._ctr[1])
 
     def step(self, u):
-        u = float(u)
-        if math.isnan(u):
-            self.nan_commands += 1
-            u = 0.0
-        if u < 0.0:
-            u = 0.0
-        elif u > self._pmax:
-            u = self._pmax
-        if self.delay_steps:
-            i = self._i
-            ref = self._buf[i]
-            self._buf[i] = u
-            self._i = i + 1 if i + 1 < self.delay_steps else 0
-        else:
-            ref = u
-        p, v = self._p, self._v
-        pn = self._a11 * p + self._a12 * v + self._b1 * ref
-        vn = self._a21 * p + self._a22 * v + self._b2 * ref
-        rate = self._rate
-        if vn > rate:
-            vn = rate
-        elif vn < -rate:
-            vn = -rate
-        if pn > p + self._dp_max:
-            pn = p + self._dp_max
-        elif pn < p - self._dp_max:
-            pn = p - self._dp_max
-        if pn >= self._pmax:
-            pn = self._pmax
-            vn = min(vn, 0.0)
-        elif pn <= 0.0:
-            pn = 0.0
-            vn = max(vn, 0.0)
-        self._p, self._v = pn, vn
-        return pn
+        return _booster_step(float(u), self._st, self._buf, self._ctr, self.delay_steps,
+                             self._prm)
 
     @property
     def output(self) -> float:
-        return self._p
+        return float(self._st[0])
 
     @property
     def state(self) -> np.ndarray:
         """``[P, dP/dt, delayed commands oldest first]``."""
         d = self.delay_steps
-        delayed = [self._buf[(self._i + k) % d] for k in range(d)]
-        return np.array([self._p, self._v, *delayed])
+        i = int(self._ctr[0])
+        delayed = [self._buf[(i + k) % d] for k in range(d)]
+        return np.array([self._st[0], self._st[1], *delayed])
+
+
+@numba.njit(cache=True)
+def _booster_step(u, st, buf, ctr, delay, prm):  # pragma: no cover - compiled
+    """One booster period (the steps of :class:`BoosterBlock`): ``st`` = [P, dP/dt],
+    ``ctr`` = [delay-line index, NaN commands], ``prm`` = the ZOH matrix entries
+    a11 a12 a21 a22 b1 b2, the rate limit, its per-period step, the pressure range;
+    returns the output pressure at the period's end."""
+    if np.isnan(u):
+        ctr[1] += 1
+        u = 0.0
+    pmax = prm[8]
+    if u < 0.0:
+        u = 0.0
+    elif u > pmax:
+        u = pmax
+    if delay:
+        i = ctr[0]
+        ref = buf[i]
+        buf[i] = u
+        ctr[0] = i + 1 if i + 1 < delay else 0
+    else:
+        ref = u
+    p, v = st[0], st[1]
+    pn = prm[0] * p + prm[1] * v + prm[4] * ref
+    vn = prm[2] * p + prm[3] * v + prm[5] * ref
+    rate = prm[6]
+    if vn > rate:
+        vn = rate
+    elif vn < -rate:
+        vn = -rate
+    dp_max = prm[7]
+    if pn > p + dp_max:
+        pn = p + dp_max
+    elif pn < p - dp_max:
+        pn = p - dp_max
+    if pn >= pmax:
+        pn = pmax
+        if vn > 0.0:  # min(vn, 0.0)
+            vn = 0.0
+    elif pn <= 0.0:
+        pn = 0.0
+        if vn < 0.0:  # max(vn, 0.0)
+            vn = 0.0
+    st[0] = pn
+    st[1] = vn
+    return pn
 
 
 def caliper_pressures(p_out: float, brake_params: BrakeParams) -> tuple[float, float]:

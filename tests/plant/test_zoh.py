@@ -60,8 +60,9 @@ def test_motor_block_equals_c2d_of_eq1(period_s, tau_s):
 def test_booster_block_equals_c2d(period_s, params):
     blk = BoosterBlock(params, period_s)
     d = control.c2d(booster_state_space(params), period_s, "zoh")
-    close([[blk._a11, blk._a12], [blk._a21, blk._a22]], d.A)
-    close([[blk._b1], [blk._b2]], d.B)
+    a11, a12, a21, a22, b1, b2 = blk._prm[:6]  # the compiled step's matrix entries
+    close([[a11, a12], [a21, a22]], d.A)
+    close([[b1], [b2]], d.B)
 
 
 @pytest.mark.parametrize("period_s", PERIODS)
