@@ -52,6 +52,7 @@ import numba
 import numpy as np
 
 from mjcoop.inputs.params import GRAVITY_MPS2
+from mjcoop.plant.native import f64_array_1d, f64_array_2d
 from mjcoop.sim.controller import (
     Commands,
     Controller,
@@ -60,6 +61,21 @@ from mjcoop.sim.controller import (
     Sensors,
     changed_fields,
     dataclass_options,
+)
+from mjcoop.sim.native_step import (
+    K_BOOSTER,
+    K_CALIPER,
+    K_MOTOR,
+    N_COMMANDS,
+    N_SENSORS,
+    S_ACCEL,
+    S_BOOSTER,
+    S_DEMAND,
+    S_MOTOR,
+    S_STEER,
+    S_WHEEL,
+    S_YAW,
+    compile_step,
 )
 
 from .estimators import (
@@ -1071,10 +1087,51 @@ class CoopController(Controller):
             self._motor_fallback.step(t_s, sensors, fb)
             np.minimum(cmd.motor_torque_cmd_nm, fb, out=cmd.motor_torque_cmd_nm)
 
+    def native_step(self):
+        """The compiled step (mjcoop.sim.native_step): :func:`coop_kernel` on this
+        controller's arrays, whose addresses the context holds (valid until the next
+        :meth:`reset`)."""
+        arrays = (self.prm, self.shapes, self.st, self.wst, self.ida, self.idb, self.rprm,
+                  self.rad)
+        ctx = []
+        for a in arrays:
+            if not (a.flags.c_contiguous and a.dtype == np.float64):
+                raise RuntimeError("coop: a state array is not C-contiguous float64")
+            ctx += [a.ctypes.data, *a.shape] if a.ndim == 2 else [a.ctypes.data, a.size]
+        self._native_ctx = np.array(ctx + [self.signals.size], dtype=np.int64)
+        return _coop_native().address, self._native_ctx
+
     @staticmethod
     def surface_names() -> tuple[str, ...]:
         """Names of the ``surface_id`` signal's values (0..5)."""
         return SHAPE_NAMES
+
+
+def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
+    # the context: prm, shapes (2-D), st, wst (2-D), ida (2-D), idb (2-D), rprm, rad, as
+    # address and shape; then the signals' size
+    s = numba.carray(sens, (N_SENSORS,))
+    c = numba.carray(cmd, (N_COMMANDS,))
+    x = numba.carray(ctx, (21,))
+    a1, a2 = f64_array_1d, f64_array_2d
+    # the compiled path never has a booster fault (only a booster other than the model's
+    # reports one, and such a run takes the Python path): no motor fallback here
+    c[K_BOOSTER] = coop_kernel(
+        a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],)), a2(x[7], (x[8], x[9])),
+        a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15])), s[S_WHEEL:S_WHEEL + 4],
+        s[S_MOTOR:S_MOTOR + 4], s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
+        c[K_MOTOR:K_MOTOR + 4], c[K_CALIPER:K_CALIPER + 4],
+        numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],)))
+
+
+_native: list = [None]
+
+
+def _coop_native():
+    """The compiled step, compiled (or loaded from numba's cache) when first asked for."""
+    if _native[0] is None:
+        _native[0] = compile_step(_coop_step)
+    return _native[0]
 
 
 def ideal_rear_force(f_xf: float, vehicle) -> float:

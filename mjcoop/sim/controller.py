@@ -130,7 +130,8 @@ class Controller(ABC):
         """The compiled twin of :meth:`step`, for the loop's compiled tick: ``(address,
         context)`` of a ``@cfunc`` (the interface of :mod:`mjcoop.sim.native_step`), or
         None (the default: the loop calls :meth:`step` from Python). Asked once per run,
-        after :meth:`reset`."""
+        after :meth:`reset`. A subclass that overrides :meth:`step` and not this runs its
+        own step, in Python."""
         return None
 
     def signal_slices(self) -> dict[str, tuple[slice, str, int]]:

@@ -34,6 +34,7 @@ from mjcoop.channels import INPUT_SLOT, plant_units, split_rows
 from mjcoop.errors import SimulationDiverged, whole_steps
 from mjcoop.inputs.scenario import Scenario
 from mjcoop.plant import model as model_mod
+from mjcoop.plant.actuator_blocks import BoosterBlock, MotorBlock
 from mjcoop.plant.chain import ActuatorChain, IdealActuator
 from mjcoop.sim.callback import PassiveCallback, exclusive
 from mjcoop.sim.checks import (
@@ -56,9 +57,11 @@ from mjcoop.sim.controller import (
 )
 from mjcoop.sim.driver import LaneKeepDriver
 from mjcoop.sim.live import LiveRun
+from mjcoop.sim.native_step import S_REGEN
 from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
+from mjcoop.sim.tick import TickContext, tick
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
@@ -78,6 +81,9 @@ class RunOptions:
     """Realtime pacing: ``pacer.wait(k)`` is called before physics step k (hil/)."""
     ideal_actuators: bool = False
     """Replace the motor and booster blocks by ideal ones (benchmarks, what-if)."""
+    native: bool = True
+    """Take the compiled tick (mjcoop.sim.tick) where the run allows it; False: the
+    Python loop always (the tests compare the two)."""
     observer: object | None = None
     """A live view: ``observer.start(live)`` is called once before the first step with a
     :class:`mjcoop.sim.live.LiveRun` (views of the rows recorded so far); the loop calls
@@ -180,78 +186,104 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         st[C_V_STOP] = v_stop
         if opts.observer is not None:
             opts.observer.start(LiveRun(sc, cb, ctrl, sig_t, sig_buf))
+        native = _native_step(ctrl, opts, chain, driver, steering, noisy)
+        if native is not None:
+            tc = TickContext(
+                model=m, data=d, chain=chain, ctrl_address=native[0], ctrl_context=native[1],
+                signals=ctrl.signals, sig_buf=sig_buf, sig_t=sig_t, act=act, regen_t=regen_t,
+                regen_w=regen_w, ctrl_every=ctrl_every, chain_every=chain_every,
+                n_steps=n_steps, brake_step=brake_step, acc_adr=acc, gyro_adr=gyro_z,
+                demand=demand, pedal=pedal, half_dt=half_dt)
+            tc.sens[S_REGEN] = regen_w[0]
+            tick.compile(_TICK_SIG)  # compiles/loads it before the clock starts
         wall0 = _time.perf_counter()
         j = 0
         k = 0
         stopped_step = -1
-        pacer = opts.pacer
-        while k < n_steps:
-            braking = k >= brake_step
-            if k % ctrl_every == 0:
-                qvel.take(spin, out=sensors.wheel_speed_rad_s)  # ndarray.take: a third of np.take's call cost
-                sensors.motor_torque_nm[:] = chain.motor_torque_nm
-                sensors.booster_pressure_pa = chain.booster_pressure_pa
-                sensors.accel_x_mps2 = sdata[acc]
-                sensors.yaw_rate_rad_s = sdata[gyro_z]
-                sensors.demand_decel_mps2 = demand if braking else 0.0
-                sensors.pedal_pressure_pa = pedal if braking else 0.0
-                sensors.booster_fault = booster.fault_active
-                if noisy:
-                    rng.standard_normal(out=noise4)
-                    noise4 *= sn.wheel_speed_std_rad_s
-                    sensors.wheel_speed_rad_s += noise4
-                    rng.standard_normal(out=noise3)
-                    sensors.accel_x_mps2 += sn.accel_std_mps2 * noise3[0]
-                    sensors.yaw_rate_rad_s += sn.yaw_rate_std_rad_s * noise3[1]
-                    sensors.booster_pressure_pa += sn.booster_pressure_std_pa * noise3[2]
-                ctrl.step(d.time, sensors, cmd)
-                sig_buf[j] = ctrl.signals
-                sig_t[j] = d.time
-                j += 1
-                if k % chain_every:  # (a block tick now applies the commands anyway)
-                    chain.apply(cmd, act)
-            if k % chain_every == 0:
-                if d.time >= regen_next_s - half_dt:
-                    while regen_i + 1 < len(regen_t) and d.time >= regen_t[regen_i + 1] - half_dt:
-                        regen_i += 1
-                    regen_next_s = regen_t[regen_i + 1] if regen_i + 1 < len(regen_t) else math.inf
-                    chain.motor.set_regen_limit_w(regen_w[regen_i])
-                    sensors.regen_power_limit_w = float(regen_w[regen_i])
-                    act[IN_REGEN] = regen_w[regen_i]
-                if driver is not None:
-                    if k % drv_every == 0:
-                        w, x_, y_, z_ = qpos[qw], qpos[qx], qpos[qqy], qpos[qz]
-                        yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
-                        a = driver.step(qpos[qy], yaw, math.hypot(qvel[vx_adr], qvel[vx_adr + 1]))
+        if native is not None:
+            # the compiled tick at each instant where more than physics runs, then the
+            # physics to the next one in one call
+            cx = tc.cx
+            while k < n_steps:
+                n = tick(cx, k, d.time)
+                step(m, d, n)
+                k += n
+                if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
+                    stop_row = st[C_STOP_ROW] if st[C_STOP_ROW] >= 0.0 else math.inf
+                    if st[C_BAD] != 0.0 and st[C_BAD_ROW] <= stop_row:
+                        _diverged(d, st, dt)
+                    stopped_step = int(stop_row)
+                    break
+            j = tc.finish(chain)
+        else:
+            pacer = opts.pacer
+            while k < n_steps:
+                braking = k >= brake_step
+                if k % ctrl_every == 0:
+                    qvel.take(spin, out=sensors.wheel_speed_rad_s)  # ndarray.take: a third of np.take's call cost
+                    sensors.motor_torque_nm[:] = chain.motor_torque_nm
+                    sensors.booster_pressure_pa = chain.booster_pressure_pa
+                    sensors.accel_x_mps2 = sdata[acc]
+                    sensors.yaw_rate_rad_s = sdata[gyro_z]
+                    sensors.demand_decel_mps2 = demand if braking else 0.0
+                    sensors.pedal_pressure_pa = pedal if braking else 0.0
+                    sensors.booster_fault = booster.fault_active
+                    if noisy:
+                        rng.standard_normal(out=noise4)
+                        noise4 *= sn.wheel_speed_std_rad_s
+                        sensors.wheel_speed_rad_s += noise4
+                        rng.standard_normal(out=noise3)
+                        sensors.accel_x_mps2 += sn.accel_std_mps2 * noise3[0]
+                        sensors.yaw_rate_rad_s += sn.yaw_rate_std_rad_s * noise3[1]
+                        sensors.booster_pressure_pa += sn.booster_pressure_std_pa * noise3[2]
+                    ctrl.step(d.time, sensors, cmd)
+                    sig_buf[j] = ctrl.signals
+                    sig_t[j] = d.time
+                    j += 1
+                    if k % chain_every:  # (a block tick now applies the commands anyway)
+                        chain.apply(cmd, act)
+                if k % chain_every == 0:
+                    if d.time >= regen_next_s - half_dt:
+                        while regen_i + 1 < len(regen_t) and d.time >= regen_t[regen_i + 1] - half_dt:
+                            regen_i += 1
+                        regen_next_s = regen_t[regen_i + 1] if regen_i + 1 < len(regen_t) else math.inf
+                        chain.motor.set_regen_limit_w(regen_w[regen_i])
+                        sensors.regen_power_limit_w = float(regen_w[regen_i])
+                        act[IN_REGEN] = regen_w[regen_i]
+                    if driver is not None:
+                        if k % drv_every == 0:
+                            w, x_, y_, z_ = qpos[qw], qpos[qx], qpos[qqy], qpos[qz]
+                            yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
+                            a = driver.step(qpos[qy], yaw, math.hypot(qvel[vx_adr], qvel[vx_adr + 1]))
+                            ctrl_view[steer_act[0]] = a
+                            ctrl_view[steer_act[1]] = a
+                            sensors.steer_angle_rad = a
+                            act[IN_HANDWHEEL] = driver.handwheel_rad
+                    elif steering:
+                        a = float(np.interp(d.time, steer_t, steer_a))
                         ctrl_view[steer_act[0]] = a
                         ctrl_view[steer_act[1]] = a
                         sensors.steer_angle_rad = a
-                        act[IN_HANDWHEEL] = driver.handwheel_rad
-                elif steering:
-                    a = float(np.interp(d.time, steer_t, steer_a))
-                    ctrl_view[steer_act[0]] = a
-                    ctrl_view[steer_act[1]] = a
-                    sensors.steer_angle_rad = a
-                    act[IN_HANDWHEEL] = a * ratio
-                qvel.take(spin, out=wheel_speed)
-                chain.update_blocks(cmd, wheel_speed, d)
-                chain.apply(cmd, act)
-                act[IN_DEMAND] = sensors.demand_decel_mps2
-            if pacer is not None:
-                pacer.wait(k)
-                n = 1
-            else:
-                # physics alone until the next tick of the controller or the blocks: one
-                # call, the recorder records every step
-                n = min(ctrl_every - k % ctrl_every, chain_every - k % chain_every, n_steps - k)
-            step(m, d, n)
-            k += n
-            if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
-                stop_row = st[C_STOP_ROW] if st[C_STOP_ROW] >= 0.0 else math.inf
-                if st[C_BAD] != 0.0 and st[C_BAD_ROW] <= stop_row:
-                    _diverged(d, st, dt)
-                stopped_step = int(stop_row)
-                break
+                        act[IN_HANDWHEEL] = a * ratio
+                    qvel.take(spin, out=wheel_speed)
+                    chain.update_blocks(cmd, wheel_speed, d)
+                    chain.apply(cmd, act)
+                    act[IN_DEMAND] = sensors.demand_decel_mps2
+                if pacer is not None:
+                    pacer.wait(k)
+                    n = 1
+                else:
+                    # physics alone until the next tick of the controller or the blocks: one
+                    # call, the recorder records every step
+                    n = min(ctrl_every - k % ctrl_every, chain_every - k % chain_every, n_steps - k)
+                step(m, d, n)
+                k += n
+                if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
+                    stop_row = st[C_STOP_ROW] if st[C_STOP_ROW] >= 0.0 else math.inf
+                    if st[C_BAD] != 0.0 and st[C_BAD_ROW] <= stop_row:
+                        _diverged(d, st, dt)
+                    stopped_step = int(stop_row)
+                    break
         if stopped_step >= 0 and cb.rows > stopped_step + 1:
             # the steps of the last call after the stop are cut; the one after the stop is
             # the final instant (what mj_forward records below, computed by the same step)
@@ -261,8 +293,31 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         k = stopped_step if stopped_step >= 0 else n_steps - 1
     wall = _time.perf_counter() - wall0
     res = _result(sc, car, ctrl, cb, sig_buf[:j], sig_t[:j], wall, k + 1, stopped_step >= 0)
+    res.summary["compiled_tick"] = native is not None
     res.summary.update(booster.summary_keys())  # e.g. a CAN booster's counters
     return res
+
+
+_TICK_SIG = "int64(int64[::1], int64, float64)"
+
+
+def _native_step(ctrl, opts, chain, driver, steering, noisy):
+    """The controller's compiled step if the whole run can take the compiled tick: a
+    compiled controller, the model's motor and booster blocks, and nothing that runs in
+    Python between steps (a driver, a steering table, sensor noise, a pacer, a live
+    view); else None."""
+    if not opts.native or opts.pacer is not None or opts.observer is not None \
+            or opts.booster is not None or opts.ideal_actuators or driver is not None \
+            or steering or noisy:
+        return None
+    if type(chain.motor) is not MotorBlock or type(chain.booster) is not BoosterBlock:
+        return None
+    mro = type(ctrl).__mro__
+    owner = next((c for c in mro if "native_step" in c.__dict__), None)
+    stepper = next((c for c in mro if "step" in c.__dict__), None)
+    if owner is None or mro.index(owner) > mro.index(stepper):
+        return None  # a subclass that overrides step() runs its own step, in Python
+    return ctrl.native_step()
 
 
 def _options_of(ctrl) -> dict | None:

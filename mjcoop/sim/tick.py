@@ -1,0 +1,248 @@
+"""The step loop's compiled tick: everything the loop does at an instant where something
+beyond the physics runs (the controller's period, the actuator blocks' period), in one
+compiled call, for runs whose every part has a compiled form.
+
+At tick ``k`` (time ``t``), in the order of the Python loop (mjcoop.sim.loop):
+
+1. every controller period: the sensor snapshot (wheel speeds, the motor torques and the
+   booster pressure the blocks apply now, accelerometer, gyro, the driver's demand once
+   the pedal is down), the controller's compiled step (mjcoop.sim.native_step), its
+   signals into the run's buffer; between block periods the calipers follow at once;
+2. every block period: the battery's regenerative limit (its breakpoints), the motor
+   block and the booster block (each applies the output of its previous period: the
+   sample-and-hold of mjcoop.plant.chain), the calipers and brake torques into MuJoCo;
+
+and returns the number of physics steps to the next tick, which the loop makes in one
+``mj_step`` call. The run's arrays reach it as one table of addresses and sizes
+(:class:`TickContext`), so a call costs a few scalar arguments, not thirty arrays.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from mjcoop.channels import INPUT_SLOT
+from mjcoop.plant.actuator_blocks import _booster_step, _motor_envelope, _motor_step_speed
+from mjcoop.plant.chain import _SLOTS, _hydraulics
+from mjcoop.plant.native import f64_array_1d, f64_array_2d, i64_array_1d
+from mjcoop.sim.native_step import (
+    K_BOOSTER,
+    K_CALIPER,
+    K_MOTOR,
+    N_COMMANDS,
+    N_SENSORS,
+    S_ACCEL,
+    S_BOOSTER,
+    S_DEMAND,
+    S_MOTOR,
+    S_PEDAL,
+    S_REGEN,
+    S_TIME,
+    S_WHEEL,
+    S_YAW,
+    call_step,
+)
+
+# the float arrays (address, size) ...
+(A_QVEL, A_SDATA, A_CTRL, A_FLOSS, A_ACT, A_SENS, A_CMD, A_SIG, A_SIGT, A_REGT, A_REGW,
+ A_FS, A_MX, A_MLO, A_MHI, A_MPRM, A_MSPEED, A_BST, A_BBUF, A_BPRM, A_RATIO, A_TPP, A_CAL,
+ A_BT, A_MTQ) = range(25)
+N_A = 25
+# ... the 2-D float arrays (address, rows, columns) ...
+B_SIGBUF, B_MBUF = 0, 1
+O_B = 2 * N_A
+# ... the int arrays (address, size) ...
+I_SPIN, I_MACT, I_MCTR, I_BCTR, I_SLOT, I_CCTX, I_IST = range(7)
+O_I = O_B + 3 * 2
+# ... and the int scalars
+(X_CTRL_EVERY, X_CHAIN_EVERY, X_N_STEPS, X_BRAKE_STEP, X_ACC, X_GYRO, X_MDELAY, X_BDELAY,
+ X_CFN, X_NREGEN) = range(10)
+O_X = O_I + 2 * 7
+N_CTX = O_X + 10
+# the float scalars (A_FS)
+FS_DEMAND, FS_PEDAL, FS_HALF_DT, FS_REGEN_NEXT, FS_PCMD, FS_PLINE, FS_PMAX, FS_REGEN_MAX = range(8)
+N_FS = 8
+# the int state (I_IST): rows of signals written, the regenerative breakpoint in force
+IS_J, IS_REGEN = 0, 1
+IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
+IN_REGEN = INPUT_SLOT["regen_limit_w"]
+
+
+@numba.njit(cache=True, inline="always")
+def _f(cx, i):  # pragma: no cover - compiled
+    return f64_array_1d(cx[2 * i], (cx[2 * i + 1],))
+
+
+@numba.njit(cache=True, inline="always")
+def _f2(cx, i):  # pragma: no cover - compiled
+    b = O_B + 3 * i
+    return f64_array_2d(cx[b], (cx[b + 1], cx[b + 2]))
+
+
+@numba.njit(cache=True, inline="always")
+def _i(cx, i):  # pragma: no cover - compiled
+    b = O_I + 2 * i
+    return i64_array_1d(cx[b], (cx[b + 1],))
+
+
+@numba.njit(cache=True)
+def tick(cx, k, t):  # pragma: no cover - compiled
+    """The tick at physics step ``k``, time ``t`` (see the module docstring); returns
+    the physics steps to make before the next one."""
+    ctrl_every = cx[O_X + X_CTRL_EVERY]
+    chain_every = cx[O_X + X_CHAIN_EVERY]
+    fs = _f(cx, A_FS)
+    sens = _f(cx, A_SENS)
+    cmd = _f(cx, A_CMD)
+    act = _f(cx, A_ACT)
+    qvel = _f(cx, A_QVEL)
+    spin = _i(cx, I_SPIN)
+    mtq = _f(cx, A_MTQ)
+    ist = _i(cx, I_IST)
+    braking = k >= cx[O_X + X_BRAKE_STEP]
+    chain_now = k % chain_every == 0
+    if k % ctrl_every == 0:
+        sdata = _f(cx, A_SDATA)
+        for i in range(4):
+            sens[S_WHEEL + i] = qvel[spin[i]]
+            sens[S_MOTOR + i] = mtq[i]
+        sens[S_BOOSTER] = fs[FS_PLINE]
+        sens[S_ACCEL] = sdata[cx[O_X + X_ACC]]
+        sens[S_YAW] = sdata[cx[O_X + X_GYRO]]
+        sens[S_DEMAND] = fs[FS_DEMAND] if braking else 0.0
+        sens[S_PEDAL] = fs[FS_PEDAL] if braking else 0.0
+        sens[S_TIME] = t
+        sig = _f(cx, A_SIG)
+        call_step(cx[O_X + X_CFN], sens, cmd, sig, _i(cx, I_CCTX))
+        j = ist[IS_J]
+        sigbuf = _f2(cx, B_SIGBUF)
+        for i in range(sig.shape[0]):
+            sigbuf[j, i] = sig[i]
+        _f(cx, A_SIGT)[j] = t
+        ist[IS_J] = j + 1
+        if not chain_now:  # (a block tick now applies the commands anyway)
+            _apply(cx, fs, cmd, mtq, act, spin)
+    if chain_now:
+        mprm = _f(cx, A_MPRM)
+        mspeed = _f(cx, A_MSPEED)
+        mx = _f(cx, A_MX)
+        mlo = _f(cx, A_MLO)
+        mhi = _f(cx, A_MHI)
+        if t >= fs[FS_REGEN_NEXT] - fs[FS_HALF_DT]:
+            regt = _f(cx, A_REGT)
+            regw = _f(cx, A_REGW)
+            n_reg = cx[O_X + X_NREGEN]
+            r = ist[IS_REGEN]
+            while r + 1 < n_reg and t >= regt[r + 1] - fs[FS_HALF_DT]:
+                r += 1
+            ist[IS_REGEN] = r
+            fs[FS_REGEN_NEXT] = regt[r + 1] if r + 1 < n_reg else np.inf
+            # MotorBlock.set_regen_limit_w: min(power, max_regen_power_w), then the
+            # envelope at the block's speeds, the held torque clipped to it
+            w = regw[r]
+            mprm[4] = fs[FS_REGEN_MAX] if fs[FS_REGEN_MAX] < w else w
+            _motor_envelope(mspeed, mprm, mlo, mhi)
+            for i in range(mx.shape[0]):  # np.clip's rule, to the bit
+                v = mx[i] if mx[i] > mlo[i] else mlo[i]
+                mx[i] = v if v < mhi[i] else mhi[i]
+            sens[S_REGEN] = w
+            act[IN_REGEN] = w
+        # ActuatorChain.update_blocks
+        fs[FS_PCMD] = cmd[K_BOOSTER]
+        for i in range(4):
+            mtq[i] = mx[i]
+            mspeed[i] = qvel[spin[i]]
+        _motor_step_speed(cmd[K_MOTOR:K_MOTOR + 4], mspeed, mx, _f2(cx, B_MBUF),
+                          cx[O_X + X_MDELAY], _i(cx, I_MCTR), mlo, mhi, mprm)
+        ctrl = _f(cx, A_CTRL)
+        mact = _i(cx, I_MACT)
+        for i in range(4):
+            ctrl[mact[i]] = mtq[i]
+        bst = _f(cx, A_BST)
+        fs[FS_PLINE] = bst[0]
+        _booster_step(fs[FS_PCMD], bst, _f(cx, A_BBUF), _i(cx, I_BCTR), cx[O_X + X_BDELAY],
+                      _f(cx, A_BPRM))
+        _apply(cx, fs, cmd, mtq, act, spin)
+        act[IN_DEMAND] = sens[S_DEMAND]
+    n = ctrl_every - k % ctrl_every
+    m = chain_every - k % chain_every
+    if m < n:
+        n = m
+    m = cx[O_X + X_N_STEPS] - k
+    return m if m < n else n
+
+
+@numba.njit(cache=True, inline="always")
+def _apply(cx, fs, cmd, mtq, act, spin):  # pragma: no cover - compiled
+    """ActuatorChain.apply: caliper pressures -> brake torques -> MuJoCo."""
+    _hydraulics(fs[FS_PCMD], fs[FS_PLINE], cmd[K_CALIPER:K_CALIPER + 4], _f(cx, A_RATIO),
+                _f(cx, A_TPP), fs[FS_PMAX], cmd[K_MOTOR:K_MOTOR + 4], mtq, _f(cx, A_CAL),
+                _f(cx, A_BT), _f(cx, A_FLOSS), spin, act, _i(cx, I_SLOT))
+
+
+class TickContext:
+    """The table of one run's arrays for :func:`tick`; it keeps them alive. ``sens``,
+    ``cmd``: the sensor and command vectors; ``fs``, ``ist``: the tick's float and int
+    state (FS_*, IS_*)."""
+
+    def __init__(self, *, model, data, chain, ctrl_address, ctrl_context, signals, sig_buf,
+                 sig_t, act, regen_t, regen_w, ctrl_every, chain_every, n_steps, brake_step,
+                 acc_adr, gyro_adr, demand, pedal, half_dt):
+        motor, booster = chain.motor, chain.booster
+        self.sens = np.zeros(N_SENSORS)
+        self.cmd = np.zeros(N_COMMANDS)
+        self.cmd[K_CALIPER:K_CALIPER + 4] = np.nan  # Commands' defaults
+        self.fs = np.zeros(N_FS)
+        self.ist = np.zeros(2, dtype=np.int64)
+        self.fs[FS_DEMAND] = demand
+        self.fs[FS_PEDAL] = pedal
+        self.fs[FS_HALF_DT] = half_dt
+        self.fs[FS_REGEN_NEXT] = regen_t[1] if len(regen_t) > 1 else np.inf
+        self.fs[FS_PCMD] = chain._p_cmd
+        self.fs[FS_PLINE] = chain.booster_pressure_pa
+        self.fs[FS_PMAX] = chain.p_max
+        self.fs[FS_REGEN_MAX] = motor.params.max_regen_power_w
+        self._regen_t = np.ascontiguousarray(regen_t, dtype=np.float64)
+        self._regen_w = np.ascontiguousarray(regen_w, dtype=np.float64)
+        self._spin = np.ascontiguousarray(chain._spin, dtype=np.int64)
+        self._mact = np.ascontiguousarray(chain._motor_act, dtype=np.int64)
+        f1 = [None] * N_A
+        f1[A_QVEL], f1[A_SDATA], f1[A_CTRL] = data.qvel, data.sensordata, data.ctrl
+        f1[A_FLOSS], f1[A_ACT], f1[A_SENS], f1[A_CMD] = model.dof_frictionloss, act, \
+            self.sens, self.cmd
+        f1[A_SIG], f1[A_SIGT], f1[A_REGT], f1[A_REGW] = signals, sig_t, self._regen_t, \
+            self._regen_w
+        f1[A_FS], f1[A_MX], f1[A_MLO], f1[A_MHI] = self.fs, motor._x, motor._lo, motor._hi
+        f1[A_MPRM], f1[A_MSPEED], f1[A_BST], f1[A_BBUF] = motor._prm, motor._speed, \
+            booster._st, booster._buf
+        f1[A_BPRM], f1[A_RATIO], f1[A_TPP], f1[A_CAL] = booster._prm, chain.ratio, \
+            chain.torque_per_pa, chain.caliper
+        f1[A_BT], f1[A_MTQ] = chain.brake_torque, chain.motor_torque_nm
+        f2 = [sig_buf, motor._buf]
+        i1 = [None] * 7
+        i1[I_SPIN], i1[I_MACT], i1[I_MCTR], i1[I_BCTR] = self._spin, self._mact, motor._ctr, \
+            booster._ctr
+        i1[I_SLOT], i1[I_CCTX], i1[I_IST] = _SLOTS, ctrl_context, self.ist
+        for a, want in [(a, np.float64) for a in f1 + f2] + [(a, np.int64) for a in i1]:
+            if a.dtype != want or not a.flags.c_contiguous:
+                raise RuntimeError("mjcoop.sim.tick: an array is not C-contiguous "
+                                   f"{np.dtype(want).name}")
+        self._keep = (f1, f2, i1)
+        cx = []
+        for a in f1:
+            cx += [a.ctypes.data, a.size]
+        for a in f2:
+            cx += [a.ctypes.data, a.shape[0], a.shape[1]]
+        for a in i1:
+            cx += [a.ctypes.data, a.size]
+        cx += [ctrl_every, chain_every, n_steps, brake_step, acc_adr, gyro_adr,
+               motor.delay_steps, booster.delay_steps, ctrl_address, len(self._regen_t)]
+        self.cx = np.array(cx, dtype=np.int64)
+        assert self.cx.size == N_CTX
+
+    def finish(self, chain) -> int:
+        """Hand the chain's scalars back to it; returns the signal rows written."""
+        chain._p_cmd = float(self.fs[FS_PCMD])
+        chain.booster_pressure_pa = float(self.fs[FS_PLINE])
+        return int(self.ist[IS_J])

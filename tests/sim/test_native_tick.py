@@ -1,0 +1,82 @@
+"""The compiled tick (mjcoop.sim.tick) against the Python loop: the same run, traces,
+controller signals and summary equal to the bit, on the cases that exercise each part of
+the tick (controller and block periods, the stop inside a multi-step call, a run cut by
+max_time_s, the regenerative limit's breakpoints, blocks at every physics step)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mjcoop.inputs.params import override
+from mjcoop.inputs.scenario import Scenario, from_dict, load_toml
+from mjcoop.sim.loop import RunOptions, run
+
+NATIVE_CONTROLLERS = ("none", "coop")
+
+
+def _cases(c):
+    return {
+        "mu05": Scenario(speed_kmh=100, road="mu=0.5", controller=c),
+        "mu_jump": dataclasses.replace(load_toml("examples/mu_jump.toml"), controller=c),
+        "regen_step": from_dict({"speed_kmh": 100.0, "controller": c, "road": "mu=0.5",
+                                 "battery": {"regen_limit_w": [[0.0, 16000.0], [0.7, 3000.0],
+                                                               [2.0, 0.0]]}}),
+        "late_brake_cut": from_dict({"speed_kmh": 80.0, "controller": c, "road": "snow",
+                                     "brake": {"start_s": 0.5037}, "max_time_s": 1.2345}),
+        "blocks_1ms": Scenario(speed_kmh=60, road="dry_asphalt", controller=c,
+                               vehicle=override(Scenario().vehicle,
+                                                {"sim": {"actuator_period_s": 0.001}})),
+    }
+
+
+def _same(a, b):
+    assert a.traces.keys() == b.traces.keys()
+    for k in a.traces:
+        np.testing.assert_array_equal(a.traces[k], b.traces[k], err_msg=k)
+    assert a.controller_traces.keys() == b.controller_traces.keys()
+    for k in a.controller_traces:
+        np.testing.assert_array_equal(a.controller_traces[k], b.controller_traces[k], err_msg=k)
+    skip = {"wall_time_s", "real_time_factor", "compiled_tick"}
+    sa = {k: v for k, v in a.summary.items() if k not in skip}
+    sb = {k: v for k, v in b.summary.items() if k not in skip}
+    assert repr(sa) == repr(sb)  # repr: NaN equals NaN
+
+
+@pytest.mark.parametrize("controller", NATIVE_CONTROLLERS)
+@pytest.mark.parametrize("case", ["mu05", "mu_jump", "regen_step", "late_brake_cut",
+                                  "blocks_1ms"])
+def test_compiled_tick_equals_python_loop(controller, case):
+    sc = _cases(controller)[case]
+    fast = run(sc)
+    slow = run(sc, RunOptions(native=False))
+    assert fast.summary["compiled_tick"] is True
+    assert slow.summary["compiled_tick"] is False
+    _same(fast, slow)
+
+
+def test_runs_that_need_python_between_steps_take_the_python_loop():
+    noisy = from_dict({"speed_kmh": 50.0, "controller": "coop", "road": "mu=0.5",
+                       "sensors": {"wheel_speed_std_rad_s": 0.1}, "max_time_s": 0.5})
+    assert run(noisy).summary["compiled_tick"] is False
+    ideal = run(Scenario(speed_kmh=50, road="mu=0.5", controller="none", max_time_s=0.5),
+                RunOptions(ideal_actuators=True))
+    assert ideal.summary["compiled_tick"] is False
+
+
+def test_a_subclass_that_overrides_step_runs_its_own_step():
+    from mjcoop.sim.controller import NoController
+
+    class Half(NoController):
+        def step(self, t_s, sensors, cmd):
+            super().step(t_s, sensors, cmd)
+            cmd.booster_pressure_cmd_pa *= 0.5
+
+    sc = Scenario(speed_kmh=60, road="dry_asphalt", controller="none", max_time_s=1.5)
+    res = run(sc, RunOptions(controller=Half()))
+    assert res.summary["compiled_tick"] is False
+    full = run(sc)
+    peak = np.max(res.traces["booster_pressure_cmd_pa"])
+    assert peak == pytest.approx(0.5 * np.max(full.traces["booster_pressure_cmd_pa"]))
