@@ -61,7 +61,7 @@ from mjcoop.sim.native_step import S_REGEN
 from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
-from mjcoop.sim.tick import TickContext, tick
+from mjcoop.sim.tick import NEED_NOISE, TickContext, tick
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
@@ -186,14 +186,17 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         st[C_V_STOP] = v_stop
         if opts.observer is not None:
             opts.observer.start(LiveRun(sc, cb, ctrl, sig_t, sig_buf))
-        native = _native_step(ctrl, opts, chain, driver, steering, noisy)
+        native = _native_step(ctrl, opts, chain, driver)
         if native is not None:
             tc = TickContext(
                 model=m, data=d, chain=chain, ctrl_address=native[0], ctrl_context=native[1],
                 signals=ctrl.signals, sig_buf=sig_buf, sig_t=sig_t, act=act, regen_t=regen_t,
                 regen_w=regen_w, ctrl_every=ctrl_every, chain_every=chain_every,
                 n_steps=n_steps, brake_step=brake_step, acc_adr=acc, gyro_adr=gyro_z,
-                demand=demand, pedal=pedal, half_dt=half_dt)
+                demand=demand, pedal=pedal, half_dt=half_dt, ideal=opts.ideal_actuators,
+                noise=sn if noisy else None, rng=rng,
+                steer_t=steer_t if steering else None, steer_a=steer_a,
+                steer_act=steer_act, steer_ratio=ratio)
             tc.sens[S_REGEN] = regen_w[0]
             tick.compile(_TICK_SIG)  # compiles/loads it before the clock starts
         wall0 = _time.perf_counter()
@@ -206,6 +209,9 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
             cx = tc.cx
             while k < n_steps:
                 n = tick(cx, k, d.time)
+                if n == NEED_NOISE:
+                    tc.draw_noise()
+                    continue
                 step(m, d, n)
                 k += n
                 if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
@@ -301,16 +307,16 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
 _TICK_SIG = "int64(int64[::1], int64, float64)"
 
 
-def _native_step(ctrl, opts, chain, driver, steering, noisy):
+def _native_step(ctrl, opts, chain, driver):
     """The controller's compiled step if the whole run can take the compiled tick: a
-    compiled controller, the model's motor and booster blocks, and nothing that runs in
-    Python between steps (a driver, a steering table, sensor noise, a pacer, a live
+    compiled controller, the model's motor and booster blocks (or ideal ones), and
+    nothing that runs in Python between steps (a lane-keeping driver, a pacer, a live
     view); else None."""
     if not opts.native or opts.pacer is not None or opts.observer is not None \
-            or opts.booster is not None or opts.ideal_actuators or driver is not None \
-            or steering or noisy:
+            or opts.booster is not None or driver is not None:
         return None
-    if type(chain.motor) is not MotorBlock or type(chain.booster) is not BoosterBlock:
+    if not opts.ideal_actuators and (type(chain.motor) is not MotorBlock
+                                     or type(chain.booster) is not BoosterBlock):
         return None
     mro = type(ctrl).__mro__
     owner = next((c for c in mro if "native_step" in c.__dict__), None)

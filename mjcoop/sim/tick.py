@@ -38,6 +38,7 @@ from mjcoop.sim.native_step import (
     S_MOTOR,
     S_PEDAL,
     S_REGEN,
+    S_STEER,
     S_TIME,
     S_WHEEL,
     S_YAW,
@@ -47,24 +48,31 @@ from mjcoop.sim.native_step import (
 # the float arrays (address, size) ...
 (A_QVEL, A_SDATA, A_CTRL, A_FLOSS, A_ACT, A_SENS, A_CMD, A_SIG, A_SIGT, A_REGT, A_REGW,
  A_FS, A_MX, A_MLO, A_MHI, A_MPRM, A_MSPEED, A_BST, A_BBUF, A_BPRM, A_RATIO, A_TPP, A_CAL,
- A_BT, A_MTQ) = range(25)
-N_A = 25
+ A_BT, A_MTQ, A_STEER_T, A_STEER_A) = range(27)
+N_A = 27
 # ... the 2-D float arrays (address, rows, columns) ...
-B_SIGBUF, B_MBUF = 0, 1
+B_SIGBUF, B_MBUF, B_NOISE = 0, 1, 2
+N_B = 3
 O_B = 2 * N_A
 # ... the int arrays (address, size) ...
-I_SPIN, I_MACT, I_MCTR, I_BCTR, I_SLOT, I_CCTX, I_IST = range(7)
-O_I = O_B + 3 * 2
+I_SPIN, I_MACT, I_MCTR, I_BCTR, I_SLOT, I_CCTX, I_IST, I_STEER_ACT = range(8)
+O_I = O_B + 3 * N_B
 # ... and the int scalars
 (X_CTRL_EVERY, X_CHAIN_EVERY, X_N_STEPS, X_BRAKE_STEP, X_ACC, X_GYRO, X_MDELAY, X_BDELAY,
- X_CFN, X_NREGEN) = range(10)
-O_X = O_I + 2 * 7
-N_CTX = O_X + 10
+ X_CFN, X_NREGEN, X_IDEAL, X_NOISY, X_STEERING) = range(13)
+O_X = O_I + 2 * 8
+N_CTX = O_X + 13
 # the float scalars (A_FS)
-FS_DEMAND, FS_PEDAL, FS_HALF_DT, FS_REGEN_NEXT, FS_PCMD, FS_PLINE, FS_PMAX, FS_REGEN_MAX = range(8)
-N_FS = 8
-# the int state (I_IST): rows of signals written, the regenerative breakpoint in force
-IS_J, IS_REGEN = 0, 1
+(FS_DEMAND, FS_PEDAL, FS_HALF_DT, FS_REGEN_NEXT, FS_PCMD, FS_PLINE, FS_PMAX, FS_REGEN_MAX,
+ FS_W_STD, FS_A_STD, FS_Y_STD, FS_P_STD, FS_RATIO) = range(13)
+N_FS = 13
+# the int state (I_IST): rows of signals written, the regenerative breakpoint in force,
+# the next row of the drawn sensor noise
+IS_J, IS_REGEN, IS_NOISE = 0, 1, 2
+NEED_NOISE = -1
+"""What :func:`tick` returns when the drawn noise is used up: the loop draws the next
+block (:meth:`TickContext.draw_noise`) and calls it again for the same step."""
+IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_REGEN = INPUT_SLOT["regen_limit_w"]
 
@@ -103,6 +111,9 @@ def tick(cx, k, t):  # pragma: no cover - compiled
     braking = k >= cx[O_X + X_BRAKE_STEP]
     chain_now = k % chain_every == 0
     if k % ctrl_every == 0:
+        noisy = cx[O_X + X_NOISY] != 0
+        if noisy and ist[IS_NOISE] >= cx[O_B + 3 * B_NOISE + 1]:
+            return NEED_NOISE
         sdata = _f(cx, A_SDATA)
         for i in range(4):
             sens[S_WHEEL + i] = qvel[spin[i]]
@@ -113,6 +124,15 @@ def tick(cx, k, t):  # pragma: no cover - compiled
         sens[S_DEMAND] = fs[FS_DEMAND] if braking else 0.0
         sens[S_PEDAL] = fs[FS_PEDAL] if braking else 0.0
         sens[S_TIME] = t
+        if noisy:  # the loop's draws: 4 for the wheels, then 3 (the same stream)
+            z = _f2(cx, B_NOISE)[ist[IS_NOISE]]
+            ist[IS_NOISE] += 1
+            w_std = fs[FS_W_STD]
+            for i in range(4):
+                sens[S_WHEEL + i] += z[i] * w_std
+            sens[S_ACCEL] += fs[FS_A_STD] * z[4]
+            sens[S_YAW] += fs[FS_Y_STD] * z[5]
+            sens[S_BOOSTER] += fs[FS_P_STD] * z[6]
         sig = _f(cx, A_SIG)
         call_step(cx[O_X + X_CFN], sens, cmd, sig, _i(cx, I_CCTX))
         j = ist[IS_J]
@@ -141,28 +161,42 @@ def tick(cx, k, t):  # pragma: no cover - compiled
             # MotorBlock.set_regen_limit_w: min(power, max_regen_power_w), then the
             # envelope at the block's speeds, the held torque clipped to it
             w = regw[r]
-            mprm[4] = fs[FS_REGEN_MAX] if fs[FS_REGEN_MAX] < w else w
-            _motor_envelope(mspeed, mprm, mlo, mhi)
-            for i in range(mx.shape[0]):  # np.clip's rule, to the bit
-                v = mx[i] if mx[i] > mlo[i] else mlo[i]
-                mx[i] = v if v < mhi[i] else mhi[i]
+            if cx[O_X + X_IDEAL] == 0:  # (an ideal motor has no envelope)
+                mprm[4] = fs[FS_REGEN_MAX] if fs[FS_REGEN_MAX] < w else w
+                _motor_envelope(mspeed, mprm, mlo, mhi)
+                for i in range(mx.shape[0]):  # np.clip's rule, to the bit
+                    v = mx[i] if mx[i] > mlo[i] else mlo[i]
+                    mx[i] = v if v < mhi[i] else mhi[i]
             sens[S_REGEN] = w
             act[IN_REGEN] = w
+        ctrl = _f(cx, A_CTRL)
+        if cx[O_X + X_STEERING] != 0:  # the open-loop steering table
+            a = np.interp(t, _f(cx, A_STEER_T), _f(cx, A_STEER_A))
+            sact = _i(cx, I_STEER_ACT)
+            ctrl[sact[0]] = a
+            ctrl[sact[1]] = a
+            sens[S_STEER] = a
+            act[IN_HANDWHEEL] = a * fs[FS_RATIO]
         # ActuatorChain.update_blocks
         fs[FS_PCMD] = cmd[K_BOOSTER]
-        for i in range(4):
-            mtq[i] = mx[i]
-            mspeed[i] = qvel[spin[i]]
-        _motor_step_speed(cmd[K_MOTOR:K_MOTOR + 4], mspeed, mx, _f2(cx, B_MBUF),
-                          cx[O_X + X_MDELAY], _i(cx, I_MCTR), mlo, mhi, mprm)
-        ctrl = _f(cx, A_CTRL)
         mact = _i(cx, I_MACT)
-        for i in range(4):
-            ctrl[mact[i]] = mtq[i]
-        bst = _f(cx, A_BST)
-        fs[FS_PLINE] = bst[0]
-        _booster_step(fs[FS_PCMD], bst, _f(cx, A_BBUF), _i(cx, I_BCTR), cx[O_X + X_BDELAY],
-                      _f(cx, A_BPRM))
+        if cx[O_X + X_IDEAL] != 0:  # ideal actuators: the commands at once
+            for i in range(4):
+                mtq[i] = cmd[K_MOTOR + i]
+                ctrl[mact[i]] = mtq[i]
+            fs[FS_PLINE] = fs[FS_PCMD]
+        else:
+            for i in range(4):
+                mtq[i] = mx[i]
+                mspeed[i] = qvel[spin[i]]
+            _motor_step_speed(cmd[K_MOTOR:K_MOTOR + 4], mspeed, mx, _f2(cx, B_MBUF),
+                              cx[O_X + X_MDELAY], _i(cx, I_MCTR), mlo, mhi, mprm)
+            for i in range(4):
+                ctrl[mact[i]] = mtq[i]
+            bst = _f(cx, A_BST)
+            fs[FS_PLINE] = bst[0]
+            _booster_step(fs[FS_PCMD], bst, _f(cx, A_BBUF), _i(cx, I_BCTR),
+                          cx[O_X + X_BDELAY], _f(cx, A_BPRM))
         _apply(cx, fs, cmd, mtq, act, spin)
         act[IN_DEMAND] = sens[S_DEMAND]
     n = ctrl_every - k % ctrl_every
@@ -186,15 +220,34 @@ class TickContext:
     ``cmd``: the sensor and command vectors; ``fs``, ``ist``: the tick's float and int
     state (FS_*, IS_*)."""
 
+    NOISE_ROWS = 4096
+    """Controller periods of sensor noise drawn at a time."""
+
     def __init__(self, *, model, data, chain, ctrl_address, ctrl_context, signals, sig_buf,
                  sig_t, act, regen_t, regen_w, ctrl_every, chain_every, n_steps, brake_step,
-                 acc_adr, gyro_adr, demand, pedal, half_dt):
+                 acc_adr, gyro_adr, demand, pedal, half_dt, ideal=False, noise=None, rng=None,
+                 steer_t=None, steer_a=None, steer_act=(0, 0), steer_ratio=1.0):
         motor, booster = chain.motor, chain.booster
+        if ideal:  # stand-ins for the blocks' state, which the tick then leaves alone
+            motor, booster = _NoMotor(), _NoBooster()
         self.sens = np.zeros(N_SENSORS)
         self.cmd = np.zeros(N_COMMANDS)
         self.cmd[K_CALIPER:K_CALIPER + 4] = np.nan  # Commands' defaults
         self.fs = np.zeros(N_FS)
-        self.ist = np.zeros(2, dtype=np.int64)
+        self.ist = np.zeros(3, dtype=np.int64)
+        self._rng = rng
+        self.noise = np.zeros((self.NOISE_ROWS if noise is not None else 0, 7))
+        self.ist[IS_NOISE] = self.noise.shape[0]  # drawn at the first controller period
+        if noise is not None:
+            self.fs[FS_W_STD] = noise.wheel_speed_std_rad_s
+            self.fs[FS_A_STD] = noise.accel_std_mps2
+            self.fs[FS_Y_STD] = noise.yaw_rate_std_rad_s
+            self.fs[FS_P_STD] = noise.booster_pressure_std_pa
+        steering = steer_t is not None
+        self._steer_t = np.ascontiguousarray(steer_t if steering else [0.0], dtype=np.float64)
+        self._steer_a = np.ascontiguousarray(steer_a if steering else [0.0], dtype=np.float64)
+        self._steer_act = np.array(steer_act, dtype=np.int64)
+        self.fs[FS_RATIO] = steer_ratio
         self.fs[FS_DEMAND] = demand
         self.fs[FS_PEDAL] = pedal
         self.fs[FS_HALF_DT] = half_dt
@@ -202,7 +255,7 @@ class TickContext:
         self.fs[FS_PCMD] = chain._p_cmd
         self.fs[FS_PLINE] = chain.booster_pressure_pa
         self.fs[FS_PMAX] = chain.p_max
-        self.fs[FS_REGEN_MAX] = motor.params.max_regen_power_w
+        self.fs[FS_REGEN_MAX] = motor.params.max_regen_power_w if not ideal else 0.0
         self._regen_t = np.ascontiguousarray(regen_t, dtype=np.float64)
         self._regen_w = np.ascontiguousarray(regen_w, dtype=np.float64)
         self._spin = np.ascontiguousarray(chain._spin, dtype=np.int64)
@@ -219,11 +272,14 @@ class TickContext:
         f1[A_BPRM], f1[A_RATIO], f1[A_TPP], f1[A_CAL] = booster._prm, chain.ratio, \
             chain.torque_per_pa, chain.caliper
         f1[A_BT], f1[A_MTQ] = chain.brake_torque, chain.motor_torque_nm
-        f2 = [sig_buf, motor._buf]
-        i1 = [None] * 7
+        f1[A_STEER_T], f1[A_STEER_A] = self._steer_t, self._steer_a
+        f2 = [None] * N_B
+        f2[B_SIGBUF], f2[B_MBUF], f2[B_NOISE] = sig_buf, motor._buf, self.noise
+        i1 = [None] * 8
         i1[I_SPIN], i1[I_MACT], i1[I_MCTR], i1[I_BCTR] = self._spin, self._mact, motor._ctr, \
             booster._ctr
         i1[I_SLOT], i1[I_CCTX], i1[I_IST] = _SLOTS, ctrl_context, self.ist
+        i1[I_STEER_ACT] = self._steer_act
         for a, want in [(a, np.float64) for a in f1 + f2] + [(a, np.int64) for a in i1]:
             if a.dtype != want or not a.flags.c_contiguous:
                 raise RuntimeError("mjcoop.sim.tick: an array is not C-contiguous "
@@ -237,12 +293,43 @@ class TickContext:
         for a in i1:
             cx += [a.ctypes.data, a.size]
         cx += [ctrl_every, chain_every, n_steps, brake_step, acc_adr, gyro_adr,
-               motor.delay_steps, booster.delay_steps, ctrl_address, len(self._regen_t)]
+               motor.delay_steps, booster.delay_steps, ctrl_address, len(self._regen_t),
+               int(ideal), int(noise is not None), int(steering)]
         self.cx = np.array(cx, dtype=np.int64)
         assert self.cx.size == N_CTX
 
+    def draw_noise(self) -> None:
+        """The next block of sensor noise from the run's generator: per controller period
+        4 normal draws for the wheels, then 3 (accelerometer, gyro, booster pressure), the
+        order in which the Python loop draws them (one call gives the same stream)."""
+        self._rng.standard_normal(out=self.noise)
+        self.ist[IS_NOISE] = 0
+
     def finish(self, chain) -> int:
-        """Hand the chain's scalars back to it; returns the signal rows written."""
+        """Hand the chain's scalars back to it; returns the signal rows written. (A
+        noise generator is left past the block drawn last: the run is over.)"""
         chain._p_cmd = float(self.fs[FS_PCMD])
         chain.booster_pressure_pa = float(self.fs[FS_PLINE])
         return int(self.ist[IS_J])
+
+
+class _NoMotor:
+    """Empty state arrays in place of the motor block's (ideal actuators)."""
+
+    delay_steps = 0
+
+    def __init__(self):
+        self._x, self._lo, self._hi, self._speed = (np.zeros(4) for _ in range(4))
+        self._prm = np.zeros(6)
+        self._buf = np.zeros((1, 4))
+        self._ctr = np.zeros(2, dtype=np.int64)
+
+
+class _NoBooster:
+    """Empty state arrays in place of the booster block's (ideal actuators)."""
+
+    delay_steps = 0
+
+    def __init__(self):
+        self._st, self._buf, self._prm = np.zeros(2), np.zeros(1), np.zeros(9)
+        self._ctr = np.zeros(2, dtype=np.int64)

@@ -13,6 +13,7 @@ import pytest
 from mjcoop.inputs.params import override
 from mjcoop.inputs.scenario import Scenario, from_dict, load_toml
 from mjcoop.sim.loop import RunOptions, run
+from mjcoop.sim.tick import TickContext
 
 NATIVE_CONTROLLERS = ("none", "coop")
 
@@ -29,6 +30,11 @@ def _cases(c):
         "blocks_1ms": Scenario(speed_kmh=60, road="dry_asphalt", controller=c,
                                vehicle=override(Scenario().vehicle,
                                                 {"sim": {"actuator_period_s": 0.001}})),
+        "noise": from_dict({"speed_kmh": 100.0, "controller": c, "road": "mu=0.5",
+                            "sensors": {"wheel_speed_std_rad_s": 0.2, "accel_std_mps2": 0.3,
+                                        "yaw_rate_std_rad_s": 0.01,
+                                        "booster_pressure_std_pa": 2e4, "seed": 7}}),
+        "steering": dataclasses.replace(load_toml("examples/brake_in_turn.toml"), controller=c),
     }
 
 
@@ -47,23 +53,21 @@ def _same(a, b):
 
 @pytest.mark.parametrize("controller", NATIVE_CONTROLLERS)
 @pytest.mark.parametrize("case", ["mu05", "mu_jump", "regen_step", "late_brake_cut",
-                                  "blocks_1ms"])
-def test_compiled_tick_equals_python_loop(controller, case):
-    sc = _cases(controller)[case]
-    fast = run(sc)
-    slow = run(sc, RunOptions(native=False))
+                                  "blocks_1ms", "noise", "steering", "ideal"])
+def test_compiled_tick_equals_python_loop(controller, case, monkeypatch):
+    ideal = case == "ideal"
+    monkeypatch.setattr(TickContext, "NOISE_ROWS", 97)  # several blocks of drawn noise
+    sc = _cases(controller)["regen_step" if ideal else case]
+    fast = run(sc, RunOptions(ideal_actuators=ideal))
+    slow = run(sc, RunOptions(native=False, ideal_actuators=ideal))
     assert fast.summary["compiled_tick"] is True
     assert slow.summary["compiled_tick"] is False
     _same(fast, slow)
 
 
 def test_runs_that_need_python_between_steps_take_the_python_loop():
-    noisy = from_dict({"speed_kmh": 50.0, "controller": "coop", "road": "mu=0.5",
-                       "sensors": {"wheel_speed_std_rad_s": 0.1}, "max_time_s": 0.5})
-    assert run(noisy).summary["compiled_tick"] is False
-    ideal = run(Scenario(speed_kmh=50, road="mu=0.5", controller="none", max_time_s=0.5),
-                RunOptions(ideal_actuators=True))
-    assert ideal.summary["compiled_tick"] is False
+    sc = dataclasses.replace(load_toml("examples/split_mu_lane_keep.toml"), max_time_s=0.5)
+    assert run(sc).summary["compiled_tick"] is False  # the driver runs in Python
 
 
 def test_a_subclass_that_overrides_step_runs_its_own_step():
