@@ -123,8 +123,9 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
 
     n_steps = int(math.ceil(sc.max_time_s / dt)) + 1
     n_ctrl = n_steps // ctrl_every + 2
-    # NaN: not stepped yet (a live observer counts the rows written by it)
-    sig_t, sig_buf = np.full(n_ctrl, np.nan), np.zeros((n_ctrl, ctrl.signals.size))
+    # NaN: not stepped yet (a live observer counts the rows written by it); the rows of
+    # sig_buf are read only once written (np.empty: a zeroed max_time_s buffer cost 6 ms)
+    sig_t, sig_buf = np.full(n_ctrl, np.nan), np.empty((n_ctrl, ctrl.signals.size))
     cb = PassiveCallback(car, d, sc.road, n_rows=n_steps + 2)
 
     sensors = Sensors()
