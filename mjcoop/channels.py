@@ -143,10 +143,11 @@ def plant_units() -> dict[str, str]:
 
 
 def split_rows(rows: np.ndarray) -> dict[str, np.ndarray]:
-    """The recorder's rows (``(n, N_COLUMNS)``) as named traces, each a copy: ``(n,)`` for
-    a scalar channel, ``(n, 4)`` for a per-wheel one."""
+    """The recorder's rows (``(n, N_COLUMNS)``) as named traces, copied out of them:
+    ``(n,)`` for a scalar channel, ``(n, 4)`` for a per-wheel one, each C-contiguous."""
+    cols = np.ascontiguousarray(rows.T)  # one transposing copy, then contiguous columns
     out = {}
     for c in CHANNELS:
         k = column(c.name)
-        out[c.name] = rows[:, k:k + 4].copy() if c.per_wheel else rows[:, k].copy()
+        out[c.name] = np.ascontiguousarray(cols[k:k + 4].T) if c.per_wheel else cols[k]
     return out

@@ -354,9 +354,10 @@ def _result(sc, car, ctrl, cb, sig_buf, sig_t, wall, steps, stopped) -> Result:
     t = traces["time_s"]
     idx = np.searchsorted(sig_t, t, side="right") - 1
     idx = np.clip(idx, 0, max(len(sig_t) - 1, 0))
+    held = sig_buf[idx] if len(sig_t) else np.zeros((len(t), sig_buf.shape[1]))
     ctraces = {}
     for name, (sl, unit, n) in ctrl.signal_slices().items():
-        col = sig_buf[idx, sl] if len(sig_t) else np.zeros((len(t), n))
+        col = held[:, sl]
         ctraces[name] = col[:, 0].copy() if n == 1 else col.copy()
         units[f"controller_{name}"] = unit
     res = Result(scenario=sc, traces=traces, controller_traces=ctraces, units=units,
