@@ -72,6 +72,7 @@ from mjcoop.sim.native_step import (
     S_BOOSTER,
     S_DEMAND,
     S_MOTOR,
+    S_REGEN,
     S_STEER,
     S_WHEEL,
     S_YAW,
@@ -329,9 +330,12 @@ def _split(wst, ratio):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
-                motor_cmd, caliper_cmd, sig, rprm, rad):  # pragma: no cover - compiled
+                regen_limit, motor_cmd, caliper_cmd, sig, rprm,
+                rad):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
-    the booster line) and ``sig``; returns the booster pressure command (Pa)."""
+    the booster line) and ``sig``; returns the booster pressure command (Pa).
+    ``regen_limit``: the battery's regenerative power limit per motor now (W, the BMS's
+    signal), below the calibrated motor's own limit when the battery takes less."""
     dt = prm[P_DT]
     gear = prm[P_GEAR]
     m = prm[P_M]
@@ -573,6 +577,11 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             road_limited = True
     # ---- per-wheel torque targets: T_limit or the demand's share, with the slip trim
     tmax = prm[P_TMAX]
+    # what the battery takes now: the motors' regenerative torque shrinks with it, and the
+    # booster is asked for the rest (eq 21-22 below)
+    pregen = regen_limit if regen_limit < prm[P_PREGEN] else prm[P_PREGEN]
+    if pregen < 0.0:
+        pregen = 0.0
     res = 1.0 - prm[P_RESERVE]
     dec_pos = dec if dec > 0.0 else 0.0
     for i in range(4):
@@ -580,8 +589,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         trg = tmax
         tdr = tmax
         if wr > 1e-6:
-            if prm[P_PREGEN] / wr < trg:
-                trg = prm[P_PREGEN] / wr
+            if pregen / wr < trg:
+                trg = pregen / wr
             if prm[P_PDRIVE] / wr < tdr:
                 tdr = prm[P_PDRIVE] / wr
         # a motor brakes a wheel that turns forward; at a standstill its braking torque
@@ -822,7 +831,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i]
                     and wst[W_LAM, i] > (prm[P_OVERSLIP] if i < 2 else prm[P_OVERREAR]))
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
-            if wst[W_LAM, i] > prm[P_DUMPSLIP]:
+            if wst[W_LAM, i] > prm[P_DUMPSLIP] and not low:
                 # a wheel all but stopped (a road that turned slippery under it): its
                 # force estimate is frozen and says nothing; release the line until it
                 # spins up again, as an ABS dumps
@@ -1071,7 +1080,7 @@ class CoopController(Controller):
         on scratch copies of the state."""
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
-                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
+                    self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
                     np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy())
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
@@ -1080,7 +1089,8 @@ class CoopController(Controller):
             sensors.wheel_speed_rad_s, sensors.motor_torque_nm,
             float(sensors.booster_pressure_pa), float(sensors.accel_x_mps2),
             float(sensors.demand_decel_mps2), float(sensors.yaw_rate_rad_s),
-            float(sensors.steer_angle_rad), cmd.motor_torque_cmd_nm,
+            float(sensors.steer_angle_rad), float(sensors.regen_power_limit_w),
+            cmd.motor_torque_cmd_nm,
             cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel
@@ -1120,7 +1130,7 @@ def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
         a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],)), a2(x[7], (x[8], x[9])),
         a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15])), s[S_WHEEL:S_WHEEL + 4],
         s[S_MOTOR:S_MOTOR + 4], s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
-        c[K_MOTOR:K_MOTOR + 4], c[K_CALIPER:K_CALIPER + 4],
+        s[S_REGEN], c[K_MOTOR:K_MOTOR + 4], c[K_CALIPER:K_CALIPER + 4],
         numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],)))
 
 

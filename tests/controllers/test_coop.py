@@ -6,6 +6,7 @@ observer and of eq 20 and 22. Never the controller's own earlier output."""
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 from pathlib import Path
 
@@ -104,11 +105,10 @@ class Recorder(CoopController):
 
     def step(self, t_s, sensors, cmd):
         super().step(t_s, sensors, cmd)
-        self.log.append((t_s, Sensors(sensors.wheel_speed_rad_s.copy(),
-                                      sensors.motor_torque_nm.copy(),
-                                      sensors.booster_pressure_pa, sensors.accel_x_mps2,
-                                      sensors.yaw_rate_rad_s, sensors.steer_angle_rad,
-                                      sensors.demand_decel_mps2, sensors.pedal_pressure_pa),
+        # every field (the regenerative limit included), the arrays copied
+        self.log.append((t_s, dataclasses.replace(
+                             sensors, wheel_speed_rad_s=sensors.wheel_speed_rad_s.copy(),
+                             motor_torque_nm=sensors.motor_torque_nm.copy()),
                          cmd.booster_pressure_cmd_pa, cmd.motor_torque_cmd_nm.copy(),
                          self.signals.copy()))
 
@@ -273,3 +273,24 @@ def test_braking_in_a_turn_gives_the_demanded_deceleration(demand_mps2):
     i, j = np.searchsorted(t, [4.5, 5.5])
     decel = -(tr["ground_speed_mps"][j] - tr["ground_speed_mps"][i]) / (t[j] - t[i])
     assert decel == pytest.approx(demand_mps2, rel=0.10)
+
+
+@pytest.mark.parametrize("profile", [16000.0, 5000.0, 0.0, [[0.0, 16000.0], [2.0, 0.0]]],
+                         ids=["16kW", "5kW", "0W", "16kW-to-0W-at-2s"])
+def test_a_battery_that_takes_less_regeneration_hands_the_braking_to_the_booster(profile):
+    """Issue 16: coop reads the battery's regenerative limit (a sensor signal that may
+    change during the run) and asks the booster for what the motors may no longer give:
+    efficiency >= 0.93 on mu = 0.5 from 100 km/h for each limit; the motors' power never
+    beyond the limit by more than 2 % (1 W at 0 W)."""
+    from mjcoop.inputs.scenario import from_dict
+
+    res = run(from_dict({"speed_kmh": 100.0, "controller": "coop", "road": "mu=0.5",
+                         "battery": {"regen_limit_w": profile}}))
+    s = res.summary
+    assert s["outcome"] == "stopped"
+    assert s["efficiency"] >= 0.93, s["efficiency"]
+    tr = res.traces
+    gear = VehicleParams().motor.gear_ratio
+    power = -tr["motor_torque_nm"] * gear * tr["wheel_speed_rad_s"]  # > 0 regenerating
+    limit = tr["regen_limit_w"][:, None]
+    assert (power <= limit * 1.02 + 1.0).all()
