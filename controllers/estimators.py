@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from mjcoop.inputs.road import BURCKHARDT
-from mjcoop.plant.zoh import expm
+from mjcoop.plant.zoh import zoh
 
 # ---------------------------------------------------------------- Figure 11 family
 
@@ -95,11 +95,8 @@ def pi_observer_design(inertia_kgm2: float, radius_m: float, bandwidth_rad_s: fl
     l0 = 2.0 * z * w * J / r
     a = np.array([[-r * l0 / J, r / J], [-l1, 0.0]])
     b = np.array([[1.0 / J, r * l0 / J], [0.0, l1]])
-    m = np.zeros((4, 4))
-    m[:2, :2] = a
-    m[:2, 2:] = b
-    e = expm(m * period_s)
-    return l0, l1, np.ascontiguousarray(e[:2, :2]), np.ascontiguousarray(e[:2, 2:])
+    ad, bd = zoh(a, b, period_s)
+    return l0, l1, ad, bd
 
 
 @numba.njit(cache=True, inline="always")

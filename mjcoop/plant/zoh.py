@@ -119,13 +119,27 @@ def expm(a) -> np.ndarray:
     return e
 
 
+_ZOH_CACHE: dict = {}
+_ZOH_CACHE_MAX = 64
+
+
 def zoh(a, b, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(Ad, Bd)`` of ``x' = A x + B u`` with ``u`` held over ``period_s`` (exact ZOH)."""
+    """``(Ad, Bd)`` of ``x' = A x + B u`` with ``u`` held over ``period_s`` (exact ZOH).
+
+    The last few results are kept (a sweep builds the same blocks for every run: 1 ms of
+    matrix exponentials each time); each call returns its own copies."""
     a = np.atleast_2d(np.asarray(a, dtype=float))
     b = np.asarray(b, dtype=float).reshape(a.shape[0], -1)
-    n, m = b.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = a
-    aug[:n, n:] = b
-    e = expm(aug * float(period_s))
-    return e[:n, :n].copy(), e[:n, n:].copy()
+    key = (a.shape, b.shape, a.tobytes(), b.tobytes(), float(period_s))
+    hit = _ZOH_CACHE.get(key)
+    if hit is None:
+        n, m = b.shape
+        aug = np.zeros((n + m, n + m))
+        aug[:n, :n] = a
+        aug[:n, n:] = b
+        e = expm(aug * float(period_s))
+        hit = (e[:n, :n].copy(), e[:n, n:].copy())
+        if len(_ZOH_CACHE) >= _ZOH_CACHE_MAX:
+            _ZOH_CACHE.pop(next(iter(_ZOH_CACHE)))
+        _ZOH_CACHE[key] = hit
+    return hit[0].copy(), hit[1].copy()
