@@ -7,11 +7,12 @@ wheels locked and with a simple ABS, in three models, timed in one process, inte
   ``p_dx1`` and ``p_dy1`` set to 0.5, the peaks of the pure-slip curves (MF's lambda_mu
   scaling: the slip stiffness ``p_kx1`` is kept). Brake torque: the model's own full
   braking (``a_max`` times ``m R_w``, split ``T_sb`` front), given per wheel.
-* A hand-written 7-DOF model in numpy (body x, y, yaw and four wheel spins; Burckhardt's
-  wet-asphalt curve scaled to peak 0.5, the curve mjcoop's ``mu=0.5`` is; combined slip
-  on the resultant slip; static plus longitudinal load transfer; no suspension, no
-  actuator dynamics: the brake torque is a step), with mjcoop's car's mass, geometry,
-  wheels and brakes at full pressure, integrated with ``solve_ivp`` LSODA.
+* A hand-written 7-DOF model (body x, y, yaw and four wheel spins, its right-hand side in
+  plain Python floats; Burckhardt's wet-asphalt curve scaled to peak 0.5, the curve
+  mjcoop's ``mu=0.5`` is; combined slip on the resultant slip; static plus longitudinal
+  load transfer; air drag; no suspension, no actuator dynamics: the brake torque is a
+  step, its friction regularised about standstill), with mjcoop's car's mass, geometry,
+  wheels and brakes at full pressure (160 bar), integrated with ``solve_ivp`` LSODA.
 * mjcoop's ``mjcoop.sim.loop.run`` with its full multibody car, for each controller:
   the whole ``run()`` and the loop-only real-time factor of its summary.
 
@@ -20,7 +21,8 @@ The peers' ABS is a slip threshold at 100 Hz: a wheel's brake torque goes off ab
 integrates in 10 ms chunks); its slip is the model's own, from the car's true speed.
 The peers' runs start at the brake application and end when the car's speed falls to
 mjcoop's stop speed (0.1 m/s, where CommonRoad's model switches to its kinematic
-branch); mjcoop's run includes its 0.2 s before braking, as its summary counts it.
+branch: a trial stage below it sees the model at 0.1 m/s); mjcoop's run includes its
+0.2 s before braking, as its summary counts it. CommonRoad's car has no air drag.
 
 Real-time factor = simulated s / wall s, the median of ``--repeats`` rounds interleaved
 across all cases (each round in another order) with min..max; the load average before and
@@ -47,6 +49,7 @@ from scipy.integrate import solve_ivp
 from mjcoop.inputs.actuator_params import BoosterParams
 from mjcoop.inputs.params import VehicleParams
 from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.loop import run
 
 SPEED_KMH = 100.0
 PEAK_MU = 0.5
@@ -54,8 +57,11 @@ GRAVITY_MPS2 = 9.81
 ABS_PERIOD_S = 0.01
 MAX_TIME_S = 30.0
 W_HOLD_RADPS = 0.1
+"""7-DOF: the brake torque is ``T tanh(w / W_HOLD_RADPS)``, static friction regularised."""
 VX_MIN_MPS = 0.1 + 1e-9
+"""CommonRoad: the lowest speed its dynamic branch sees (its kinematic one is below 0.1)."""
 V_SLIP_MIN_MPS = 1e-3
+"""7-DOF: floor of the slip's denominator, against 0/0 at standstill only."""
 BURCKHARDT_WET_ASPHALT = (0.857, 33.822, 0.347)
 """``mu(s) = c1 (1 - exp(-c2 s)) - c3 s`` (Burckhardt 1993, wet asphalt), the curve
 mjcoop scales for ``mu=X``."""
@@ -273,8 +279,6 @@ class CommonRoadMb:
 
 
 def mjcoop_stop(controller: str) -> dict:
-    from mjcoop.sim.loop import run
-
     t0 = time.perf_counter()
     res = run(Scenario(speed_kmh=SPEED_KMH, road=f"mu={PEAK_MU:g}", controller=controller,
                        name="peers"))
@@ -326,23 +330,28 @@ def main(argv=None) -> int:
     cases = {
         ("CommonRoad vehicle_dynamics_mb", "RK45", "locked"): peer(cr, False),
         ("CommonRoad vehicle_dynamics_mb", "RK45", "ABS 100 Hz"): peer(cr, True),
-        ("7-DOF numpy", "LSODA", "locked"): peer(seven, False),
-        ("7-DOF numpy", "LSODA", "ABS 100 Hz"): peer(seven, True),
+        ("7-DOF hand-written", "LSODA", "locked"): peer(seven, False),
+        ("7-DOF hand-written", "LSODA", "ABS 100 Hz"): peer(seven, True),
     }
     for c in MJCOOP_CONTROLLERS:
         cases[("mjcoop run()", "MuJoCo 1 kHz", c)] = (lambda c=c: mjcoop_stop(c))
-    for go in cases.values():  # warm: numba cache, first calls
-        go()
     names = list(cases)
     raw = {k: [] for k in names}
-    load0 = os.getloadavg()
-    for r in range(args.repeats):
-        k = r % len(names)
-        for key in names[k:] + names[:k]:
-            raw[key].append(cases[key]())
-            x = raw[key][-1]
-            print(f"round {r + 1}/{args.repeats} {' / '.join(key):52s} "
-                  f"{x['sim_s'] / x['wall_s']:7.1f} x real time", file=sys.stderr, flush=True)
+    try:
+        for go in cases.values():  # warm: numba cache, first calls
+            go()
+        load0 = os.getloadavg()
+        for r in range(args.repeats):
+            k = r % len(names)
+            for key in names[k:] + names[:k]:
+                raw[key].append(cases[key]())
+                x = raw[key][-1]
+                print(f"round {r + 1}/{args.repeats} {' / '.join(key):52s} "
+                      f"{x['sim_s'] / x['wall_s']:7.1f} x real time", file=sys.stderr,
+                      flush=True)
+    except RuntimeError as e:  # a peer that did not stop: no table from part of the cases
+        print(f"peers.py: {e}", file=sys.stderr)
+        return 3
     load1 = os.getloadavg()
 
     def stats(v):
