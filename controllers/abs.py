@@ -32,6 +32,13 @@ outlet closed, the caliper follows the master), 1 build (restore pulse, stepped 
 fast build), 2 hold (both valves closed), 3 dump (outlet open). Rear channels with
 select-low share one phase.
 
+The whole per-call work (the ECU tick, the valve commands, both valve units) is one
+compiled function, :func:`abs_step` (numba, no fastmath: the arithmetic of the Python
+original in its order), on flat arrays the controller allocates at reset (its state
+``F_*``/``I_*``, its calibration ``P_*``, and the two units' arrays of
+:mod:`controllers.modulator`). :meth:`AbsController.step` calls it once per call;
+:meth:`AbsController.native_step` offers it to the loop's compiled tick as a cfunc.
+
 ``docs/abs.md`` describes the model, the logic, the thresholds and their tuning.
 """
 
@@ -40,7 +47,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controllers.modulator import HydraulicModulator, ModulatorParams
+import numba
+import numpy as np
+
+import mjcoop.plant.native as native
+import mjcoop.sim.native_step as native_step
+from controllers.modulator import (
+    MF_K_IN,
+    MF_MEAN,
+    MF_PRESSURE,
+    MF_SOURCE,
+    MI_IN_CMD,
+    MI_IN_OPEN,
+    MI_OUT_CMD,
+    MI_OUT_OPEN,
+    HydraulicModulator,
+    ModulatorParams,
+    modulator_step,
+)
 from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2
 from mjcoop.sim.controller import (
@@ -66,7 +90,6 @@ S_HOLD_2 = 3      # after a dump: wheel re-accelerating
 S_FAST = 4        # +A exceeded: inlet open (fast build)
 S_HOLD_3 = 5      # between +A and +a: hold
 S_PULSE = 6       # stepped build: one restore pulse, then short inlet pulses and holds
-_PHASE_OF = (PHASE_OFF, PHASE_HOLD, PHASE_DUMP, PHASE_HOLD, PHASE_BUILD, PHASE_HOLD, PHASE_BUILD)
 
 
 @dataclass(frozen=True)
@@ -289,6 +312,541 @@ class _Butter2:
         self.a2 = (1.0 - q * k + k * k) * norm
 
 
+# --------------------------------------------------------------------------- flat state
+# float64 state (per wheel; index 4 of the filter rows: the accelerometer)
+F_VSUM = 0  # 4: wheel speeds summed over the ECU period, m/s
+F_VPREV = 4  # 4: last ECU period's mean wheel speeds, m/s
+F_X1 = 8  # 5: filter inputs and outputs, one and two ECU ticks ago
+F_X2 = 13  # 5
+F_Y1 = 18  # 5
+F_Y2 = 23  # 5
+F_ACC = 28  # 5: filtered wheel accelerations, m/s^2; [4] the vehicle deceleration D
+F_SLIP = 33  # 4
+F_DV = 37  # 4: speed deficit against the reference, m/s
+# per control channel (0 fl, 1 fr, 2 rear [select-low] or 2 rl, 3 rr)
+F_DV0 = 41  # 4: deficit when the hold after -a began
+F_AREL = 45  # 4: last tick's a_rel
+F_VTICK = 49  # 4: last tick's wheel speed
+F_PTARGET = 53  # 4: low-speed mode's held pressure, Pa
+F_STEPGAIN = 57  # 4
+F_PUNSTABLE = 61  # 4: last instability pressure, Pa
+F_REF = 65  # reference speed, m/s
+F_MASTER = 66  # master pressure sensor, Pa
+F_DECEL_LP = 67  # low-passed road deceleration, m/s^2
+F_GMA_LIMIT = 68  # allowed front left/right pressure difference, Pa
+N_F = 69
+# int64 state (per control channel; booleans as 0 / 1), then the tick counts of the calibration
+I_STATE = 0  # 4
+I_RESUME = 4  # 4
+I_TICKS = 8  # 4
+I_PULSES = 12  # 4
+I_PULSE_MS = 16  # 4
+I_SEEN_PLUS_A = 20  # 4
+I_IN_LOW = 24  # 4
+I_LOW_WAIT = 28  # 4
+I_LOW_FAST = 32  # 4
+I_LOW_QUIET = 36  # 4
+I_QUIET = 40  # 4 (per wheel)
+I_BEHIND = 44  # 4: rear channel slower than its front wheel
+I_TOO_DEEP = 48  # 4: ...by the dump margin
+I_COUNT = 52  # calls since the last ECU tick
+I_STARTED = 53
+I_GMA_ON = 54
+I_ECU_EVERY = 55
+I_PULSE_EVERY = 56
+I_HOLD_WAIT = 57
+I_HOLD1_MAX = 58
+I_QUIET_TICKS = 59
+I_LOW_RISE_TICKS = 60
+I_CHANNELS = 61
+N_I = 62
+# float64 calibration, built at reset (AbsParams fields, and what follows from them)
+P_RADIUS = 0
+P_PERIOD = 1
+P_ECU_DT = 2
+P_B0, P_B1, P_B2, P_A1, P_A2 = 3, 4, 5, 6, 7
+P_MINUS_A = 8
+P_MINUS_A_REL = 9
+P_PLUS_A = 10
+P_PLUS_A_BIG = 11
+P_SLIP_GROWTH = 12
+P_DV_GROWTH_MIN = 13
+P_DV_GROWTH_LOW = 14
+P_RECOVERING = 15
+P_SLIP_MIN = 16
+P_RESUME_A_REL = 17
+P_SLIP_MAX = 18
+P_DV_MIN = 19
+P_DUMP_END = 20
+P_DUMP_LEAD = 21
+P_SETTLED = 22
+P_SLIP_UNSTABLE = 23
+P_STALLED_SLIP = 24
+P_STALLED_SPIN_UP = 25
+P_RESTORE = 26
+P_STEP_FRACTION = 27
+P_STEP_MIN = 28
+P_STEP_GROWTH = 29
+P_STEP_GROWTH_ABOVE = 30
+P_STEP_GAIN_MAX = 31
+P_MAX_PULSES = 32
+P_LOW_SPEED = 33
+P_LOW_SPEED_MIN_SCALE = 34
+P_LOW_MODE_SPEED = 35
+P_LOW_HOLD_FRACTION = 36
+P_LOW_BACK_OFF = 37
+P_LOW_DEEP_BACK_OFF = 38
+P_LOW_DUMP_MS = 39
+P_LOW_RISE_FRACTION = 40
+P_LOW_TOL = 41
+P_REF_DECEL_MARGIN = 42
+P_REF_RISE_MARGIN = 43
+P_QUIET_A_REL = 44
+P_REF_DECEL_MIN = 45
+P_REF_DECEL_MAX = 46
+P_OFF_SPEED = 47
+P_GMA = 48  # 1.0 / 0.0
+P_GMA_FREE = 49
+P_GMA_RATE = 50
+P_REAR_FOLLOWS = 51  # 1.0 / 0.0
+P_REAR_LOW_MU_DECEL = 52
+P_REAR_FOLLOWS_MIN_SPEED = 53
+P_REAR_EXCESS = 54
+P_REAR_EXCESS_MIN = 55
+P_REAR_EXCESS_DUMP = 56
+P_REAR_EXCESS_DUMP_MIN = 57
+P_DRAG_PER_V2 = 58
+P_ROLL_DECEL = 59
+P_DECEL_LP_GAIN = 60
+N_P = 61
+
+SIGNAL_LAYOUT = (
+    ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
+    ("ref_speed_mps", "m/s", 1),
+    ("slip_est", "-", 4),
+    ("wheel_accel_mps2", "m/s^2", 4),
+    ("pressure_model_pa", "Pa", 4),
+    ("inlet_open", "bool", 4),
+    ("outlet_open", "bool", 4),
+    ("gma_limit_pa", "Pa", 1),
+)
+SIG_PHASE, SIG_REF, SIG_SLIP, SIG_ACC, SIG_PM, SIG_IN, SIG_OUT, SIG_GMA, N_SIG = (
+    sum(n for _, _, n in SIGNAL_LAYOUT[:k]) for k in range(len(SIGNAL_LAYOUT) + 1))
+
+
+# --------------------------------------------------------------------------- compiled step
+# Python's max(a, b) and min(a, b) return a unless b is strictly larger (smaller): the
+# same choice here, for bitwise the same result with -0.0 or NaN.
+@numba.njit(cache=True)
+def _max(a, b):
+    return b if b > a else a
+
+
+@numba.njit(cache=True)
+def _min(a, b):
+    return b if b < a else a
+
+
+@numba.njit(cache=True)
+def _phase_of(st):
+    if st == S_NORMAL:
+        return PHASE_OFF
+    if st == S_DUMP:
+        return PHASE_DUMP
+    if st == S_FAST or st == S_PULSE:
+        return PHASE_BUILD
+    return PHASE_HOLD
+
+
+@numba.njit(cache=True)
+def _gentle(F, P):
+    """Scale of the build steps: 1 above ``low_speed_mps``, falling in proportion to the
+    reference speed below it (down to ``low_speed_min_scale``)."""
+    if P[P_LOW_SPEED] <= 0.0:
+        return 1.0
+    g = F[F_REF] / P[P_LOW_SPEED]
+    if g > 1.0:
+        return 1.0
+    return _max(P[P_LOW_SPEED_MIN_SCALE], g)
+
+
+@numba.njit(cache=True)
+def _pulse_to(c, target, F, I, P, EF):
+    """Open channel ``c``'s inlet long enough (whole ms, at least one) for the ECU's
+    valve model ``EF`` to reach ``target`` from its present pressure."""
+    src = F[F_MASTER] * EF[MF_SOURCE + c]
+    now = EF[MF_PRESSURE + c]
+    target = _min(target, src)
+    if target <= now:
+        I[I_PULSE_MS + c] = 0
+        return
+    t = 2.0 * (math.sqrt(src - now) - math.sqrt(src - target)) / EF[MF_K_IN]
+    n = int(t / P[P_PERIOD] + 0.5)
+    I[I_PULSE_MS + c] = n if n > 1 else 1
+    I[I_PULSES + c] += 1
+
+
+@numba.njit(cache=True)
+def _enter(c, state, F, I, P, EF):
+    prev = I[I_STATE + c]
+    I[I_STATE + c] = state
+    I[I_TICKS + c] = 0
+    if state == S_DUMP:
+        if prev != S_HOLD_2:  # a further dump keeps the pressure that was too much
+            F[F_PUNSTABLE + c] = EF[MF_PRESSURE + c]
+    elif state == S_PULSE:
+        I[I_PULSES + c] = 0
+        F[F_STEPGAIN + c] = 1.0
+        # restore most of the dumped pressure in one pulse
+        pu = F[F_PUNSTABLE + c]
+        now = EF[MF_PRESSURE + c]
+        _pulse_to(c, now + P[P_RESTORE] * _gentle(F, P) * (pu - now), F, I, P, EF)
+    elif state == S_HOLD_2:
+        I[I_SEEN_PLUS_A + c] = 0
+
+
+@numba.njit(cache=True)
+def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
+    """One ECU tick of channel ``c`` in the low-speed mode: the pressure is held at a
+    target below the last instability pressure, and the target only steps down."""
+    pm = EF[MF_PRESSURE + c]
+    if I[I_IN_LOW + c] == 0:
+        I[I_IN_LOW + c] = 1
+        I[I_LOW_WAIT + c] = 0
+        I[I_LOW_FAST + c] = 0
+        I[I_LOW_QUIET + c] = 0
+        pu = F[F_PUNSTABLE + c]
+        if I[I_STATE + c] == S_NORMAL or pu <= 0.0:
+            F[F_PTARGET + c] = F[F_MASTER] * EF[MF_SOURCE + c]
+        else:
+            F[F_PTARGET + c] = P[P_LOW_HOLD_FRACTION] * pu
+    v = F[F_REF] - dv
+    stalled = dv > P[P_DV_MIN] and slip > P[P_STALLED_SLIP] \
+        and v - F[F_VTICK + c] < P[P_STALLED_SPIN_UP] * P[P_ECU_DT]
+    F[F_VTICK + c] = v
+    deep = stalled or (dv > P[P_DV_MIN] and slip > P[P_SLIP_MAX])
+    unstable = deep or a_rel < P[P_MINUS_A_REL]
+    if deep:
+        # a wheel near lock: release it at the full dump rate
+        F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_LOW_DEEP_BACK_OFF] * pm)
+        I[I_LOW_FAST + c] = 1
+    elif I[I_LOW_WAIT + c] > 0:
+        I[I_LOW_WAIT + c] -= 1
+    elif unstable:
+        F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_LOW_BACK_OFF] * pm)
+        I[I_LOW_WAIT + c] = I[I_HOLD_WAIT]
+        I[I_LOW_FAST + c] = 0
+        I[I_LOW_QUIET + c] = 0
+    else:
+        # stable for a while at the target: the road may take more, try a step up
+        I[I_LOW_QUIET + c] += 1
+        if I[I_LOW_QUIET + c] >= I[I_LOW_RISE_TICKS] and pm >= F[F_PTARGET + c] - P[P_LOW_TOL]:
+            I[I_LOW_QUIET + c] = 0
+            F[F_PTARGET + c] += _max(P[P_LOW_RISE_FRACTION] * F[F_PTARGET + c], P[P_STEP_MIN])
+    target = F[F_PTARGET + c]
+    if pm > target + P[P_LOW_TOL]:
+        I[I_STATE + c] = S_DUMP
+        I[I_PULSE_MS + c] = 0
+    elif pm < target - P[P_LOW_TOL] and not unstable:
+        if I[I_STATE + c] != S_PULSE:
+            I[I_STATE + c] = S_PULSE
+            I[I_TICKS + c] = 0
+        I[I_TICKS + c] += 1
+        if I[I_PULSE_MS + c] == 0 and I[I_TICKS + c] % I[I_PULSE_EVERY] == 1:
+            step = _max(P[P_STEP_FRACTION] * target, P[P_STEP_MIN])
+            _pulse_to(c, _min(target, pm + step), F, I, P, EF)
+    else:
+        I[I_STATE + c] = S_HOLD_1
+        I[I_PULSE_MS + c] = 0
+
+
+@numba.njit(cache=True)
+def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
+    """One ECU tick of channel ``c``: wheel acceleration ``a``, the same relative to the
+    car ``a_rel``, slip and speed deficit ``dv`` against the reference."""
+    st = I[I_STATE + c]
+    I[I_TICKS + c] += 1
+    a_rel_prev = F[F_AREL + c]
+    F[F_AREL + c] = a_rel
+    slip_ok = dv > P[P_DV_MIN]
+    # the wheel's own spin-up over the last tick, unfiltered (the filter rings past +a
+    # after a wheel stops dead): a wheel deep in slip that does not spin up faster than
+    # +a has not recovered
+    v = F[F_REF] - dv
+    stalled = slip_ok and slip > P[P_STALLED_SLIP] \
+        and v - F[F_VTICK + c] < P[P_STALLED_SPIN_UP] * P[P_ECU_DT]
+    F[F_VTICK + c] = v
+    if st == S_NORMAL or st == S_PULSE:
+        if slip_ok and slip > P[P_SLIP_MAX]:
+            _enter(c, S_DUMP, F, I, P, EF)
+        elif a_rel < P[P_MINUS_A_REL] or a < P[P_MINUS_A]:
+            I[I_RESUME + c] = st
+            _enter(c, S_HOLD_1, F, I, P, EF)
+            F[F_DV0 + c] = dv
+        elif st == S_PULSE and I[I_TICKS + c] % I[I_PULSE_EVERY] == 0:
+            pm = EF[MF_PRESSURE + c]
+            full = 0.98 * F[F_MASTER] * EF[MF_SOURCE + c]
+            if I[I_PULSES + c] >= P[P_MAX_PULSES] or pm >= full:
+                _enter(c, S_NORMAL, F, I, P, EF)
+            else:
+                step = P[P_STEP_FRACTION] * _gentle(F, P) * F[F_PUNSTABLE + c]
+                step = _max(step, P[P_STEP_MIN])
+                if pm > P[P_STEP_GROWTH_ABOVE] * F[F_PUNSTABLE + c]:
+                    # past the pressure that last made the wheel unstable and still
+                    # stable: the road takes more (low to high mu), each step larger
+                    F[F_STEPGAIN + c] = _min(F[F_STEPGAIN + c] * P[P_STEP_GROWTH],
+                                             P[P_STEP_GAIN_MAX])
+                    step *= F[F_STEPGAIN + c]
+                _pulse_to(c, pm + step, F, I, P, EF)
+    elif st == S_HOLD_1:
+        ref = F[F_REF]
+        grow = P[P_SLIP_GROWTH] * ref
+        grow = _max(grow, P[P_DV_GROWTH_MIN])
+        low = P[P_DV_GROWTH_LOW] / _max(1.0, ref)
+        grow = _max(grow, low)
+        recovering = (a_rel - a_rel_prev) > P[P_RECOVERING] * P[P_ECU_DT]
+        if slip_ok and (slip > P[P_SLIP_MAX] or (dv > F[F_DV0 + c] + grow and slip > P[P_SLIP_MIN]
+                                                 and not recovering)) \
+                or (I[I_TOO_DEEP + c] != 0 and not recovering):
+            _enter(c, S_DUMP, F, I, P, EF)
+        elif I[I_TICKS + c] >= I[I_HOLD1_MAX] and a_rel < P[P_MINUS_A_REL] \
+                and slip_ok and slip > P[P_SLIP_MIN]:
+            _enter(c, S_DUMP, F, I, P, EF)  # still running away after the whole hold: a
+            # slow runaway on a flat curve that the growth test misses
+        elif a_rel > P[P_RESUME_A_REL] or I[I_TICKS + c] >= I[I_HOLD1_MAX]:
+            # stable: the step was a transient; go on building as before
+            I[I_STATE + c] = I[I_RESUME + c]
+            I[I_TICKS + c] = 0
+    elif st == S_DUMP:
+        a_pred = a_rel + P[P_DUMP_LEAD] * (a_rel - a_rel_prev) / P[P_ECU_DT]
+        if a_pred > P[P_DUMP_END] and a > P[P_MINUS_A] and not stalled:
+            _enter(c, S_HOLD_2, F, I, P, EF)
+    elif st == S_HOLD_2:
+        slipping = (slip_ok and slip > P[P_SLIP_UNSTABLE]) or I[I_BEHIND + c] != 0
+        if stalled:
+            _enter(c, S_DUMP, F, I, P, EF)  # not recovering: the road takes less than this
+        elif a > P[P_PLUS_A_BIG]:
+            _enter(c, S_FAST, F, I, P, EF)
+        elif a > P[P_PLUS_A]:
+            I[I_SEEN_PLUS_A + c] = 1
+        elif I[I_SEEN_PLUS_A + c] != 0:
+            _enter(c, S_PULSE, F, I, P, EF)
+        elif I[I_TICKS + c] >= I[I_HOLD_WAIT]:
+            if slipping and a_rel < -P[P_SETTLED]:
+                _enter(c, S_DUMP, F, I, P, EF)  # not coming back: the road takes less
+            elif not slipping or a_rel < P[P_SETTLED]:
+                # stable without a marked re-acceleration, or settled at the car's
+                # speed (a released wheel: the reference is off)
+                _enter(c, S_PULSE, F, I, P, EF)
+    elif st == S_FAST:
+        if a < P[P_PLUS_A_BIG]:
+            _enter(c, S_HOLD_3, F, I, P, EF)
+    elif st == S_HOLD_3 and a < P[P_PLUS_A]:
+        _enter(c, S_PULSE, F, I, P, EF)
+
+
+@numba.njit(cache=True)
+def _ecu(accel_x, pedal, F, I, P, MI, EF, sig):
+    """The ECU tick: filtered accelerations, reference speed, slips, the road's
+    deceleration, the GMA limit, each channel's logic, and the published signals."""
+    n = I[I_COUNT]
+    I[I_COUNT] = 0
+    dt = P[P_ECU_DT]
+    inv_n = 1.0 / n
+    started = I[I_STARTED] != 0
+    for i in range(5):
+        if i < 4:
+            v = F[F_VSUM + i] * inv_n  # wheel speed averaged over the ECU period
+            F[F_VSUM + i] = 0.0
+            x = (v - F[F_VPREV + i]) / dt if started else 0.0
+            F[F_VPREV + i] = v
+        else:
+            x = -accel_x  # vehicle deceleration D (> 0 braking)
+        y = P[P_B0] * x + P[P_B1] * F[F_X1 + i] + P[P_B2] * F[F_X2 + i] \
+            - P[P_A1] * F[F_Y1 + i] - P[P_A2] * F[F_Y2 + i]
+        F[F_X2 + i] = F[F_X1 + i]
+        F[F_X1 + i] = x
+        F[F_Y2 + i] = F[F_Y1 + i]
+        F[F_Y1 + i] = y
+        F[F_ACC + i] = y
+    decel = F[F_ACC + 4]
+    vmax = -1e9
+    quiet_max = False
+    for i in range(4):
+        q = I[I_QUIET + i] + 1 if abs(F[F_ACC + i] + decel) < P[P_QUIET_A_REL] else 0
+        I[I_QUIET + i] = q
+        if F[F_VPREV + i] > vmax:
+            vmax = F[F_VPREV + i]
+            quiet_max = q >= I[I_QUIET_TICKS]
+    # reference speed: the fastest wheel, kept within margins of the measured trend
+    if not started:
+        I[I_STARTED] = 1
+        F[F_REF] = vmax
+    else:
+        slope = decel + P[P_REF_DECEL_MARGIN]
+        if slope < P[P_REF_DECEL_MIN]:
+            slope = P[P_REF_DECEL_MIN]
+        elif slope > P[P_REF_DECEL_MAX]:
+            slope = P[P_REF_DECEL_MAX]
+        lo = F[F_REF] - slope * dt
+        hi = F[F_REF] - (decel - P[P_REF_RISE_MARGIN]) * dt
+        if vmax < lo:
+            F[F_REF] = lo
+        elif vmax <= hi or quiet_max:
+            F[F_REF] = vmax  # a wheel rolling steadily with the car: trust it
+        else:
+            F[F_REF] = hi
+    ref = F[F_REF]
+    den = _max(0.5, ref)
+    for i in range(4):
+        dv = ref - F[F_VPREV + i]
+        F[F_DV + i] = dv
+        F[F_SLIP + i] = dv / den
+
+    if pedal > 0.0:
+        # what the tyres give: the car's nominal air drag and rolling resistance off
+        road = decel - P[P_DRAG_PER_V2] * ref * ref - P[P_ROLL_DECEL]
+        F[F_DECEL_LP] += P[P_DECEL_LP_GAIN] * (road - F[F_DECEL_LP])
+    else:
+        F[F_DECEL_LP] = P[P_REF_DECEL_MAX]
+    active = pedal > 0.0 and ref > P[P_OFF_SPEED]
+    # GMA: the limit rises at its rate, and falls back with the difference
+    if P[P_GMA] != 0.0 and active:
+        dp = abs(EF[MF_PRESSURE + 0] - EF[MF_PRESSURE + 1])
+        lim = F[F_GMA_LIMIT] + P[P_GMA_RATE] * dt
+        F[F_GMA_LIMIT] = _min(lim, dp + P[P_GMA_FREE])
+        I[I_GMA_ON] = 1
+    else:
+        F[F_GMA_LIMIT] = P[P_GMA_FREE]
+        I[I_GMA_ON] = 0
+    nch = I[I_CHANNELS]
+    for c in range(nch):
+        if nch == 3 and c == 2:
+            j = 2 if F[F_VPREV + 2] <= F[F_VPREV + 3] else 3  # select-low: the slower rear wheel
+        else:
+            j = c
+        if c >= 2 and P[P_REAR_FOLLOWS] != 0.0:
+            low_mu = F[F_DECEL_LP] < P[P_REAR_LOW_MU_DECEL] and ref > P[P_REAR_FOLLOWS_MIN_SPEED]
+            ex = F[F_VPREV + j - 2] - F[F_VPREV + j]
+            I[I_BEHIND + c] = 1 if low_mu and ex > _max(P[P_REAR_EXCESS] * ref,
+                                                         P[P_REAR_EXCESS_MIN]) else 0
+            I[I_TOO_DEEP + c] = 1 if low_mu and ex > _max(P[P_REAR_EXCESS_DUMP] * ref,
+                                                           P[P_REAR_EXCESS_DUMP_MIN]) else 0
+        if active and (I[I_IN_LOW + c] != 0 or ref < P[P_LOW_MODE_SPEED]):
+            _low_logic(c, F[F_ACC + j] + decel, F[F_SLIP + j], F[F_DV + j], F, I, P, EF)
+        elif active:
+            _logic(c, F[F_ACC + j], F[F_ACC + j] + decel, F[F_SLIP + j], F[F_DV + j],
+                   F, I, P, EF)
+        else:
+            I[I_STATE + c] = S_NORMAL
+            I[I_TICKS + c] = 0
+            I[I_IN_LOW + c] = 0
+
+    for i in range(4):
+        c = i if (nch == 4 or i < 2) else 2
+        sig[SIG_PHASE + i] = _phase_of(I[I_STATE + c])
+        sig[SIG_SLIP + i] = F[F_SLIP + i]
+        sig[SIG_ACC + i] = F[F_ACC + i]
+        sig[SIG_PM + i] = EF[MF_PRESSURE + i]
+        sig[SIG_IN + i] = 1.0 if MI[MI_IN_OPEN + i] != 0 else 0.0
+        sig[SIG_OUT + i] = 1.0 if MI[MI_OUT_OPEN + i] != 0 else 0.0
+    sig[SIG_REF] = ref
+    sig[SIG_GMA] = F[F_GMA_LIMIT]
+
+
+@numba.njit(cache=True)
+def _drive_valves(F, I, P, MI, EF, EI):
+    """This call's valve commands, from each channel's state; a build pulse keeps the
+    inlet open for its remaining whole milliseconds. The ECU's model gets the same."""
+    nch = I[I_CHANNELS]
+    for c in range(nch):
+        st = I[I_STATE + c]
+        if st == S_NORMAL or st == S_FAST:
+            i_open, o_open = 1, 0
+        elif st == S_DUMP:
+            i_open = 0
+            # the low-speed mode dumps in short openings (a slower dump)
+            o_open = 1 if I[I_IN_LOW + c] == 0 or I[I_LOW_FAST + c] != 0 \
+                or I[I_COUNT] < P[P_LOW_DUMP_MS] else 0
+        elif st == S_PULSE:
+            o_open = 0
+            left = I[I_PULSE_MS + c]
+            if left > 0:
+                i_open = 1
+                I[I_PULSE_MS + c] = left - 1
+            else:
+                i_open = 0
+        else:  # holds
+            i_open, o_open = 0, 0
+        MI[MI_IN_CMD + c] = i_open
+        MI[MI_OUT_CMD + c] = o_open
+    if I[I_GMA_ON] != 0:
+        hi = 0 if EF[MF_PRESSURE + 0] > EF[MF_PRESSURE + 1] else 1
+        if EF[MF_PRESSURE + hi] - EF[MF_PRESSURE + 1 - hi] >= F[F_GMA_LIMIT]:
+            MI[MI_IN_CMD + hi] = 0  # GMA: the high-pressure front wheel waits
+    if nch == 3:
+        MI[MI_IN_CMD + 3] = MI[MI_IN_CMD + 2]
+        MI[MI_OUT_CMD + 3] = MI[MI_OUT_CMD + 2]
+    for i in range(4):
+        EI[MI_IN_CMD + i] = MI[MI_IN_CMD + i]
+        EI[MI_OUT_CMD + i] = MI[MI_OUT_CMD + i]
+
+
+@numba.njit(cache=True)
+def abs_step(w, wo, master, accel_x, pedal, cal, co, mot, mo, F, I, P, MF, MI, EF, EI, sig):
+    """One controller call (1 ms): wheel speeds ``w[wo:wo + 4]`` (rad/s), the master
+    pressure sensor, the accelerometer and the pedal pressure in; the plant unit's mean
+    caliper pressures to ``cal[co:co + 4]`` and zero motor torques to ``mot[mo:mo + 4]``.
+    ``F``, ``I``: the ECU's state; ``P``: its calibration; ``MF``, ``MI``: the plant's
+    valve unit; ``EF``, ``EI``: the ECU's model of it; ``sig``: the signals."""
+    r = P[P_RADIUS]
+    for i in range(4):
+        F[F_VSUM + i] += w[wo + i] * r
+    F[F_MASTER] = master
+    I[I_COUNT] += 1
+    if I[I_COUNT] >= I[I_ECU_EVERY]:
+        _ecu(accel_x, pedal, F, I, P, MI, EF, sig)
+    _drive_valves(F, I, P, MI, EF, EI)
+    modulator_step(P[P_PERIOD], master, EF, EI)
+    modulator_step(P[P_PERIOD], master, MF, MI)
+    for i in range(4):
+        cal[co + i] = MF[MF_MEAN + i]
+        mot[mo + i] = 0.0
+
+
+# the context array of the compiled step: address and size of each array
+X_F, X_I, X_P, X_MF, X_MI, X_EF, X_EI = 0, 2, 4, 6, 8, 10, 12
+X_NSIG = 14
+N_X = 15
+
+
+def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
+    # the compiled path never has a booster fault (only a booster other than the model's
+    # reports one, and such a run takes the Python path with its motor fallback): S_FAULT
+    # is not read
+    c = numba.carray(ctx, N_X)
+    s = numba.carray(sens, native_step.N_SENSORS)
+    k = numba.carray(cmd, native_step.N_COMMANDS)
+    a = native.f64_array_1d
+    b = native.i64_array_1d
+    abs_step(s, native_step.S_WHEEL, s[native_step.S_BOOSTER], s[native_step.S_ACCEL],
+             s[native_step.S_PEDAL], k, native_step.K_CALIPER, k, native_step.K_MOTOR,
+             a(c[X_F], (c[X_F + 1],)), b(c[X_I], (c[X_I + 1],)), a(c[X_P], (c[X_P + 1],)),
+             a(c[X_MF], (c[X_MF + 1],)), b(c[X_MI], (c[X_MI + 1],)),
+             a(c[X_EF], (c[X_EF + 1],)), b(c[X_EI], (c[X_EI + 1],)),
+             numba.carray(sig, c[X_NSIG]))
+    k[native_step.K_BOOSTER] = s[native_step.S_PEDAL]
+
+
+_native_cfunc: list = [None]
+
+
+def _native_compiled():
+    if _native_cfunc[0] is None:
+        _native_cfunc[0] = native_step.compile_step(_native)
+    return _native_cfunc[0]
+
+
 class AbsController(Controller):
     """Four-channel ABS: ECU logic every ``ecu_period_s`` (5 ms), hydraulic modulator
     every call (``period_s`` = 1 ms). See the module docstring and ``docs/abs.md``.
@@ -301,16 +859,7 @@ class AbsController(Controller):
 
     name = "abs"
     period_s = 0.001
-    signal_layout = (
-        ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
-        ("ref_speed_mps", "m/s", 1),
-        ("slip_est", "-", 4),
-        ("wheel_accel_mps2", "m/s^2", 4),
-        ("pressure_model_pa", "Pa", 4),
-        ("inlet_open", "bool", 4),
-        ("outlet_open", "bool", 4),
-        ("gma_limit_pa", "Pa", 1),
-    )
+    signal_layout = SIGNAL_LAYOUT
 
     @classmethod
     def from_options(cls, options: dict) -> AbsController:
@@ -334,47 +883,10 @@ class AbsController(Controller):
         self.ecu_model_params = ecu_model or self.modulator_params
         self.modulator = HydraulicModulator(self.modulator_params)
         self.model = HydraulicModulator(self.ecu_model_params)
-        sl = self.signal_slices()
-        self._sig_phase = sl["abs_phase"][0].start
-        self._sig_ref = sl["ref_speed_mps"][0].start
-        self._sig_slip = sl["slip_est"][0].start
-        self._sig_acc = sl["wheel_accel_mps2"][0].start
-        self._sig_pm = sl["pressure_model_pa"][0].start
-        self._sig_in = sl["inlet_open"][0].start
-        self._sig_out = sl["outlet_open"][0].start
-        self._sig_gma = sl["gma_limit_pa"][0].start
-        # per wheel (index 4: the accelerometer through the same filter)
-        self._v_sum = [0.0] * 4
-        self._v_prev = [0.0] * 4
-        self._x1 = [0.0] * 5
-        self._x2 = [0.0] * 5
-        self._y1 = [0.0] * 5
-        self._y2 = [0.0] * 5
-        self._acc = [0.0] * 5
-        self._slip = [0.0] * 4
-        self._dv = [0.0] * 4
-        # per control channel (0 fl, 1 fr, 2 rear [select-low] or 2 rl, 3 rr)
-        self._state = [S_NORMAL] * 4
-        self._resume = [S_NORMAL] * 4
-        self._ticks = [0] * 4
-        self._pulses = [0] * 4
-        self._pulse_ms = [0] * 4
-        self._seen_plus_a = [False] * 4
-        self._dv0 = [0.0] * 4
-        self._arel_prev = [0.0] * 4
-        self._v_prev_tick = [0.0] * 4
-        self._p_target = [0.0] * 4
-        self._in_low = [False] * 4
-        self._low_wait = [0] * 4
-        self._low_fast = [False] * 4
-        self._low_quiet = [0] * 4
-        self._step_gain = [1.0] * 4
-        self._p_unstable = [0.0] * 4
-        self._quiet = [0] * 4
-        self._behind = [False] * 4  # rear channel slower than its front wheel
-        self._too_deep = [False] * 4  # ...by the dump margin
-        self._gma_limit = 0.0  # allowed front left/right pressure difference, Pa
-        self._gma_on = False
+        self.state = np.zeros(N_F)  # the ECU's float state (F_* slots)
+        self.istate = np.zeros(N_I, dtype=np.int64)  # its int state (I_* slots)
+        self.prm = np.zeros(N_P)  # its calibration (P_* slots), set by reset
+        self._native_ctx = None
 
     # ------------------------------------------------------------------ setup
     def reset(self, ctx: ControllerContext) -> None:
@@ -388,416 +900,122 @@ class AbsController(Controller):
         self.model.reset(self.period_s)
         self.radius = float(ctx.rolling_radius_m)
         n = p.ecu_period_s / self.period_s
-        self._ecu_every = round(n)
-        if self._ecu_every < 1 or abs(n - self._ecu_every) > 1e-6:
+        ecu_every = round(n)
+        if ecu_every < 1 or abs(n - ecu_every) > 1e-6:
             raise InputError(
                 f"abs.ecu_period_s: must be a whole number of controller periods "
                 f"({self.period_s * 1e3:g} ms), got {p.ecu_period_s * 1e3:g} ms")
-        self._ecu_dt = self._ecu_every * self.period_s
-        self._pulse_every = max(1, round(p.pulse_period_s / p.ecu_period_s))
-        self._hold_wait = max(1, round(p.hold_wait_s / p.ecu_period_s))
-        self._hold1_max = max(1, round(p.hold_confirm_max_s / p.ecu_period_s))
-        self._filt = _Butter2(p.accel_filter_hz, self._ecu_dt)
-        self._count = 0
-        self._started = False
-        self._ref = 0.0
-        self._master = 0.0
-        for lst in (self._v_sum, self._v_prev, self._x1, self._x2, self._y1, self._y2,
-                    self._acc, self._slip, self._dv, self._dv0, self._arel_prev,
-                    self._v_prev_tick, self._p_target, self._p_unstable):
-            for i in range(len(lst)):
-                lst[i] = 0.0
-        for i in range(4):
-            self._state[i] = S_NORMAL
-            self._resume[i] = S_NORMAL
-            self._ticks[i] = 0
-            self._pulses[i] = 0
-            self._pulse_ms[i] = 0
-            self._seen_plus_a[i] = False
-            self._quiet[i] = 0
-            self._behind[i] = False
-            self._too_deep[i] = False
-            self._in_low[i] = False
-            self._low_wait[i] = 0
-            self._low_fast[i] = False
-            self._low_quiet[i] = 0
-        self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
-        self._low_rise_ticks = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
-        self._quiet_ticks = max(1, round(p.quiet_s / p.ecu_period_s))
-        self._decel_lp = p.ref_decel_max_mps2
-        self._gma_limit = p.gma_free_pa
-        self._gma_on = False
+        ecu_dt = ecu_every * self.period_s
+        filt = _Butter2(p.accel_filter_hz, ecu_dt)
         ch = ctx.vehicle.chassis
-        self._drag_per_v2 = 0.5 * ch.air_density_kgm3 * ch.drag_coefficient * ch.frontal_area_m2 \
+        q = self.prm
+        q[P_RADIUS] = self.radius
+        q[P_PERIOD] = self.period_s
+        q[P_ECU_DT] = ecu_dt
+        q[P_B0], q[P_B1], q[P_B2], q[P_A1], q[P_A2] = filt.b0, filt.b1, filt.b2, filt.a1, filt.a2
+        q[P_MINUS_A] = p.minus_a_mps2
+        q[P_MINUS_A_REL] = p.minus_a_rel_mps2
+        q[P_PLUS_A] = p.plus_a_mps2
+        q[P_PLUS_A_BIG] = p.plus_A_mps2
+        q[P_SLIP_GROWTH] = p.slip_growth
+        q[P_DV_GROWTH_MIN] = p.dv_growth_min_mps
+        q[P_DV_GROWTH_LOW] = p.dv_growth_low_speed_m2s2
+        q[P_RECOVERING] = p.recovering_rate_mps3
+        q[P_SLIP_MIN] = p.slip_min
+        q[P_RESUME_A_REL] = p.resume_a_rel_mps2
+        q[P_SLIP_MAX] = p.slip_max
+        q[P_DV_MIN] = p.dv_min_mps
+        q[P_DUMP_END] = p.dump_end_a_rel_mps2
+        q[P_DUMP_LEAD] = p.dump_end_lead_s
+        q[P_SETTLED] = p.settled_a_rel_mps2
+        q[P_SLIP_UNSTABLE] = p.slip_unstable
+        q[P_STALLED_SLIP] = p.stalled_slip
+        q[P_STALLED_SPIN_UP] = p.stalled_spin_up_mps2
+        q[P_RESTORE] = p.restore_fraction
+        q[P_STEP_FRACTION] = p.step_fraction
+        q[P_STEP_MIN] = p.step_min_pa
+        q[P_STEP_GROWTH] = p.step_growth
+        q[P_STEP_GROWTH_ABOVE] = p.step_growth_above
+        q[P_STEP_GAIN_MAX] = p.step_gain_max
+        q[P_MAX_PULSES] = p.max_pulses  # compared with an int count: exact as a float
+        q[P_LOW_SPEED] = p.low_speed_mps
+        q[P_LOW_SPEED_MIN_SCALE] = p.low_speed_min_scale
+        q[P_LOW_MODE_SPEED] = p.low_mode_speed_mps
+        q[P_LOW_HOLD_FRACTION] = p.low_mode_hold_fraction
+        q[P_LOW_BACK_OFF] = p.low_mode_back_off
+        q[P_LOW_DEEP_BACK_OFF] = p.low_mode_deep_back_off
+        q[P_LOW_DUMP_MS] = p.low_mode_dump_ms
+        q[P_LOW_RISE_FRACTION] = p.low_mode_rise_fraction
+        q[P_LOW_TOL] = p.low_mode_tol_pa
+        q[P_REF_DECEL_MARGIN] = p.ref_decel_margin_mps2
+        q[P_REF_RISE_MARGIN] = p.ref_rise_margin_mps2
+        q[P_QUIET_A_REL] = p.quiet_a_rel_mps2
+        q[P_REF_DECEL_MIN] = p.ref_decel_min_mps2
+        q[P_REF_DECEL_MAX] = p.ref_decel_max_mps2
+        q[P_OFF_SPEED] = p.off_speed_mps
+        q[P_GMA] = 1.0 if p.gma else 0.0
+        q[P_GMA_FREE] = p.gma_free_pa
+        q[P_GMA_RATE] = p.gma_rate_pa_s
+        q[P_REAR_FOLLOWS] = 1.0 if p.rear_follows_front else 0.0
+        q[P_REAR_LOW_MU_DECEL] = p.rear_low_mu_decel_mps2
+        q[P_REAR_FOLLOWS_MIN_SPEED] = p.rear_follows_min_speed_mps
+        q[P_REAR_EXCESS] = p.rear_excess
+        q[P_REAR_EXCESS_MIN] = p.rear_excess_min_mps
+        q[P_REAR_EXCESS_DUMP] = p.rear_excess_dump
+        q[P_REAR_EXCESS_DUMP_MIN] = p.rear_excess_dump_min_mps
+        q[P_DRAG_PER_V2] = 0.5 * ch.air_density_kgm3 * ch.drag_coefficient * ch.frontal_area_m2 \
             / ch.mass_kg
-        self._roll_decel = ctx.vehicle.tire.rolling_resistance * GRAVITY_MPS2
-        self._decel_lp_gain = self._ecu_dt / (p.rear_low_mu_filter_s + self._ecu_dt)
-        self._channels = 3 if p.rear_select_low else 4
+        q[P_ROLL_DECEL] = ctx.vehicle.tire.rolling_resistance * GRAVITY_MPS2
+        q[P_DECEL_LP_GAIN] = ecu_dt / (p.rear_low_mu_filter_s + ecu_dt)
+        f, m = self.state, self.istate
+        f[:] = 0.0
+        m[:] = 0
+        m[I_STATE:I_STATE + 4] = S_NORMAL
+        m[I_RESUME:I_RESUME + 4] = S_NORMAL
+        f[F_STEPGAIN:F_STEPGAIN + 4] = 1.0
+        f[F_DECEL_LP] = p.ref_decel_max_mps2
+        f[F_GMA_LIMIT] = p.gma_free_pa
+        m[I_ECU_EVERY] = ecu_every
+        m[I_PULSE_EVERY] = max(1, round(p.pulse_period_s / p.ecu_period_s))
+        m[I_HOLD_WAIT] = max(1, round(p.hold_wait_s / p.ecu_period_s))
+        m[I_HOLD1_MAX] = max(1, round(p.hold_confirm_max_s / p.ecu_period_s))
+        m[I_QUIET_TICKS] = max(1, round(p.quiet_s / p.ecu_period_s))
+        m[I_LOW_RISE_TICKS] = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
+        m[I_CHANNELS] = 3 if p.rear_select_low else 4
+        self._mf, self._mi = self.modulator.f, self.modulator.m
+        self._ef, self._ei = self.model.f, self.model.m
+        self._native_ctx = None
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the step before the run's clock starts,
+        on scratch copies of the state."""
+        w = np.full(4, 10.0)
+        out = np.zeros(4)
+        abs_step(w, 0, 0.0, 0.0, 0.0, out, 0, out, 0, self.state.copy(), self.istate.copy(),
+                 self.prm, self._mf.copy(), self._mi.copy(), self._ef.copy(), self._ei.copy(),
+                 np.zeros(self.signals.size))
 
     # ------------------------------------------------------------------ every call
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
-        w = sensors.wheel_speed_rad_s
-        r = self.radius
-        vs = self._v_sum
-        vs[0] += float(w[0]) * r
-        vs[1] += float(w[1]) * r
-        vs[2] += float(w[2]) * r
-        vs[3] += float(w[3]) * r
-        master = float(sensors.booster_pressure_pa)
-        self._master = master
-        self._count += 1
-        if self._count >= self._ecu_every:
-            self._ecu(sensors)
-        self._drive_valves()
-        self.model.step(self.period_s, master)
-        mod = self.modulator
-        mod.step(self.period_s, master)
-        cp = cmd.caliper_pressure_pa
-        mp = mod.mean_pressure
-        cp[0] = mp[0]
-        cp[1] = mp[1]
-        cp[2] = mp[2]
-        cp[3] = mp[3]
-        cmd.booster_pressure_cmd_pa = sensors.pedal_pressure_pa
         mt = cmd.motor_torque_cmd_nm
+        abs_step(sensors.wheel_speed_rad_s, 0, float(sensors.booster_pressure_pa),
+                 float(sensors.accel_x_mps2), float(sensors.pedal_pressure_pa),
+                 cmd.caliper_pressure_pa, 0, mt, 0, self.state, self.istate, self.prm,
+                 self._mf, self._mi, self._ef, self._ei, self.signals)
+        cmd.booster_pressure_cmd_pa = sensors.pedal_pressure_pa
         if sensors.booster_fault:  # booster not to be trusted (hil): the motors help
             self._motor_fallback.step(t_s, sensors, mt)
-        else:
-            mt[0] = mt[1] = mt[2] = mt[3] = 0.0
 
-    def _drive_valves(self) -> None:
-        """This call's valve commands, from each channel's state; a build pulse keeps the
-        inlet open for its remaining whole milliseconds. The ECU's model gets the same."""
-        mod, mdl = self.modulator, self.model
-        inl, out = mod.inlet_cmd, mod.outlet_cmd
-        nch = self._channels
-        for c in range(nch):
-            st = self._state[c]
-            if st == S_NORMAL or st == S_FAST:
-                i_open, o_open = True, False
-            elif st == S_DUMP:
-                i_open = False
-                # the low-speed mode dumps in short openings (a slower dump)
-                o_open = not self._in_low[c] or self._low_fast[c] \
-                    or self._count < self.params.low_mode_dump_ms
-            elif st == S_PULSE:
-                o_open = False
-                left = self._pulse_ms[c]
-                if left > 0:
-                    i_open = True
-                    self._pulse_ms[c] = left - 1
-                else:
-                    i_open = False
-            else:  # holds
-                i_open, o_open = False, False
-            inl[c] = i_open
-            out[c] = o_open
-        if self._gma_on:
-            pm = mdl.pressure
-            hi = 0 if pm[0] > pm[1] else 1
-            if pm[hi] - pm[1 - hi] >= self._gma_limit:
-                inl[hi] = False  # GMA: the high-pressure front wheel waits
-        if nch == 3:
-            inl[3] = inl[2]
-            out[3] = out[2]
-        m_in, m_out = mdl.inlet_cmd, mdl.outlet_cmd
-        for i in range(4):
-            m_in[i] = inl[i]
-            m_out[i] = out[i]
-
-    # ------------------------------------------------------------------ ECU tick
-    def _ecu(self, sensors: Sensors) -> None:
-        p = self.params
-        n = self._count
-        self._count = 0
-        dt = self._ecu_dt
-        inv_n = 1.0 / n
-        vs, vp, acc = self._v_sum, self._v_prev, self._acc
-        x1, x2, y1, y2 = self._x1, self._x2, self._y1, self._y2
-        f = self._filt
-        started = self._started
-        for i in range(5):
-            if i < 4:
-                v = vs[i] * inv_n  # wheel speed averaged over the ECU period
-                vs[i] = 0.0
-                x = (v - vp[i]) / dt if started else 0.0
-                vp[i] = v
-            else:
-                x = -float(sensors.accel_x_mps2)  # vehicle deceleration D (> 0 braking)
-            y = f.b0 * x + f.b1 * x1[i] + f.b2 * x2[i] - f.a1 * y1[i] - f.a2 * y2[i]
-            x2[i] = x1[i]
-            x1[i] = x
-            y2[i] = y1[i]
-            y1[i] = y
-            acc[i] = y
-        decel = acc[4]
-        vmax = -1e9
-        quiet_max = False
-        quiet = self._quiet
-        for i in range(4):
-            q = quiet[i] + 1 if abs(acc[i] + decel) < p.quiet_a_rel_mps2 else 0
-            quiet[i] = q
-            if vp[i] > vmax:
-                vmax = vp[i]
-                quiet_max = q >= self._quiet_ticks
-        # reference speed: the fastest wheel, kept within margins of the measured trend
-        if not started:
-            self._started = True
-            self._ref = vmax
-        else:
-            slope = decel + p.ref_decel_margin_mps2
-            if slope < p.ref_decel_min_mps2:
-                slope = p.ref_decel_min_mps2
-            elif slope > p.ref_decel_max_mps2:
-                slope = p.ref_decel_max_mps2
-            lo = self._ref - slope * dt
-            hi = self._ref - (decel - p.ref_rise_margin_mps2) * dt
-            if vmax < lo:
-                self._ref = lo
-            elif vmax <= hi or quiet_max:
-                self._ref = vmax  # a wheel rolling steadily with the car: trust it
-            else:
-                self._ref = hi
-        ref = self._ref
-        den = max(0.5, ref)
-        for i in range(4):
-            dv = ref - vp[i]
-            self._dv[i] = dv
-            self._slip[i] = dv / den
-
-        if sensors.pedal_pressure_pa > 0.0:
-            # what the tyres give: the car's nominal air drag and rolling resistance off
-            road = decel - self._drag_per_v2 * ref * ref - self._roll_decel
-            self._decel_lp += self._decel_lp_gain * (road - self._decel_lp)
-        else:
-            self._decel_lp = p.ref_decel_max_mps2
-        active = sensors.pedal_pressure_pa > 0.0 and ref > p.off_speed_mps
-        # GMA: the limit rises at its rate, and falls back with the difference
-        if p.gma and active:
-            pm = self.model.pressure
-            dp = abs(pm[0] - pm[1])
-            lim = self._gma_limit + p.gma_rate_pa_s * dt
-            self._gma_limit = min(lim, dp + p.gma_free_pa)
-            self._gma_on = True
-        else:
-            self._gma_limit = p.gma_free_pa
-            self._gma_on = False
-        nch = self._channels
-        for c in range(nch):
-            if nch == 3 and c == 2:
-                j = 2 if vp[2] <= vp[3] else 3  # select-low: the slower rear wheel rules
-            else:
-                j = c
-            if c >= 2 and p.rear_follows_front:
-                low_mu = self._decel_lp < p.rear_low_mu_decel_mps2 \
-                    and ref > p.rear_follows_min_speed_mps
-                ex = vp[j - 2] - vp[j]
-                self._behind[c] = low_mu and ex > max(p.rear_excess * ref, p.rear_excess_min_mps)
-                self._too_deep[c] = low_mu and ex > max(p.rear_excess_dump * ref,
-                                                        p.rear_excess_dump_min_mps)
-            if active and (self._in_low[c] or ref < p.low_mode_speed_mps):
-                self._low_logic(c, acc[j] + decel, self._slip[j], self._dv[j])
-            elif active:
-                self._logic(c, acc[j], acc[j] + decel, self._slip[j], self._dv[j])
-            else:
-                self._state[c] = S_NORMAL
-                self._ticks[c] = 0
-                self._in_low[c] = False
-
-        sig = self.signals
-        mod = self.modulator
-        pm = self.model.pressure
-        for i in range(4):
-            c = i if (nch == 4 or i < 2) else 2
-            sig[self._sig_phase + i] = _PHASE_OF[self._state[c]]
-            sig[self._sig_slip + i] = self._slip[i]
-            sig[self._sig_acc + i] = acc[i]
-            sig[self._sig_pm + i] = pm[i]
-            sig[self._sig_in + i] = 1.0 if mod.inlet_open[i] else 0.0
-            sig[self._sig_out + i] = 1.0 if mod.outlet_open[i] else 0.0
-        sig[self._sig_ref] = ref
-        sig[self._sig_gma] = self._gma_limit
-
-    def _enter(self, c: int, state: int) -> None:
-        prev = self._state[c]
-        self._state[c] = state
-        self._ticks[c] = 0
-        if state == S_DUMP:
-            if prev != S_HOLD_2:  # a further dump keeps the pressure that was too much
-                self._p_unstable[c] = self.model.pressure[c]
-        elif state == S_PULSE:
-            self._pulses[c] = 0
-            self._step_gain[c] = 1.0
-            # restore most of the dumped pressure in one pulse
-            pu = self._p_unstable[c]
-            now = self.model.pressure[c]
-            self._pulse_to(c, now + self.params.restore_fraction * self._gentle() * (pu - now))
-        elif state == S_HOLD_2:
-            self._seen_plus_a[c] = False
-
-    def _gentle(self) -> float:
-        """Scale of the build steps: 1 above ``low_speed_mps``, falling in proportion to
-        the reference speed below it (down to ``low_speed_min_scale``)."""
-        p = self.params
-        if p.low_speed_mps <= 0.0:
-            return 1.0
-        g = self._ref / p.low_speed_mps
-        if g > 1.0:
-            return 1.0
-        return max(p.low_speed_min_scale, g)
-
-    def _pulse_to(self, c: int, target: float) -> None:
-        """Open channel ``c``'s inlet long enough (whole ms, at least one) for the ECU's
-        valve model to reach ``target`` from its present pressure."""
-        mdl = self.model
-        src = self._master * mdl.source_ratio[c]
-        now = mdl.pressure[c]
-        target = min(target, src)
-        if target <= now:
-            self._pulse_ms[c] = 0
-            return
-        t = 2.0 * (math.sqrt(src - now) - math.sqrt(src - target)) / mdl.k_in
-        self._pulse_ms[c] = max(1, int(t / self.period_s + 0.5))
-        self._pulses[c] += 1
-
-    def _low_logic(self, c: int, a_rel: float, slip: float, dv: float) -> None:
-        """One ECU tick of channel ``c`` in the low-speed mode: the pressure is held at a
-        target below the last instability pressure, and the target only steps down."""
-        p = self.params
-        mdl = self.model
-        pm = mdl.pressure[c]
-        if not self._in_low[c]:
-            self._in_low[c] = True
-            self._low_wait[c] = 0
-            self._low_fast[c] = False
-            self._low_quiet[c] = 0
-            pu = self._p_unstable[c]
-            if self._state[c] == S_NORMAL or pu <= 0.0:
-                self._p_target[c] = self._master * mdl.source_ratio[c]
-            else:
-                self._p_target[c] = p.low_mode_hold_fraction * pu
-        v = self._ref - dv
-        stalled = dv > p.dv_min_mps and slip > p.stalled_slip \
-            and v - self._v_prev_tick[c] < p.stalled_spin_up_mps2 * self._ecu_dt
-        self._v_prev_tick[c] = v
-        deep = stalled or (dv > p.dv_min_mps and slip > p.slip_max)
-        unstable = deep or a_rel < p.minus_a_rel_mps2
-        if deep:
-            # a wheel near lock: release it at the full dump rate
-            self._p_target[c] = min(self._p_target[c], p.low_mode_deep_back_off * pm)
-            self._low_fast[c] = True
-        elif self._low_wait[c] > 0:
-            self._low_wait[c] -= 1
-        elif unstable:
-            self._p_target[c] = min(self._p_target[c], p.low_mode_back_off * pm)
-            self._low_wait[c] = self._hold_wait
-            self._low_fast[c] = False
-            self._low_quiet[c] = 0
-        else:
-            # stable for a while at the target: the road may take more, try a step up
-            self._low_quiet[c] += 1
-            if self._low_quiet[c] >= self._low_rise_ticks and pm >= self._p_target[c] \
-                    - p.low_mode_tol_pa:
-                self._low_quiet[c] = 0
-                self._p_target[c] += max(p.low_mode_rise_fraction * self._p_target[c],
-                                         p.step_min_pa)
-        target = self._p_target[c]
-        if pm > target + p.low_mode_tol_pa:
-            self._state[c] = S_DUMP
-            self._pulse_ms[c] = 0
-        elif pm < target - p.low_mode_tol_pa and not unstable:
-            if self._state[c] != S_PULSE:
-                self._state[c] = S_PULSE
-                self._ticks[c] = 0
-            self._ticks[c] += 1
-            if self._pulse_ms[c] == 0 and self._ticks[c] % self._pulse_every == 1:
-                step = max(p.step_fraction * target, p.step_min_pa)
-                self._pulse_to(c, min(target, pm + step))
-        else:
-            self._state[c] = S_HOLD_1
-            self._pulse_ms[c] = 0
-
-    def _logic(self, c: int, a: float, a_rel: float, slip: float, dv: float) -> None:
-        """One ECU tick of channel ``c``: wheel acceleration ``a``, the same relative to
-        the car ``a_rel``, slip and speed deficit ``dv`` against the reference."""
-        p = self.params
-        st = self._state[c]
-        self._ticks[c] += 1
-        a_rel_prev = self._arel_prev[c]
-        self._arel_prev[c] = a_rel
-        slip_ok = dv > p.dv_min_mps
-        # the wheel's own spin-up over the last tick, unfiltered (the filter rings past +a
-        # after a wheel stops dead): a wheel deep in slip that does not spin up faster than
-        # +a has not recovered
-        v = self._ref - dv
-        stalled = slip_ok and slip > p.stalled_slip \
-            and v - self._v_prev_tick[c] < p.stalled_spin_up_mps2 * self._ecu_dt
-        self._v_prev_tick[c] = v
-        if st == S_NORMAL or st == S_PULSE:
-            if slip_ok and slip > p.slip_max:
-                self._enter(c, S_DUMP)
-            elif a_rel < p.minus_a_rel_mps2 or a < p.minus_a_mps2:
-                self._resume[c] = st
-                self._enter(c, S_HOLD_1)
-                self._dv0[c] = dv
-            elif st == S_PULSE and self._ticks[c] % self._pulse_every == 0:
-                pm = self.model.pressure[c]
-                full = 0.98 * self._master * self.model.source_ratio[c]
-                if self._pulses[c] >= p.max_pulses or pm >= full:
-                    self._enter(c, S_NORMAL)
-                else:
-                    step = p.step_fraction * self._gentle() * self._p_unstable[c]
-                    step = max(step, p.step_min_pa)
-                    if pm > p.step_growth_above * self._p_unstable[c]:
-                        # past the pressure that last made the wheel unstable and still
-                        # stable: the road takes more (low to high mu), each step larger
-                        self._step_gain[c] = min(self._step_gain[c] * p.step_growth,
-                                                 p.step_gain_max)
-                        step *= self._step_gain[c]
-                    self._pulse_to(c, pm + step)
-        elif st == S_HOLD_1:
-            ref = self._ref
-            grow = p.slip_growth * ref
-            grow = max(grow, p.dv_growth_min_mps)
-            low = p.dv_growth_low_speed_m2s2 / max(1.0, ref)
-            grow = max(grow, low)
-            recovering = (a_rel - a_rel_prev) > p.recovering_rate_mps3 * self._ecu_dt
-            if slip_ok and (slip > p.slip_max or (dv > self._dv0[c] + grow and slip > p.slip_min
-                                                  and not recovering)) \
-                    or (self._too_deep[c] and not recovering):
-                self._enter(c, S_DUMP)
-            elif self._ticks[c] >= self._hold1_max and a_rel < p.minus_a_rel_mps2 \
-                    and slip_ok and slip > p.slip_min:
-                self._enter(c, S_DUMP)  # still running away after the whole hold: a slow
-                # runaway on a flat curve that the growth test misses
-            elif a_rel > p.resume_a_rel_mps2 or self._ticks[c] >= self._hold1_max:
-                # stable: the step was a transient; go on building as before
-                self._state[c] = self._resume[c]
-                self._ticks[c] = 0
-        elif st == S_DUMP:
-            a_pred = a_rel + p.dump_end_lead_s * (a_rel - a_rel_prev) / self._ecu_dt
-            if a_pred > p.dump_end_a_rel_mps2 and a > p.minus_a_mps2 and not stalled:
-                self._enter(c, S_HOLD_2)
-        elif st == S_HOLD_2:
-            slipping = (slip_ok and slip > p.slip_unstable) or self._behind[c]
-            if stalled:
-                self._enter(c, S_DUMP)  # not recovering: the road takes less than this
-            elif a > p.plus_A_mps2:
-                self._enter(c, S_FAST)
-            elif a > p.plus_a_mps2:
-                self._seen_plus_a[c] = True
-            elif self._seen_plus_a[c]:
-                self._enter(c, S_PULSE)
-            elif self._ticks[c] >= self._hold_wait:
-                if slipping and a_rel < -p.settled_a_rel_mps2:
-                    self._enter(c, S_DUMP)  # not coming back: the road takes less
-                elif not slipping or a_rel < p.settled_a_rel_mps2:
-                    # stable without a marked re-acceleration, or settled at the car's
-                    # speed (a released wheel: the reference is off)
-                    self._enter(c, S_PULSE)
-        elif st == S_FAST:
-            if a < p.plus_A_mps2:
-                self._enter(c, S_HOLD_3)
-        elif st == S_HOLD_3 and a < p.plus_a_mps2:
-            self._enter(c, S_PULSE)
+    def native_step(self):
+        """:func:`abs_step` as a cfunc of :data:`mjcoop.sim.native_step.SIGNATURE`, on this
+        controller's arrays (their addresses in the context array, which it keeps)."""
+        arrays = (self.state, self.istate, self.prm, self._mf, self._mi, self._ef, self._ei)
+        ctx = np.zeros(N_X, dtype=np.int64)
+        for k, a in enumerate(arrays):
+            ctx[2 * k] = a.ctypes.data
+            ctx[2 * k + 1] = a.size
+        ctx[X_NSIG] = self.signals.size
+        self._native_ctx = ctx  # the arrays themselves live as long as the controller
+        return _native_compiled().address, ctx
