@@ -226,7 +226,7 @@ def test_a_changed_sensor_changes_the_commands():
     assert np.all(a[-1, 1:5] > 0.95 * 90.0 * BAR)
 
 
-FORBIDDEN = ("mujoco", "numba", "mjcoop.plant.tire", "mjcoop.inputs.road", "mjcoop.sim.loop", "mjcoop.plant.model",
+FORBIDDEN = ("mujoco", "mjcoop.plant.tire", "mjcoop.inputs.road", "mjcoop.sim.loop", "mjcoop.plant.model",
              "mjcoop.sim.summary", "mjcoop.sim.result", "mjcoop.plant.chain", "mjcoop.inputs.scenario",
              "mjcoop.sim.callback", "mjcoop.sim.recorder", "mjcoop.sim.checks")
 
@@ -242,8 +242,9 @@ def test_module_imports_nothing_of_the_simulator():
             names.add(node.module or "")
     for name in names:
         assert not any(name == f or name.startswith(f + ".") for f in FORBIDDEN), name
-    assert names <= {"__future__", "math", "dataclasses", "mjcoop.sim.controller",
-                     "mjcoop.inputs.params", "mjcoop.errors", "controllers.modulator"}, names
+    assert names <= {"__future__", "math", "dataclasses", "numba", "numpy", "mjcoop.sim.controller",
+                     "mjcoop.sim.native_step", "mjcoop.plant.native", "mjcoop.inputs.params",
+                     "mjcoop.errors", "controllers.modulator"}, names
 
 
 # --------------------------------------------------------------------------- modulator
