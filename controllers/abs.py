@@ -61,6 +61,7 @@ from controllers.modulator import (
     MI_IN_OPEN,
     MI_OUT_CMD,
     MI_OUT_OPEN,
+    N_MF,
     HydraulicModulator,
     ModulatorParams,
     modulator_step,
@@ -334,7 +335,9 @@ F_REF = 65  # reference speed, m/s
 F_MASTER = 66  # master pressure sensor, Pa
 F_DECEL_LP = 67  # low-passed road deceleration, m/s^2
 F_GMA_LIMIT = 68  # allowed front left/right pressure difference, Pa
-N_F = 69
+F_MOD = 69  # N_MF: the plant's valve unit (controllers.modulator's MF_* slots)
+F_MODEL = F_MOD + N_MF  # N_MF: the ECU's model of it
+N_F = F_MODEL + N_MF
 # int64 state (per control channel; booleans as 0 / 1), then the tick counts of the calibration
 I_STATE = 0  # 4
 I_RESUME = 4  # 4
@@ -359,7 +362,10 @@ I_HOLD1_MAX = 58
 I_QUIET_TICKS = 59
 I_LOW_RISE_TICKS = 60
 I_CHANNELS = 61
-N_I = 62
+I_MOD_N = 62  # size of the plant unit's int state, which starts at N_I (MI_* slots)
+I_MODEL = 63  # where the ECU model's int state starts...
+I_MODEL_N = 64  # ...and its size
+N_I = 65
 # float64 calibration, built at reset (AbsParams fields, and what follows from them)
 P_RADIUS = 0
 P_PERIOD = 1
@@ -793,12 +799,16 @@ def _drive_valves(F, I, P, MI, EF, EI):
 
 
 @numba.njit(cache=True)
-def abs_step(w, wo, master, accel_x, pedal, cal, co, mot, mo, F, I, P, MF, MI, EF, EI, sig):
+def abs_step(w, wo, master, accel_x, pedal, cal, co, mot, mo, F, I, P, sig):
     """One controller call (1 ms): wheel speeds ``w[wo:wo + 4]`` (rad/s), the master
     pressure sensor, the accelerometer and the pedal pressure in; the plant unit's mean
     caliper pressures to ``cal[co:co + 4]`` and zero motor torques to ``mot[mo:mo + 4]``.
-    ``F``, ``I``: the ECU's state; ``P``: its calibration; ``MF``, ``MI``: the plant's
-    valve unit; ``EF``, ``EI``: the ECU's model of it; ``sig``: the signals."""
+    ``F``, ``I``: the ECU's state and, after it, the two valve units' (the plant's and the
+    ECU's model of it); ``P``: the calibration; ``sig``: the signals."""
+    MF = F[F_MOD:F_MOD + N_MF]
+    EF = F[F_MODEL:F_MODEL + N_MF]
+    MI = I[N_I:N_I + I[I_MOD_N]]
+    EI = I[I[I_MODEL]:I[I_MODEL] + I[I_MODEL_N]]
     r = P[P_RADIUS]
     for i in range(4):
         F[F_VSUM + i] += w[wo + i] * r
@@ -815,9 +825,9 @@ def abs_step(w, wo, master, accel_x, pedal, cal, co, mot, mo, F, I, P, MF, MI, E
 
 
 # the context array of the compiled step: address and size of each array
-X_F, X_I, X_P, X_MF, X_MI, X_EF, X_EI = 0, 2, 4, 6, 8, 10, 12
-X_NSIG = 14
-N_X = 15
+X_F, X_I, X_P = 0, 2, 4
+X_NSIG = 6
+N_X = 7
 
 
 def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
@@ -827,14 +837,11 @@ def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     c = numba.carray(ctx, N_X)
     s = numba.carray(sens, native_step.N_SENSORS)
     k = numba.carray(cmd, native_step.N_COMMANDS)
-    a = native.f64_array_1d
-    b = native.i64_array_1d
     abs_step(s, native_step.S_WHEEL, s[native_step.S_BOOSTER], s[native_step.S_ACCEL],
              s[native_step.S_PEDAL], k, native_step.K_CALIPER, k, native_step.K_MOTOR,
-             a(c[X_F], (c[X_F + 1],)), b(c[X_I], (c[X_I + 1],)), a(c[X_P], (c[X_P + 1],)),
-             a(c[X_MF], (c[X_MF + 1],)), b(c[X_MI], (c[X_MI + 1],)),
-             a(c[X_EF], (c[X_EF + 1],)), b(c[X_EI], (c[X_EI + 1],)),
-             numba.carray(sig, c[X_NSIG]))
+             native.f64_array_1d(c[X_F], (c[X_F + 1],)),
+             native.i64_array_1d(c[X_I], (c[X_I + 1],)),
+             native.f64_array_1d(c[X_P], (c[X_P + 1],)), numba.carray(sig, c[X_NSIG]))
     k[native_step.K_BOOSTER] = s[native_step.S_PEDAL]
 
 
@@ -883,8 +890,8 @@ class AbsController(Controller):
         self.ecu_model_params = ecu_model or self.modulator_params
         self.modulator = HydraulicModulator(self.modulator_params)
         self.model = HydraulicModulator(self.ecu_model_params)
-        self.state = np.zeros(N_F)  # the ECU's float state (F_* slots)
-        self.istate = np.zeros(N_I, dtype=np.int64)  # its int state (I_* slots)
+        self.state = np.zeros(N_F)  # the float state (F_* slots), set by reset
+        self.istate = np.zeros(N_I, dtype=np.int64)  # the int state (I_* slots), set by reset
         self.prm = np.zeros(N_P)  # its calibration (P_* slots), set by reset
         self._native_ctx = None
 
@@ -967,9 +974,15 @@ class AbsController(Controller):
             / ch.mass_kg
         q[P_ROLL_DECEL] = ctx.vehicle.tire.rolling_resistance * GRAVITY_MPS2
         q[P_DECEL_LP_GAIN] = ecu_dt / (p.rear_low_mu_filter_s + ecu_dt)
-        f, m = self.state, self.istate
-        f[:] = 0.0
-        m[:] = 0
+        # the ECU's state, then the two units' (which go on in these arrays)
+        n_mod, n_model = self.modulator.m.size, self.model.m.size
+        f = self.state = np.zeros(N_F)
+        m = self.istate = np.zeros(N_I + n_mod + n_model, dtype=np.int64)
+        self.modulator.bind(f[F_MOD:F_MOD + N_MF], m[N_I:N_I + n_mod])
+        self.model.bind(f[F_MODEL:F_MODEL + N_MF], m[N_I + n_mod:])
+        m[I_MOD_N] = n_mod
+        m[I_MODEL] = N_I + n_mod
+        m[I_MODEL_N] = n_model
         m[I_STATE:I_STATE + 4] = S_NORMAL
         m[I_RESUME:I_RESUME + 4] = S_NORMAL
         f[F_STEPGAIN:F_STEPGAIN + 4] = 1.0
@@ -982,8 +995,6 @@ class AbsController(Controller):
         m[I_QUIET_TICKS] = max(1, round(p.quiet_s / p.ecu_period_s))
         m[I_LOW_RISE_TICKS] = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
         m[I_CHANNELS] = 3 if p.rear_select_low else 4
-        self._mf, self._mi = self.modulator.f, self.modulator.m
-        self._ef, self._ei = self.model.f, self.model.m
         self._native_ctx = None
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._warm_up()
@@ -994,8 +1005,7 @@ class AbsController(Controller):
         w = np.full(4, 10.0)
         out = np.zeros(4)
         abs_step(w, 0, 0.0, 0.0, 0.0, out, 0, out, 0, self.state.copy(), self.istate.copy(),
-                 self.prm, self._mf.copy(), self._mi.copy(), self._ef.copy(), self._ei.copy(),
-                 np.zeros(self.signals.size))
+                 self.prm, np.zeros(self.signals.size))
 
     # ------------------------------------------------------------------ every call
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
@@ -1003,7 +1013,7 @@ class AbsController(Controller):
         abs_step(sensors.wheel_speed_rad_s, 0, float(sensors.booster_pressure_pa),
                  float(sensors.accel_x_mps2), float(sensors.pedal_pressure_pa),
                  cmd.caliper_pressure_pa, 0, mt, 0, self.state, self.istate, self.prm,
-                 self._mf, self._mi, self._ef, self._ei, self.signals)
+                 self.signals)
         cmd.booster_pressure_cmd_pa = sensors.pedal_pressure_pa
         if sensors.booster_fault:  # booster not to be trusted (hil): the motors help
             self._motor_fallback.step(t_s, sensors, mt)
@@ -1011,7 +1021,7 @@ class AbsController(Controller):
     def native_step(self):
         """:func:`abs_step` as a cfunc of :data:`mjcoop.sim.native_step.SIGNATURE`, on this
         controller's arrays (their addresses in the context array, which it keeps)."""
-        arrays = (self.state, self.istate, self.prm, self._mf, self._mi, self._ef, self._ei)
+        arrays = (self.state, self.istate, self.prm)
         ctx = np.zeros(N_X, dtype=np.int64)
         for k, a in enumerate(arrays):
             ctx[2 * k] = a.ctypes.data

@@ -144,6 +144,13 @@ class HydraulicModulator:
         m[MI_N_DELAY] = n_delay
         self.m = m
 
+    def bind(self, f: np.ndarray, m: np.ndarray) -> None:
+        """Go on in ``f`` and ``m`` (views into a caller's larger arrays, of the sizes of
+        ``self.f`` and ``self.m``), with the state copied there."""
+        f[:] = self.f
+        m[:] = self.m
+        self.f, self.m = f, m
+
     @property
     def pressure(self) -> np.ndarray:
         return self.f[MF_PRESSURE:MF_PRESSURE + 4]
