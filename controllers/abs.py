@@ -492,6 +492,8 @@ def _pulse_to(c, target, F, I, P, EF):
     I[I_PULSES + c] += 1
 
 
+# callers pass the state as np.int64(S_...): a bare constant is a literal to numba, and
+# each value would compile a specialisation of its own
 @numba.njit(cache=True)
 def _enter(c, state, F, I, P, EF):
     prev = I[I_STATE + c]
@@ -584,16 +586,16 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
     F[F_VTICK + c] = v
     if st == S_NORMAL or st == S_PULSE:
         if slip_ok and slip > P[P_SLIP_MAX]:
-            _enter(c, S_DUMP, F, I, P, EF)
+            _enter(c, np.int64(S_DUMP), F, I, P, EF)
         elif a_rel < P[P_MINUS_A_REL] or a < P[P_MINUS_A]:
             I[I_RESUME + c] = st
-            _enter(c, S_HOLD_1, F, I, P, EF)
+            _enter(c, np.int64(S_HOLD_1), F, I, P, EF)
             F[F_DV0 + c] = dv
         elif st == S_PULSE and I[I_TICKS + c] % I[I_PULSE_EVERY] == 0:
             pm = EF[MF_PRESSURE + c]
             full = 0.98 * F[F_MASTER] * EF[MF_SOURCE + c]
             if I[I_PULSES + c] >= P[P_MAX_PULSES] or pm >= full:
-                _enter(c, S_NORMAL, F, I, P, EF)
+                _enter(c, np.int64(S_NORMAL), F, I, P, EF)
             else:
                 step = P[P_STEP_FRACTION] * _gentle(F, P) * F[F_PUNSTABLE + c]
                 step = _max(step, P[P_STEP_MIN])
@@ -614,10 +616,10 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
         if slip_ok and (slip > P[P_SLIP_MAX] or (dv > F[F_DV0 + c] + grow and slip > P[P_SLIP_MIN]
                                                  and not recovering)) \
                 or (I[I_TOO_DEEP + c] != 0 and not recovering):
-            _enter(c, S_DUMP, F, I, P, EF)
+            _enter(c, np.int64(S_DUMP), F, I, P, EF)
         elif I[I_TICKS + c] >= I[I_HOLD1_MAX] and a_rel < P[P_MINUS_A_REL] \
                 and slip_ok and slip > P[P_SLIP_MIN]:
-            _enter(c, S_DUMP, F, I, P, EF)  # still running away after the whole hold: a
+            _enter(c, np.int64(S_DUMP), F, I, P, EF)  # still running away after the whole hold: a
             # slow runaway on a flat curve that the growth test misses
         elif a_rel > P[P_RESUME_A_REL] or I[I_TICKS + c] >= I[I_HOLD1_MAX]:
             # stable: the step was a transient; go on building as before
@@ -626,29 +628,29 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
     elif st == S_DUMP:
         a_pred = a_rel + P[P_DUMP_LEAD] * (a_rel - a_rel_prev) / P[P_ECU_DT]
         if a_pred > P[P_DUMP_END] and a > P[P_MINUS_A] and not stalled:
-            _enter(c, S_HOLD_2, F, I, P, EF)
+            _enter(c, np.int64(S_HOLD_2), F, I, P, EF)
     elif st == S_HOLD_2:
         slipping = (slip_ok and slip > P[P_SLIP_UNSTABLE]) or I[I_BEHIND + c] != 0
         if stalled:
-            _enter(c, S_DUMP, F, I, P, EF)  # not recovering: the road takes less than this
+            _enter(c, np.int64(S_DUMP), F, I, P, EF)  # not recovering: the road takes less than this
         elif a > P[P_PLUS_A_BIG]:
-            _enter(c, S_FAST, F, I, P, EF)
+            _enter(c, np.int64(S_FAST), F, I, P, EF)
         elif a > P[P_PLUS_A]:
             I[I_SEEN_PLUS_A + c] = 1
         elif I[I_SEEN_PLUS_A + c] != 0:
-            _enter(c, S_PULSE, F, I, P, EF)
+            _enter(c, np.int64(S_PULSE), F, I, P, EF)
         elif I[I_TICKS + c] >= I[I_HOLD_WAIT]:
             if slipping and a_rel < -P[P_SETTLED]:
-                _enter(c, S_DUMP, F, I, P, EF)  # not coming back: the road takes less
+                _enter(c, np.int64(S_DUMP), F, I, P, EF)  # not coming back: the road takes less
             elif not slipping or a_rel < P[P_SETTLED]:
                 # stable without a marked re-acceleration, or settled at the car's
                 # speed (a released wheel: the reference is off)
-                _enter(c, S_PULSE, F, I, P, EF)
+                _enter(c, np.int64(S_PULSE), F, I, P, EF)
     elif st == S_FAST:
         if a < P[P_PLUS_A_BIG]:
-            _enter(c, S_HOLD_3, F, I, P, EF)
+            _enter(c, np.int64(S_HOLD_3), F, I, P, EF)
     elif st == S_HOLD_3 and a < P[P_PLUS_A]:
-        _enter(c, S_PULSE, F, I, P, EF)
+        _enter(c, np.int64(S_PULSE), F, I, P, EF)
 
 
 @numba.njit(cache=True)
@@ -837,8 +839,10 @@ def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     c = numba.carray(ctx, N_X)
     s = numba.carray(sens, native_step.N_SENSORS)
     k = numba.carray(cmd, native_step.N_COMMANDS)
-    abs_step(s, native_step.S_WHEEL, s[native_step.S_BOOSTER], s[native_step.S_ACCEL],
-             s[native_step.S_PEDAL], k, native_step.K_CALIPER, k, native_step.K_MOTOR,
+    # the offsets as np.int64, not literals: the same specialisation of abs_step as step()'s
+    abs_step(s, np.int64(native_step.S_WHEEL), s[native_step.S_BOOSTER],
+             s[native_step.S_ACCEL], s[native_step.S_PEDAL], k,
+             np.int64(native_step.K_CALIPER), k, np.int64(native_step.K_MOTOR),
              native.f64_array_1d(c[X_F], (c[X_F + 1],)),
              native.i64_array_1d(c[X_I], (c[X_I + 1],)),
              native.f64_array_1d(c[X_P], (c[X_P + 1],)), numba.carray(sig, c[X_NSIG]))
