@@ -171,7 +171,7 @@ def tick(cx, k, t):  # pragma: no cover - compiled
             act[IN_REGEN] = w
         ctrl = _f(cx, A_CTRL)
         if cx[O_X + X_STEERING] != 0:  # the open-loop steering table
-            a = np.interp(t, _f(cx, A_STEER_T), _f(cx, A_STEER_A))
+            a = _interp(t, _f(cx, A_STEER_T), _f(cx, A_STEER_A))
             sact = _i(cx, I_STEER_ACT)
             ctrl[sact[0]] = a
             ctrl[sact[1]] = a
@@ -205,6 +205,31 @@ def tick(cx, k, t):  # pragma: no cover - compiled
         n = m
     m = cx[O_X + X_N_STEPS] - k
     return m if m < n else n
+
+
+@numba.njit(cache=True, inline="always")
+def _interp(x, xp, fp):  # pragma: no cover - compiled
+    """``np.interp(x, xp, fp)`` for one finite ``x``, NumPy's arithmetic to the bit
+    (numba's own np.interp took 3.5 s of a cold cache's compile): the last breakpoint
+    at or before ``x``, the end values outside, a NaN from one side retried from the
+    other."""
+    n = xp.shape[0]
+    if n == 1 or x < xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    j = 0
+    while xp[j + 1] <= x:
+        j += 1
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    r = slope * (x - xp[j]) + fp[j]
+    if np.isnan(r):
+        r = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(r) and fp[j] == fp[j + 1]:
+            r = fp[j]
+    return r
 
 
 @numba.njit(cache=True, inline="always")

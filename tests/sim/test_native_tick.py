@@ -15,7 +15,7 @@ from mjcoop.inputs.scenario import Scenario, from_dict, load_toml
 from mjcoop.sim.loop import RunOptions, run
 from mjcoop.sim.tick import TickContext
 
-NATIVE_CONTROLLERS = ("none", "coop")
+NATIVE_CONTROLLERS = ("none", "abs", "coop")
 
 
 def _cases(c):
@@ -84,3 +84,20 @@ def test_a_subclass_that_overrides_step_runs_its_own_step():
     full = run(sc)
     peak = np.max(res.traces["booster_pressure_cmd_pa"])
     assert peak == pytest.approx(0.5 * np.max(full.traces["booster_pressure_cmd_pa"]))
+
+
+def test_the_ticks_steering_interpolation_is_numpys_to_the_bit():
+    import numba
+
+    from mjcoop.sim.tick import _interp
+
+    f = numba.njit(lambda x, xp, fp: _interp(x, xp, fp))
+    rng = np.random.default_rng(3)
+    for trial in range(400):
+        n = int(rng.integers(1, 7))
+        xp = np.sort(rng.uniform(0.0, 10.0, n))
+        if n > 2 and trial % 3 == 0:
+            xp[1] = xp[2]  # a step in the table
+        fp = rng.normal(size=n)
+        for x in np.concatenate([rng.uniform(-1.0, 11.0, 10), xp]):
+            assert f(x, xp, fp) == np.interp(x, xp, fp)
