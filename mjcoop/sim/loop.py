@@ -61,7 +61,7 @@ from mjcoop.sim.native_step import S_REGEN
 from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
-from mjcoop.sim.tick import NEED_NOISE, TickContext, tick
+from mjcoop.sim.tick import NEED_NOISE, RUN_STOPPED, TickContext, advance
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
@@ -197,9 +197,9 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 demand=demand, pedal=pedal, half_dt=half_dt, ideal=opts.ideal_actuators,
                 noise=sn if noisy else None, rng=rng,
                 steer_t=steer_t if steering else None, steer_a=steer_a,
-                steer_act=steer_act, steer_ratio=ratio)
+                steer_act=steer_act, steer_ratio=ratio, check_state=st)
             tc.sens[S_REGEN] = regen_w[0]
-            tick.compile(_TICK_SIG)  # compiles/loads it before the clock starts
+            advance.compile(_ADVANCE_SIG)  # compiles/loads it before the clock starts
         wall0 = _time.perf_counter()
         j = 0
         k = 0
@@ -208,19 +208,17 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
             # the compiled tick at each instant where more than physics runs, then the
             # physics to the next one in one call
             cx = tc.cx
-            while k < n_steps:
-                n = tick(cx, k, d.time)
-                if n == NEED_NOISE:
+            while True:
+                k, why = advance(cx, k)
+                if why == NEED_NOISE:
                     tc.draw_noise()
                     continue
-                step(m, d, n)
-                k += n
-                if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
+                if why == RUN_STOPPED:
                     stop_row = st[C_STOP_ROW] if st[C_STOP_ROW] >= 0.0 else math.inf
                     if st[C_BAD] != 0.0 and st[C_BAD_ROW] <= stop_row:
                         _diverged(d, st, dt)
                     stopped_step = int(stop_row)
-                    break
+                break
             j = tc.finish(chain)
         else:
             pacer = opts.pacer
@@ -305,7 +303,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     return res
 
 
-_TICK_SIG = "int64(int64[::1], int64, float64)"
+_ADVANCE_SIG = "UniTuple(int64, 2)(int64[::1], int64)"
 
 
 def _native_step(ctrl, opts, chain, driver):

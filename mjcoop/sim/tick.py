@@ -12,20 +12,30 @@ At tick ``k`` (time ``t``), in the order of the Python loop (mjcoop.sim.loop):
    block and the booster block (each applies the output of its previous period: the
    sample-and-hold of mjcoop.plant.chain), the calipers and brake torques into MuJoCo;
 
-and returns the number of physics steps to the next tick, which the loop makes in one
-``mj_step`` call. The run's arrays reach it as one table of addresses and sizes
+and returns the number of physics steps to the next tick. :func:`advance` runs the
+ticks and MuJoCo's C ``mj_step`` between them in one compiled loop, back to Python only
+when the run stops or diverges (the callback's check flags) or needs more drawn sensor
+noise. The run's arrays reach it as one table of addresses and sizes
 (:class:`TickContext`), so a call costs a few scalar arguments, not thirty arrays.
 """
 
 from __future__ import annotations
 
+import ctypes
+from pathlib import Path
+
+import mujoco
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from mjcoop.channels import INPUT_SLOT
 from mjcoop.plant.actuator_blocks import _booster_step, _motor_envelope, _motor_step_speed
 from mjcoop.plant.chain import _SLOTS, _hydraulics
-from mjcoop.plant.native import f64_array_1d, f64_array_2d, i64_array_1d
+from mjcoop.plant.native import f64_array_1d, f64_array_2d, i64_array_1d, time_address
+from mjcoop.sim.checks import C_BAD, C_STOP_ROW, N_CHECK_STATE
 from mjcoop.sim.native_step import (
     K_BOOSTER,
     K_CALIPER,
@@ -59,9 +69,10 @@ I_SPIN, I_MACT, I_MCTR, I_BCTR, I_SLOT, I_CCTX, I_IST, I_STEER_ACT = range(8)
 O_I = O_B + 3 * N_B
 # ... and the int scalars
 (X_CTRL_EVERY, X_CHAIN_EVERY, X_N_STEPS, X_BRAKE_STEP, X_ACC, X_GYRO, X_MDELAY, X_BDELAY,
- X_CFN, X_NREGEN, X_IDEAL, X_NOISY, X_STEERING) = range(13)
+ X_CFN, X_NREGEN, X_IDEAL, X_NOISY, X_STEERING, X_MJ_STEP, X_MODEL, X_DATA, X_TIME,
+ X_CHECK) = range(18)
 O_X = O_I + 2 * 8
-N_CTX = O_X + 13
+N_CTX = O_X + 18
 # the float scalars (A_FS)
 (FS_DEMAND, FS_PEDAL, FS_HALF_DT, FS_REGEN_NEXT, FS_PCMD, FS_PLINE, FS_PMAX, FS_REGEN_MAX,
  FS_W_STD, FS_A_STD, FS_Y_STD, FS_P_STD, FS_RATIO) = range(13)
@@ -73,6 +84,8 @@ NEED_NOISE = -1
 """What :func:`tick` returns when the drawn noise is used up: the loop draws the next
 block (:meth:`TickContext.draw_noise`) and calls it again for the same step."""
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
+# what advance() returns with the step it reached
+RUN_END, RUN_STOPPED = 0, 1
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_REGEN = INPUT_SLOT["regen_limit_w"]
 
@@ -92,6 +105,43 @@ def _f2(cx, i):  # pragma: no cover - compiled
 def _i(cx, i):  # pragma: no cover - compiled
     b = O_I + 2 * i
     return i64_array_1d(cx[b], (cx[b + 1],))
+
+
+@intrinsic
+def _mj_step(typingctx, address, model, data):
+    """``mj_step(model, data)`` through the C function at ``address`` (all int64)."""
+    sig = types.void(types.int64, types.int64, types.int64)
+
+    def codegen(cgctx, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [vp, vp])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(fn, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
+        return cgctx.get_dummy_value()
+
+    return sig, codegen
+
+
+@numba.njit(cache=True)
+def advance(cx, k):  # pragma: no cover - compiled
+    """From physics step ``k``: the tick, then the physics to the next tick (MuJoCo's
+    ``mj_step`` called from here, its passive callback the run's compiled one), until
+    the run's steps are done, the callback's checks flag a stop or a divergence, or the
+    drawn sensor noise is used up. Returns ``(k, RUN_END | RUN_STOPPED | NEED_NOISE)``."""
+    time = f64_array_1d(cx[O_X + X_TIME], (1,))
+    st = f64_array_1d(cx[O_X + X_CHECK], (N_CHECK_STATE,))
+    fn, m, d = cx[O_X + X_MJ_STEP], cx[O_X + X_MODEL], cx[O_X + X_DATA]
+    n_steps = cx[O_X + X_N_STEPS]
+    while k < n_steps:
+        n = tick(cx, k, time[0])
+        if n == NEED_NOISE:
+            return k, NEED_NOISE
+        for _ in range(n):
+            _mj_step(fn, m, d)
+        k += n
+        if st[C_BAD] != 0.0 or st[C_STOP_ROW] >= 0.0:
+            return k, RUN_STOPPED
+    return k, RUN_END
 
 
 @numba.njit(cache=True)
@@ -251,7 +301,8 @@ class TickContext:
     def __init__(self, *, model, data, chain, ctrl_address, ctrl_context, signals, sig_buf,
                  sig_t, act, regen_t, regen_w, ctrl_every, chain_every, n_steps, brake_step,
                  acc_adr, gyro_adr, demand, pedal, half_dt, ideal=False, noise=None, rng=None,
-                 steer_t=None, steer_a=None, steer_act=(0, 0), steer_ratio=1.0):
+                 steer_t=None, steer_a=None, steer_act=(0, 0), steer_ratio=1.0,
+                 check_state=None):
         motor, booster = chain.motor, chain.booster
         if ideal:  # stand-ins for the blocks' state, which the tick then leaves alone
             motor, booster = _NoMotor(), _NoBooster()
@@ -319,7 +370,13 @@ class TickContext:
             cx += [a.ctypes.data, a.size]
         cx += [ctrl_every, chain_every, n_steps, brake_step, acc_adr, gyro_adr,
                motor.delay_steps, booster.delay_steps, ctrl_address, len(self._regen_t),
-               int(ideal), int(noise is not None), int(steering)]
+               int(ideal), int(noise is not None), int(steering), mj_step_address(),
+               model._address, data._address, time_address(data),
+               check_state.ctypes.data if check_state is not None else 0]
+        if check_state is not None and (check_state.dtype != np.float64
+                                        or check_state.size != N_CHECK_STATE):
+            raise RuntimeError("mjcoop.sim.tick: the check state is not the callback's")
+        self._check = check_state
         self.cx = np.array(cx, dtype=np.int64)
         assert self.cx.size == N_CTX
 
@@ -358,3 +415,21 @@ class _NoBooster:
     def __init__(self):
         self._st, self._buf, self._prm = np.zeros(2), np.zeros(1), np.zeros(9)
         self._ctr = np.zeros(2, dtype=np.int64)
+
+
+_MJ_STEP: list[int] = [0]
+
+
+def mj_step_address() -> int:
+    """The address of MuJoCo's C ``mj_step`` in the library the bindings loaded (the one
+    libmujoco beside them). Called from compiled code, a MuJoCo error inside it (none
+    happens with mjcoop's model: warnings, such as a bad qacc, are flags the checks read)
+    would abort the process instead of raising; the Python loop remains for a run that
+    wants MuJoCo's own error handling (``RunOptions(native=False)``)."""
+    if _MJ_STEP[0] == 0:
+        lib = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
+        if not lib:
+            raise RuntimeError("mjcoop.sim.tick: libmujoco not found beside the bindings")
+        f = ctypes.CDLL(str(lib[0])).mj_step
+        _MJ_STEP[0] = ctypes.cast(f, ctypes.c_void_p).value
+    return _MJ_STEP[0]
