@@ -19,6 +19,7 @@ import argparse
 import atexit
 import contextlib
 import gc
+import importlib.abc
 import os
 import signal
 import sys
@@ -253,20 +254,43 @@ def _interrupts():
             signal.signal(sig, old if old is not None else signal.SIG_DFL)
 
 
+_MUJOCO_HANDLERS: list = []
+"""The warning handler MuJoCo had before each running command caught its messages
+(innermost last; None: that command has not touched MuJoCo yet)."""
+
+
 @contextlib.contextmanager
 def _mujoco_messages():
     """MuJoCo prints its warnings ("Nan, Inf or huge value in QACC...") to stderr and
     appends them to ``MUJOCO_LOG.TXT`` in the current directory; the loop reports a
-    divergence itself (exit 3), from the warning counters in ``MjData``. Catch them."""
-    import mujoco
-
-    caught: list[str] = []
-    old = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(caught.append)
+    divergence itself (exit 3), from the warning counters in ``MjData``. Catch them from
+    :func:`_catch_mujoco_messages` on, until the command ends (then MuJoCo's handler is
+    put back)."""
+    _MUJOCO_HANDLERS.append(None)
     try:
-        yield caught
+        yield
     finally:
-        mujoco.set_mju_user_warning(old)
+        old = _MUJOCO_HANDLERS.pop()
+        if old is not None:
+            import mujoco  # lazy: loaded already (it caught this command's messages)
+
+            mujoco.set_mju_user_warning(old[0])
+
+
+def _catch_mujoco_messages() -> None:
+    """Catch MuJoCo's warnings for the running command (see :func:`_mujoco_messages`);
+    called before the command first uses MuJoCo. ``brake`` calls it after its input is
+    checked, so that a bad flag is refused before MuJoCo loads (issue 14)."""
+    if not _MUJOCO_HANDLERS or _MUJOCO_HANDLERS[-1] is not None:
+        return
+    import mujoco  # lazy: start-up time (a bad flag is refused before MuJoCo loads)
+
+    _MUJOCO_HANDLERS[-1] = (mujoco.get_mju_user_warning(),)
+    mujoco.set_mju_user_warning(_drop_message)
+
+
+def _drop_message(message: str) -> None:
+    """MuJoCo's warning handler while a command runs: nothing is printed or logged."""
 
 
 def _quiet_stdout() -> None:
@@ -278,6 +302,10 @@ def _quiet_stdout() -> None:
 
 
 _EXIT_CODE = [0]  # the process's status, for an exit that skips the interpreter's teardown
+_FAST_EXIT = [False]
+"""Set by a command whose process may end without the interpreter's teardown
+(:func:`_leave_now`): every file it wrote is closed, it started no thread or child that
+needs one, and it loaded no foreign code (an FMU, a viewer, a CAN node)."""
 
 
 def _leave_if_python_fmu() -> None:
@@ -294,11 +322,41 @@ def _leave_if_python_fmu() -> None:
         os._exit(_EXIT_CODE[0])
 
 
+class _NumbaBlasProbe(importlib.abc.MetaPathFinder):
+    """numba, when it sets up its CPU target (at the first kernel a run loads from its
+    cache), imports ``scipy.linalg`` for one probe, ``numba.np.arraymath._check_blas``:
+    may a jitted ``np.convolve`` / ``np.correlate`` call BLAS? That import is about 0.2 s
+    of CPU (scipy's array-API layer walks every lazy submodule of numpy: numpy.f2py,
+    numpy.testing), a fifth of a ``brake`` process (issue 14). No jitted code here calls
+    either function (``tests/cli/test_startup.py`` checks), so this probe alone is
+    refused: it answers as on a machine without scipy, which numba supports, and every
+    kernel compiles to the same code. Any other import of scipy goes on as usual; the
+    finder removes itself after the probe."""
+
+    _PROBE = ("_check_blas", os.path.join("numba", "np", "arraymath.py"))
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "scipy.linalg":
+            return None
+        frame = sys._getframe(1)
+        while frame is not None:
+            code = frame.f_code
+            if code.co_name == self._PROBE[0] and code.co_filename.endswith(self._PROBE[1]):
+                with contextlib.suppress(ValueError):
+                    sys.meta_path.remove(self)
+                raise ModuleNotFoundError(f"{name} (skipped for numba's BLAS probe)",
+                                          name=name)
+            frame = frame.f_back
+        return None
+
+
 def _as_process() -> None:
     """Start-up and exit settings for a process that is this command (the console script,
     ``python -m mjcoop.cli``), never for a caller in its own process (which passes argv).
     Measured in issue 14."""
     atexit.register(_leave_if_python_fmu)  # first registered: called last
+    if "scipy.linalg" not in sys.modules:
+        sys.meta_path.insert(0, _NumbaBlasProbe())
     # nothing here renders: MuJoCo need not load GLFW (0.1-0.15 s of `import mujoco`)
     os.environ.setdefault("MUJOCO_GL", "disable")
     # every matrix here is tiny: OpenBLAS' worker threads (one per core, started when
@@ -317,10 +375,36 @@ def _as_process() -> None:
     atexit.register(gc.freeze)
 
 
+def _leave_now(code: int) -> None:
+    """End the process with ``code`` without the interpreter's teardown, which after a run
+    frees the objects of numba, llvmlite, mujoco and numpy one module at a time (30-40 ms
+    of a ``brake`` process; issue 14). The exit handlers still run (the PythonFMU one
+    included). Returns, leaving the exit to the interpreter, when a thread that is not a
+    daemon still runs (the interpreter would wait for it) or stdout or stderr cannot be
+    flushed (the interpreter reports that as it always does)."""
+    threading = sys.modules.get("threading")
+    if threading is not None and any(t.is_alive() and not t.daemon
+                                     for t in threading.enumerate()
+                                     if t is not threading.main_thread()):
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    atexit._run_exitfuncs()
+    for f in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            f.flush()
+    os._exit(code)
+
+
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
         _as_process()
         _EXIT_CODE[0] = code = _main(argv)
+        if _FAST_EXIT[0]:
+            _leave_now(code)
         return code
     return _main(argv)
 
@@ -375,7 +459,8 @@ def _error(args, exc) -> None:
 
 def _dispatch(args) -> int:
     if args.command == "brake":
-        return _brake(args)
+        return _brake(args)  # catches MuJoCo's messages once its input is checked
+    _catch_mujoco_messages()
     if args.command == "compare":
         return _compare(args)
     if args.command == "bode":
@@ -401,10 +486,10 @@ def _dispatch(args) -> int:
 
 
 def _brake(args) -> int:
-    # lazy: start-up time (each command loads what it uses)
-    from mjcoop.outputs.export import check_trace_target
-
     if args.trace is not None:
+        # lazy: start-up time (each command loads what it uses)
+        from mjcoop.outputs.export import check_trace_target
+
         check_trace_target(args.trace, "--trace")
     check_output(args.rrd, ".rrd", "--rrd")
     check_out_dir(args.out)
@@ -415,12 +500,13 @@ def _brake(args) -> int:
             raise InputError("--model: not supported together with --hil")
         cfg.check_log_targets()
     viewer = check_viewer(args)
-    # lazy: start-up time (each command loads what it uses)
-    from mjcoop.outputs.export import write_trace
+    # lazy: start-up time (a bad flag is refused before numpy loads)
+    from mjcoop.inputs.scenario import CONTROLLERS
 
-    # lazy: start-up time (each command loads what it uses)
-    from mjcoop.outputs.text import format_summary
-
+    # a built-in controller, no CAN, no rerun: nothing needs the interpreter's teardown
+    _FAST_EXIT[0] = (cfg is None and viewer is None and args.rrd is None
+                     and sc.controller in CONTROLLERS)
+    _catch_mujoco_messages()
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.sim.loop import RunOptions, run
 
@@ -437,6 +523,9 @@ def _brake(args) -> int:
             res = run(sc, opts, model_xml=args.model)
         if args.trace:
             progress(1, 1, f"writing {args.trace.name}")
+            # lazy: start-up time (each command loads what it uses)
+            from mjcoop.outputs.export import write_trace
+
             write_trace(res, args.trace)
         rerun_outputs(args, viewer, {res.summary["controller"]: res}, live)
         figure = None
@@ -451,7 +540,13 @@ def _brake(args) -> int:
     wrote = list(cfg.log) if cfg is not None else []
     wrote += [p for p in (args.trace, args.rrd, figure) if p is not None]
     say_wrote(args, wrote)
-    print(dumps(res.summary) if args.json else format_summary(res.summary))
+    if args.json:
+        print(dumps(res.summary))
+    else:
+        # lazy: start-up time (each command loads what it uses)
+        from mjcoop.outputs.text import format_summary
+
+        print(format_summary(res.summary))
     return 0
 
 
