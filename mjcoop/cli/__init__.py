@@ -322,30 +322,34 @@ def _leave_if_python_fmu() -> None:
         os._exit(_EXIT_CODE[0])
 
 
-class _NumbaBlasProbe(importlib.abc.MetaPathFinder):
-    """numba, when it sets up its CPU target (at the first kernel a run loads from its
-    cache), imports ``scipy.linalg`` for one probe, ``numba.np.arraymath._check_blas``:
-    may a jitted ``np.convolve`` / ``np.correlate`` call BLAS? That import is about 0.2 s
-    of CPU (scipy's array-API layer walks every lazy submodule of numpy: numpy.f2py,
-    numpy.testing), a fifth of a ``brake`` process (issue 14). No jitted code here calls
-    either function (``tests/cli/test_startup.py`` checks), so this probe alone is
-    refused: it answers as on a machine without scipy, which numba supports, and every
-    kernel compiles to the same code. Any other import of scipy goes on as usual; the
-    finder removes itself after the probe."""
+class _NumbaProbes(importlib.abc.MetaPathFinder):
+    """When numba sets up its CPU target (at the first kernel a run loads from its cache)
+    it imports two optional libraries only to probe them: ``scipy.linalg``, to decide
+    whether a jitted ``np.convolve`` / ``np.correlate`` may call BLAS
+    (``numba.np.arraymath._check_blas``), and ``cffi``, to recognise cffi functions
+    passed to jitted code (``numba.core.typing.cffi_utils``). Together 0.2-0.25 s of CPU,
+    a fifth of a ``brake`` process (issue 14; most of it scipy's array-API layer walking
+    every lazy submodule of numpy: numpy.f2py, numpy.testing). No code here jits either
+    numpy function or uses cffi (``tests/cli/test_startup.py`` checks), so these two
+    imports, and only when numba's probe makes them, are refused: numba answers as on a
+    machine without scipy or cffi, which it supports, and every kernel compiles to the
+    same code. Any other import of scipy or cffi goes on as usual."""
 
-    _PROBE = ("_check_blas", os.path.join("numba", "np", "arraymath.py"))
+    # module refused -> the numba function (and file) whose import of it is refused
+    _PROBES = {
+        "scipy.linalg": ("_check_blas", os.path.join("numba", "np", "arraymath.py")),
+        "cffi": ("<module>", os.path.join("numba", "core", "typing", "cffi_utils.py")),
+    }
 
     def find_spec(self, name, path=None, target=None):
-        if name != "scipy.linalg":
+        probe = self._PROBES.get(name)
+        if probe is None:
             return None
         frame = sys._getframe(1)
         while frame is not None:
             code = frame.f_code
-            if code.co_name == self._PROBE[0] and code.co_filename.endswith(self._PROBE[1]):
-                with contextlib.suppress(ValueError):
-                    sys.meta_path.remove(self)
-                raise ModuleNotFoundError(f"{name} (skipped for numba's BLAS probe)",
-                                          name=name)
+            if code.co_name == probe[0] and code.co_filename.endswith(probe[1]):
+                raise ModuleNotFoundError(f"{name} (skipped for numba's probe)", name=name)
             frame = frame.f_back
         return None
 
@@ -355,8 +359,7 @@ def _as_process() -> None:
     ``python -m mjcoop.cli``), never for a caller in its own process (which passes argv).
     Measured in issue 14."""
     atexit.register(_leave_if_python_fmu)  # first registered: called last
-    if "scipy.linalg" not in sys.modules:
-        sys.meta_path.insert(0, _NumbaBlasProbe())
+    sys.meta_path.insert(0, _NumbaProbes())
     # nothing here renders: MuJoCo need not load GLFW (0.1-0.15 s of `import mujoco`)
     os.environ.setdefault("MUJOCO_GL", "disable")
     # every matrix here is tiny: OpenBLAS' worker threads (one per core, started when

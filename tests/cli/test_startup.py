@@ -85,7 +85,7 @@ def test_bad_input_is_refused_before_mujoco_and_numba_load(tmp_path, argv, match
 def test_brake_json_process_keeps_its_output_and_status_through_the_fast_exit(tmp_path):
     """A finished ``brake --json --trace``: one JSON object on stdout, "wrote FILE" on
     stderr, the trace whole, status 0; the exit handlers ran and the interpreter's
-    teardown was skipped; numba's BLAS probe did not load scipy.linalg (issue 14)."""
+    teardown was skipped; numba's probes did not load scipy.linalg or cffi (issue 14)."""
     (tmp_path / "short.toml").write_text(SHORT)
     proc, modules, teardown = _process(tmp_path, "brake", "--scenario", "short.toml",
                                        "--json", "--trace", "t.csv")
@@ -102,7 +102,7 @@ def test_brake_json_process_keeps_its_output_and_status_through_the_fast_exit(tm
     t = [float(r[names.index("time_s")]) for r in data]
     assert t[-1] == pytest.approx(0.3, abs=0.01)  # max_time_s: the run recorded to its end
     assert _loaded(modules, "numba") and _loaded(modules, "mujoco")  # it did run
-    assert not _loaded(modules, "scipy.linalg")
+    assert not _loaded(modules, "scipy.linalg") and not _loaded(modules, "cffi")
     assert not teardown
 
 
@@ -131,10 +131,12 @@ def _numba_modules() -> list[Path]:
     return out
 
 
-def test_no_jitted_code_uses_what_numbas_skipped_blas_probe_decides():
-    """The CLI refuses numba's one BLAS probe (mjcoop.cli._NumbaBlasProbe), which decides
-    only how a jitted np.convolve / np.correlate is compiled (numba.np.arraymath,
-    _get_inner_prod): no module that uses numba may call them."""
+def test_no_code_uses_what_numbas_skipped_probes_decide():
+    """The CLI refuses numba's probes of scipy.linalg and cffi (mjcoop.cli._NumbaProbes):
+    the first decides only how a jitted np.convolve / np.correlate is compiled
+    (numba.np.arraymath, _get_inner_prod), the second whether cffi functions can be
+    passed to jitted code. No module that uses numba may call the two, and none may use
+    cffi."""
     modules = _numba_modules()
     assert ROOT / "mjcoop" / "plant" / "chain.py" in modules  # the scan finds them
     bad = []
@@ -142,4 +144,11 @@ def test_no_jitted_code_uses_what_numbas_skipped_blas_probe_decides():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Attribute) and node.attr in ("convolve", "correlate"):
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.attr}")
+    for pkg in ("mjcoop", "controllers", "hil"):
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                         [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+                bad += [f"{path.relative_to(ROOT)}:{node.lineno}: imports {n}"
+                        for n in names if n == "cffi" or n.startswith("cffi.")]
     assert not bad, bad
