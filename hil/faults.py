@@ -42,8 +42,6 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from mjcoop.errors import SEED, InputError, Range, check_table, non_negative
 
 MAX_TIME_S = 600.0
@@ -159,6 +157,10 @@ class FaultSchedule:
         self.reset()
 
     def reset(self) -> None:
+        # lazy: start-up time (`mjcoop brake` builds its --hil options from this package
+        # and refuses a bad flag before numpy loads)
+        import numpy as np
+
         s = self.cfg.seed
         self._rng = {k: np.random.default_rng([s, i]) for i, k in enumerate(FAULT_KINDS)}
         self.injected: dict[str, int] = {}

@@ -41,9 +41,17 @@ from mjcoop.cli.common import (
 from mjcoop.cli.procedure import add_parser as add_procedure_parser
 from mjcoop.errors import InputError, Interrupted, SimulationDiverged
 from mjcoop.outputs import files as outputs
-from mjcoop.outputs.text import dumps
 
 WHEEL_KEYS = ("fl", "fr", "rl", "rr")
+
+
+def __getattr__(name: str):
+    # lazy (PEP 562): ``mjcoop.cli.dumps`` as before, without loading numpy at start-up
+    if name == "dumps":
+        from mjcoop.outputs.text import dumps  # lazy: start-up time (it loads numpy)
+
+        return dumps
+    raise AttributeError(f"module 'mjcoop.cli' has no attribute {name!r}")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -543,13 +551,10 @@ def _brake(args) -> int:
     wrote = list(cfg.log) if cfg is not None else []
     wrote += [p for p in (args.trace, args.rrd, figure) if p is not None]
     say_wrote(args, wrote)
-    if args.json:
-        print(dumps(res.summary))
-    else:
-        # lazy: start-up time (each command loads what it uses)
-        from mjcoop.outputs.text import format_summary
+    # lazy: start-up time (the result module loads numpy; a bad flag is refused first)
+    from mjcoop.outputs.text import dumps, format_summary
 
-        print(format_summary(res.summary))
+    print(dumps(res.summary) if args.json else format_summary(res.summary))
     return 0
 
 
@@ -561,6 +566,7 @@ def _compare(args) -> int:
 
 def _bode(args) -> int:
     from mjcoop.outputs import bode  # lazy: start-up time (each command loads what it uses)
+    from mjcoop.outputs.text import dumps
 
     check_out_dir(args.out)
     res = bode.analyse()
@@ -586,6 +592,7 @@ def _bench(args) -> int:
     # lazy: start-up time (each command loads what it uses)
     from mjcoop.bench import format_bench, run_bench
     from mjcoop.errors import Range  # lazy: start-up time (each command loads what it uses)
+    from mjcoop.outputs.text import dumps
 
     if args.hil == "realtime":
         # lazy: start-up time (each command loads what it uses)

@@ -64,12 +64,12 @@ def scenario_from_args(args, controller: str | None = None):
     # lazy: start-up time (a bad flag is refused before numpy loads)
     from mjcoop.inputs.scenario import _DEMAND, _SPEED, Scenario, load_toml
 
-    sc = load_toml(args.scenario) if args.scenario else Scenario()
-    if sc.hil is not None:  # hil/ owns the [hil] table: refuse a bad one before any run
+    sc = load_toml(args.scenario) if args.scenario else None
+    if sc is not None and sc.hil is not None:  # hil/ owns the [hil] table: refuse a bad
         # lazy: start-up time (a bad flag is refused before numpy loads)
         from hil.runner import HilConfig
 
-        HilConfig.from_dict(sc.hil)
+        HilConfig.from_dict(sc.hil)  # one before any run
     kw = {}
     if args.speed is not None:
         kw["speed_kmh"] = _SPEED.check("--speed", args.speed)
@@ -81,6 +81,8 @@ def scenario_from_args(args, controller: str | None = None):
     if ctrl is not None:
         kw["controller"] = ctrl
     given = getattr(args, "controller_option", None)
+    if sc is None:  # built after the flags are checked: its default road loads numpy
+        sc = Scenario()
     if given:
         kw["controller_options"] = {**sc.controller_options, **controller_options(given)}
     return dataclasses.replace(sc, **kw) if kw else sc

@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from mjcoop.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 BURCKHARDT: dict[str, tuple[float, float, float]] = {
     "dry_asphalt": (1.2801, 23.99, 0.52),
@@ -44,6 +46,8 @@ class Surface:
 
     def mu(self, slip):
         """Friction coefficient at slip (scalar or array, braking slip >= 0)."""
+        import numpy as np  # lazy: start-up time (a bad flag is refused before numpy loads)
+
         s = np.asarray(slip, dtype=float)
         out = self.scale * (self.c1 * (1.0 - np.exp(-self.c2 * s)) - self.c3 * s)
         return float(out) if out.ndim == 0 else out
@@ -144,6 +148,8 @@ class Road:
     def as_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(starts (P,), coefficients (P, 2, 5)) for the tyre kernel: per patch and side
         (0 left, 1 right): c1, c2, c3 (scaled), initial slope, peak mu."""
+        import numpy as np  # lazy: start-up time (a bad flag is refused before numpy loads)
+
         starts = np.array([p.start_m for p in self.patches], dtype=float)
         starts[0] = -1e300
         coef = np.zeros((len(self.patches), 2, 5))

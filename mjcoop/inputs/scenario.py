@@ -12,16 +12,16 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from mjcoop.channels import ROW_BYTES
 from mjcoop.errors import SEED, InputError, Range, check_table, non_negative, positive
 from mjcoop.inputs.actuator_params import RANGES, check_fields
 from mjcoop.inputs.driver_params import DriverParams
 from mjcoop.inputs.params import VehicleParams, override
 from mjcoop.inputs.road import Patch, Road, surface
+
+if TYPE_CHECKING:
+    import numpy as np
 
 MAX_SPEED_KMH = 300.0
 MAX_TIME_S = 600.0
@@ -216,6 +216,9 @@ class Scenario:
             last = t_s
         steps = self.max_time_s / self.vehicle.sim.timestep_s
         if steps > MAX_STEPS:
+            # lazy: start-up time (the channel table loads numpy; a bad flag is refused first)
+            from mjcoop.channels import ROW_BYTES
+
             raise InputError(
                 f"max_time_s: {self.max_time_s:g} s at vehicle.sim.timestep_s = "
                 f"{self.vehicle.sim.timestep_s:g} s is {steps:,.0f} physics steps, more than "
@@ -226,10 +229,14 @@ class Scenario:
     def regen_limit_table(self) -> tuple[np.ndarray, np.ndarray]:
         """The regenerative limit's breakpoints ``(t_s, power_w)``, held; the first one
         holds from t = 0 too."""
+        import numpy as np  # lazy: start-up time (a bad flag is refused before numpy loads)
+
         rows = self.regen_limit or ((0.0, self.vehicle.motor.max_regen_power_w),)
         return np.array([float(r[0]) for r in rows]), np.array([float(r[1]) for r in rows])
 
     def steering_table(self) -> tuple[np.ndarray, np.ndarray]:
+        import numpy as np  # lazy: start-up time (a bad flag is refused before numpy loads)
+
         if not self.steering:
             return np.array([0.0]), np.array([0.0])
         t = np.array([s[0] for s in self.steering])
@@ -287,7 +294,15 @@ _STEER_KEYS = {"t_s", "angle_deg"}
 
 def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
     """Build a scenario from the TOML document structure (see the README)."""
-    base = base or Scenario()
+    made = [base] if base is not None else []
+
+    def base_() -> Scenario:
+        # the default scenario, made only once needed (its road loads numpy): a bad key
+        # is refused before that (issue 14)
+        if not made:
+            made.append(Scenario())
+        return made[0]
+
     check_table(doc, _TOP_KEYS, "scenario")
     kw: dict[str, Any] = {}
     for key in ("name", "speed_kmh", "controller", "max_time_s", "stop_speed_kmh",
@@ -295,7 +310,7 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
         if key in doc:
             kw[key] = doc[key]
     if isinstance(doc.get("controller"), dict):
-        kw.update(_controller_table(doc["controller"], base))
+        kw.update(_controller_table(doc["controller"], base_()))
     if "brake" in doc:
         brake = check_table(doc["brake"], _BRAKE_KEYS, "brake")
         if "start_s" in brake:
@@ -318,7 +333,7 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
             steer.append((t_s, math.radians(angle)))
         kw["steering"] = tuple(steer)
     if "vehicle" in doc:
-        kw["vehicle"] = override(base.vehicle, doc["vehicle"])
+        kw["vehicle"] = override(base_().vehicle, doc["vehicle"])
     if "battery" in doc:
         battery = check_table(doc["battery"], {"regen_limit_w"}, "battery")
         if "regen_limit_w" in battery:
@@ -352,7 +367,7 @@ def from_dict(doc: dict, base: Scenario | None = None) -> Scenario:
     for key in ("name", "controller"):
         if key in kw and not isinstance(kw[key], str):
             raise InputError(f"{key}: must be a string, got {kw[key]!r}")
-    return dataclasses.replace(base, **kw)
+    return dataclasses.replace(base_(), **kw)
 
 
 def _controller_table(table: dict, base: Scenario) -> dict[str, Any]:

@@ -3,9 +3,9 @@ of the real entry point (``python -m mjcoop.cli``), never by timing them.
 
 The references: the CLI contract (README, "Reliability": bad input is one line and exit
 status 2, a success prints its result and exits 0), issue 14's rule that bad input is
-refused before MuJoCo and numba load, and Python's exit sequence (an exit through
-``os._exit`` runs neither the exit handlers nor the interpreter's finalisation, so the
-CLI must run the first itself).
+refused before MuJoCo and numba load (here: before numpy too), and Python's exit
+sequence (an exit through ``os._exit`` runs neither the exit handlers nor the
+interpreter's finalisation, so the CLI must run the first itself).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def test_bad_input_is_refused_before_mujoco_and_numba_load(tmp_path, argv, match
     assert proc.returncode == 2, proc.stderr
     assert len(proc.stderr.splitlines()) == 1 and match in proc.stderr, proc.stderr
     assert proc.stdout == ""
-    for heavy in ("mujoco", "numba", "llvmlite", "scipy"):
+    for heavy in ("numpy", "mujoco", "numba", "llvmlite", "scipy"):
         assert not _loaded(modules, heavy), heavy
     assert teardown  # refused before the run: the ordinary exit
 
