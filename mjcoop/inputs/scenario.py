@@ -23,6 +23,16 @@ from mjcoop.inputs.road import Patch, Road, surface
 if TYPE_CHECKING:
     import numpy as np
 
+
+def __getattr__(name: str):
+    # lazy (PEP 562): ``ROW_BYTES`` as before; the channel table loads numpy, and a bad
+    # flag is refused before that (issue 14)
+    if name == "ROW_BYTES":
+        from mjcoop.channels import ROW_BYTES  # lazy: start-up time (it loads numpy)
+
+        return ROW_BYTES
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 MAX_SPEED_KMH = 300.0
 MAX_TIME_S = 600.0
 MAX_STEPS = 600_000
