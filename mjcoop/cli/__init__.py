@@ -195,6 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "(its cost in overruns)")
 
 
+    wm = sub.add_parser("warm", help="compile numba's kernels into its cache (once after a "
+                        "fresh clone or an edit), so the first run is not slowed")
+    _outputs_group(wm, json_help="print the seconds per controller as one JSON object")
+
     add_procedure_parser(sub)
     w = sub.add_parser("sweep", help="many runs over axes of a scenario, on every core or Dask "
                        "(docs/sweep.md)")
@@ -480,6 +484,8 @@ def _dispatch(args) -> int:
         return _bench(args)
     if args.command == "table":
         return _table(args)
+    if args.command == "warm":
+        return _warm(args)
     if args.command == "plot":
         # lazy: start-up time (each command loads what it uses)
         from mjcoop.cli.plot import run_plot
@@ -585,6 +591,29 @@ def _table(args) -> int:
     with Progress(args) as progress:
         text = results_table(speed_kmh=args.speed, as_json=args.json, progress=progress)
     print(text)
+    return 0
+
+
+def _warm(args) -> int:
+    """A short stop per built-in controller: each compiles (or loads) the kernels its
+    run needs: the tyre callback, the compiled tick, the controller's own."""
+    # lazy: start-up time (each command loads what it uses)
+    import time
+
+    # lazy: start-up time (each command loads what it uses)
+    from mjcoop.inputs.scenario import Scenario
+    from mjcoop.outputs.text import dumps  # lazy: start-up time
+    from mjcoop.sim.loop import run  # lazy: start-up time
+
+    took = {}
+    for c in ("none", "abs", "coop"):
+        t0 = time.perf_counter()
+        run(Scenario(speed_kmh=30.0, road="mu=0.5", controller=c, max_time_s=0.5))
+        took[c] = time.perf_counter() - t0
+    if args.json:
+        print(dumps({f"{c}_s": round(v, 3) for c, v in took.items()}))
+    else:
+        print("numba's cache is warm: " + ", ".join(f"{c} {v:.1f} s" for c, v in took.items()))
     return 0
 
 

@@ -243,3 +243,27 @@ def test_readme_python_examples_run(root, tmp_path, monkeypatch):
             continue
         exec(compile(b, "README.md", "exec"), namespace)
     assert namespace["res"].controller_traces["p_cmd_pa"].max() > 0.0
+
+
+def test_warm_runs_every_builtin_controller_once(capsys):
+    """``mjcoop warm`` (the README's way to fill numba's cache after a fresh clone) runs a
+    short stop per built-in controller, each through the compiled tick."""
+    import mjcoop.sim.loop as loop_mod
+
+    seen = []
+    real = loop_mod.run
+
+    def spy(sc, *a, **k):
+        res = real(sc, *a, **k)
+        seen.append((sc.controller, res.summary["compiled_tick"]))
+        return res
+
+    loop_mod.run = spy
+    try:
+        code = main(["warm", "--json"])
+    finally:
+        loop_mod.run = real
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert set(out) == {"none_s", "abs_s", "coop_s"}
+    assert seen == [("none", True), ("abs", True), ("coop", True)]
