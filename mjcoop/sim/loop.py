@@ -61,7 +61,7 @@ from mjcoop.sim.native_step import S_REGEN
 from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
-from mjcoop.sim.tick import NEED_NOISE, RUN_STOPPED, TickContext, advance
+from mjcoop.sim.tick import NEED_NOISE, RUN_END, RUN_STOPPED, TickContext, advance
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
@@ -209,10 +209,12 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
             # physics to the next one in one call
             cx = tc.cx
             while True:
-                k, why = advance(cx, k)
+                k, why = advance(cx, k, k + _PYTHON_EVERY)
                 if why == NEED_NOISE:
                     tc.draw_noise()
                     continue
+                if why == RUN_END and k < n_steps:
+                    continue  # back in Python a moment: signals, other threads
                 if why == RUN_STOPPED:
                     stop_row = st[C_STOP_ROW] if st[C_STOP_ROW] >= 0.0 else math.inf
                     if st[C_BAD] != 0.0 and st[C_BAD_ROW] <= stop_row:
@@ -303,7 +305,10 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     return res
 
 
-_ADVANCE_SIG = "UniTuple(int64, 2)(int64[::1], int64)"
+_ADVANCE_SIG = "UniTuple(int64, 2)(int64[::1], int64, int64)"
+_PYTHON_EVERY = 20000
+"""Physics steps the compiled loop makes before it hands Python a turn (~0.2 s of wall
+time: a Ctrl-C waits no longer; the turn itself costs under a microsecond)."""
 
 
 def _native_step(ctrl, opts, chain, driver):

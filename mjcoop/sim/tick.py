@@ -123,15 +123,20 @@ def _mj_step(typingctx, address, model, data):
 
 
 @numba.njit(cache=True)
-def advance(cx, k):  # pragma: no cover - compiled
+def advance(cx, k, k_until):  # pragma: no cover - compiled
     """From physics step ``k``: the tick, then the physics to the next tick (MuJoCo's
     ``mj_step`` called from here, its passive callback the run's compiled one), until
-    the run's steps are done, the callback's checks flag a stop or a divergence, or the
-    drawn sensor noise is used up. Returns ``(k, RUN_END | RUN_STOPPED | NEED_NOISE)``."""
+    step ``k_until`` (or the next tick after it) or the run's end, the callback's checks
+    flag a stop or a divergence, or the drawn sensor noise is used up. Returns ``(k,
+    RUN_END | RUN_STOPPED | NEED_NOISE)``; RUN_END with ``k`` short of the run's steps:
+    back at ``k_until`` (the loop returns to Python now and then, where Ctrl-C and other
+    threads get their turn)."""
     time = f64_array_1d(cx[O_X + X_TIME], (1,))
     st = f64_array_1d(cx[O_X + X_CHECK], (N_CHECK_STATE,))
     fn, m, d = cx[O_X + X_MJ_STEP], cx[O_X + X_MODEL], cx[O_X + X_DATA]
     n_steps = cx[O_X + X_N_STEPS]
+    if k_until < n_steps:
+        n_steps = k_until
     while k < n_steps:
         n = tick(cx, k, time[0])
         if n == NEED_NOISE:

@@ -101,3 +101,13 @@ def test_the_ticks_steering_interpolation_is_numpys_to_the_bit():
         fp = rng.normal(size=n)
         for x in np.concatenate([rng.uniform(-1.0, 11.0, 10), xp]):
             assert f(x, xp, fp) == np.interp(x, xp, fp)
+
+
+def test_the_compiled_loop_handing_python_a_turn_changes_nothing(monkeypatch):
+    import mjcoop.sim.loop as loop_mod
+
+    sc = _cases("abs")["noise"]
+    monkeypatch.setattr(TickContext, "NOISE_ROWS", 97)
+    ref = run(sc, RunOptions(native=False))
+    monkeypatch.setattr(loop_mod, "_PYTHON_EVERY", 333)  # not a multiple of any period
+    _same(run(sc), ref)
