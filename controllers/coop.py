@@ -831,7 +831,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i]
                     and wst[W_LAM, i] > (prm[P_OVERSLIP] if i < 2 else prm[P_OVERREAR]))
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
-            if wst[W_LAM, i] > prm[P_DUMPSLIP] and not low:
+            if wst[W_LAM, i] > prm[P_DUMPSLIP] and (not low or pregen > 0.0):
                 # a wheel all but stopped (a road that turned slippery under it): its
                 # force estimate is frozen and says nothing; release the line until it
                 # spins up again, as an ABS dumps
