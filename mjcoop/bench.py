@@ -7,7 +7,8 @@ For each controller (none, abs, coop), 100 km/h on mu = 0.5, 1 kHz physics:
   (the summary's ``real_time_factor``);
 * **per-step ratio**: the loop's wall time per physics step over a bare ``mj_step`` of
   the same model with the brakes on (the spin joints' friction loss at the pedal's
-  pressure, so the constraint solver has its rows), no callback, no controller;
+  pressure, so the constraint solver has its rows), no callback, no controller, 2,000
+  steps per call (no Python between steps: the compiled loop has none either);
 * **whole process**: the wall time of ``python -m mjcoop.cli brake --speed 100 --road
   mu=0.5 --controller C --json`` in a child process (interpreter start, imports, numba
   cache loads, run, exit), its numba cache warm.
@@ -70,8 +71,7 @@ def _bare_step_us(car, steps: int) -> float:
         model_mod.initial_state(car, d, SPEED_KMH / 3.6)
         n = min(chunk, steps - done)
         t0 = time.perf_counter()
-        for _ in range(n):
-            step(m, d)
+        step(m, d, n)  # n steps in one call: no Python per step (the loop has none either)
         total += time.perf_counter() - t0
         done += n
     return total / steps * 1e6
