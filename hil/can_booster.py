@@ -292,6 +292,9 @@ class CanBooster:
         self.params = params or BoosterParams()
         self.p_max = float(self.params.max_pressure_pa)
         self._shadow = BoosterBlock(self.params, self.period_s)
+        # its compiled step loaded now (numba's cache), not inside the first cycle
+        self._shadow.step(0.0)
+        self._shadow.reset()
         self.node = node
         self.auth = Authenticator(key) if key is not None else None
         self.rx_timeout_s = float(rx_timeout_s)

@@ -112,6 +112,8 @@ class BoosterNode(P.ThreadedService):
                                     "model periods")
         self.params = params or BoosterParams()
         self.model = BoosterBlock(self.params, model_period_s)
+        # its compiled step loaded now (numba's cache), not in the first cycle's deadline
+        self.model.step(0.0)
         self.sensor = PressureSensor(noise_std_pa, resolution_pa, seed,
                                      max_pa=self.codec.status_max_pa)
         self.faults = FaultSchedule(faults or FaultConfig(), self.cycle_s)
