@@ -61,7 +61,14 @@ from mjcoop.sim.native_step import S_REGEN
 from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
-from mjcoop.sim.tick import NEED_NOISE, RUN_END, RUN_STOPPED, TickContext, advance
+from mjcoop.sim.tick import (
+    NEED_NOISE,
+    RUN_END,
+    RUN_STOPPED,
+    TickContext,
+    advance,
+    mj_step_address,
+)
 
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
@@ -327,6 +334,10 @@ def _native_step(ctrl, opts, chain, driver):
     stepper = next((c for c in mro if "step" in c.__dict__), None)
     if owner is None or mro.index(owner) > mro.index(stepper):
         return None  # a subclass that overrides step() runs its own step, in Python
+    try:
+        mj_step_address()
+    except (OSError, RuntimeError, AttributeError):
+        return None  # a MuJoCo build whose C library is not found: the Python loop
     return ctrl.native_step()
 
 

@@ -432,9 +432,11 @@ def mj_step_address() -> int:
     would abort the process instead of raising; the Python loop remains for a run that
     wants MuJoCo's own error handling (``RunOptions(native=False)``)."""
     if _MJ_STEP[0] == 0:
-        lib = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
+        here = Path(mujoco.__file__).parent
+        lib = [p for pat in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
+               for p in sorted(here.glob(pat))]
         if not lib:
-            raise RuntimeError("mjcoop.sim.tick: libmujoco not found beside the bindings")
+            raise RuntimeError("mjcoop.sim.tick: the MuJoCo library is not beside the bindings")
         f = ctypes.CDLL(str(lib[0])).mj_step
         _MJ_STEP[0] = ctypes.cast(f, ctypes.c_void_p).value
     return _MJ_STEP[0]

@@ -111,3 +111,17 @@ def test_the_compiled_loop_handing_python_a_turn_changes_nothing(monkeypatch):
     ref = run(sc, RunOptions(native=False))
     monkeypatch.setattr(loop_mod, "_PYTHON_EVERY", 333)  # not a multiple of any period
     _same(run(sc), ref)
+
+
+def test_without_mujocos_c_library_a_run_takes_the_python_loop(monkeypatch):
+    import mjcoop.sim.loop as loop_mod
+
+    def missing():
+        raise RuntimeError("not found")
+
+    monkeypatch.setattr(loop_mod, "mj_step_address", missing)
+    sc = Scenario(speed_kmh=50, road="mu=0.5", controller="coop", max_time_s=0.6)
+    res = run(sc)
+    assert res.summary["compiled_tick"] is False
+    monkeypatch.undo()
+    _same(res, run(sc))
