@@ -43,61 +43,96 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from mjcoop.inputs.driver_params import DriverParams
 
+# the driver's parameter vector and state vector (the compiled step reads them)
+(DP_LANE_Y, DP_PREVIEW, DP_K_LAT, DP_K_HEAD, DP_RATE_STEP, DP_HW_MAX, DP_RATIO) = range(7)
+N_DP = 7
+DS_J, DS_HANDWHEEL, DS_ROAD_WHEEL, DS_COMMAND = range(4)
+N_DS = 4
+
+
+@numba.njit(cache=True)
+def driver_step(prm, state, buf, y_m, yaw_rad, speed_mps):  # pragma: no cover - compiled
+    """One driver period (:meth:`LaneKeepDriver.step`): sees the pose, returns the
+    road-wheel angle (rad); ``state``: the step count, hand-wheel, road-wheel and
+    undelayed command angles; ``buf``: the reaction delay's samples."""
+    n = buf.shape[0]
+    j = int(state[DS_J])
+    e_psi = math.atan2(math.sin(yaw_rad), math.cos(yaw_rad))
+    e_p = (y_m - prm[DP_LANE_Y]) + prm[DP_PREVIEW] * speed_mps * math.sin(e_psi)
+    cmd = -(prm[DP_K_LAT] * e_p + prm[DP_K_HEAD] * e_psi)
+    state[DS_COMMAND] = cmd
+    buf[j % n] = cmd
+    delayed = buf[(j + 1) % n]  # written n - 1 periods ago (0 before that)
+    state[DS_J] = j + 1
+    hw = state[DS_HANDWHEEL]
+    r = prm[DP_RATE_STEP]
+    d = delayed - hw
+    hw += r if d > r else -r if d < -r else d
+    lim = prm[DP_HW_MAX]
+    hw = lim if hw > lim else -lim if hw < -lim else hw
+    state[DS_HANDWHEEL] = hw
+    state[DS_ROAD_WHEEL] = hw / prm[DP_RATIO]
+    return state[DS_ROAD_WHEEL]
+
 
 class LaneKeepDriver:
-    """The ``lane_keep`` driver of one run. :meth:`step` every ``params.period_s``.
-
-    Everything is preallocated; a step is a few float operations and one buffer write.
+    """The ``lane_keep`` driver of one run. :meth:`step` every ``params.period_s``: one
+    call of the compiled :func:`driver_step` on the driver's arrays, which the loop's
+    compiled tick calls too.
     """
 
-    __slots__ = ("lane_y_m", "preview_time_s", "k_lat", "k_head", "rate_step", "hw_max",
-                 "ratio", "buf", "n_buf", "j", "handwheel_rad", "road_wheel_rad",
-                 "command_rad")
+    __slots__ = ("prm", "state", "buf")
 
     def __init__(self, params: DriverParams, steering, lane_y_m: float):
-        self.lane_y_m = float(lane_y_m)
-        self.preview_time_s = params.preview_time_s
-        self.k_lat = params.lateral_gain_rad_per_m
-        self.k_head = params.heading_gain
-        self.rate_step = params.max_handwheel_rate_rad_s * params.period_s
-        self.ratio = steering.ratio
-        self.hw_max = min(params.max_handwheel_angle_rad,
-                          steering.ratio * steering.max_road_wheel_angle_rad)
-        self.n_buf = params.delay_samples + 1
-        self.buf = np.zeros(self.n_buf)
+        self.prm = np.zeros(N_DP)
+        self.prm[DP_LANE_Y] = float(lane_y_m)
+        self.prm[DP_PREVIEW] = params.preview_time_s
+        self.prm[DP_K_LAT] = params.lateral_gain_rad_per_m
+        self.prm[DP_K_HEAD] = params.heading_gain
+        self.prm[DP_RATE_STEP] = params.max_handwheel_rate_rad_s * params.period_s
+        self.prm[DP_RATIO] = steering.ratio
+        self.prm[DP_HW_MAX] = min(params.max_handwheel_angle_rad,
+                                  steering.ratio * steering.max_road_wheel_angle_rad)
+        self.buf = np.zeros(params.delay_samples + 1)
+        self.state = np.zeros(N_DS)
         self.reset()
 
     def reset(self) -> None:
         self.buf[:] = 0.0
-        self.j = 0
-        self.handwheel_rad = 0.0
-        self.road_wheel_rad = 0.0
-        self.command_rad = 0.0
+        self.state[:] = 0.0
+
+    @property
+    def lane_y_m(self) -> float:
+        return float(self.prm[DP_LANE_Y])
+
+    @lane_y_m.setter
+    def lane_y_m(self, value: float) -> None:
+        self.prm[DP_LANE_Y] = float(value)
+
+    @property
+    def handwheel_rad(self) -> float:
+        return float(self.state[DS_HANDWHEEL])
+
+    @property
+    def road_wheel_rad(self) -> float:
+        return float(self.state[DS_ROAD_WHEEL])
+
+    @property
+    def command_rad(self) -> float:
+        return float(self.state[DS_COMMAND])
 
     def command(self, y_m: float, yaw_rad: float, speed_mps: float) -> float:
         """The undelayed, unlimited hand-wheel command for this pose."""
         e_psi = math.atan2(math.sin(yaw_rad), math.cos(yaw_rad))
-        e_p = (y_m - self.lane_y_m) + self.preview_time_s * speed_mps * math.sin(e_psi)
-        return -(self.k_lat * e_p + self.k_head * e_psi)
+        e_p = (y_m - self.lane_y_m) + self.prm[DP_PREVIEW] * speed_mps * math.sin(e_psi)
+        return -(self.prm[DP_K_LAT] * e_p + self.prm[DP_K_HEAD] * e_psi)
 
     def step(self, y_m: float, yaw_rad: float, speed_mps: float) -> float:
         """One driver period: sees the pose, returns the road-wheel angle (rad)."""
-        n = self.n_buf
-        j = self.j
-        self.command_rad = self.command(y_m, yaw_rad, speed_mps)
-        self.buf[j % n] = self.command_rad
-        delayed = self.buf[(j + 1) % n]  # written n - 1 periods ago (0 before that)
-        self.j = j + 1
-        hw = self.handwheel_rad
-        r = self.rate_step
-        d = delayed - hw
-        hw += r if d > r else -r if d < -r else d
-        lim = self.hw_max
-        hw = lim if hw > lim else -lim if hw < -lim else hw
-        self.handwheel_rad = hw
-        self.road_wheel_rad = hw / self.ratio
-        return self.road_wheel_rad
+        return driver_step(self.prm, self.state, self.buf, float(y_m), float(yaw_rad),
+                           float(speed_mps))

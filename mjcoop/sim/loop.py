@@ -194,7 +194,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
         st[C_V_STOP] = v_stop
         if opts.observer is not None:
             opts.observer.start(LiveRun(sc, cb, ctrl, sig_t, sig_buf))
-        native = _native_step(ctrl, opts, chain, driver)
+        native = _native_step(ctrl, opts, chain)
         if native is not None:
             tc = TickContext(
                 model=m, data=d, chain=chain, ctrl_address=native[0], ctrl_context=native[1],
@@ -204,7 +204,8 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 demand=demand, pedal=pedal, half_dt=half_dt, ideal=opts.ideal_actuators,
                 noise=sn if noisy else None, rng=rng,
                 steer_t=steer_t if steering else None, steer_a=steer_a,
-                steer_act=steer_act, steer_ratio=ratio, check_state=st)
+                steer_act=steer_act, steer_ratio=ratio, check_state=st, driver=driver,
+                driver_every=drv_every, qpos=qpos, pose_adr=(qy, qw, qx, qqy, qz, vx_adr))
             tc.sens[S_REGEN] = regen_w[0]
             advance.compile(_ADVANCE_SIG)  # compiles/loads it before the clock starts
         wall0 = _time.perf_counter()
@@ -268,7 +269,9 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                         if k % drv_every == 0:
                             w, x_, y_, z_ = qpos[qw], qpos[qx], qpos[qqy], qpos[qz]
                             yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
-                            a = driver.step(qpos[qy], yaw, math.hypot(qvel[vx_adr], qvel[vx_adr + 1]))
+                            vx, vy = qvel[vx_adr], qvel[vx_adr + 1]
+                            # sqrt, not hypot: numba's hypot is not CPython's to the bit
+                            a = driver.step(qpos[qy], yaw, math.sqrt(vx * vx + vy * vy))
                             ctrl_view[steer_act[0]] = a
                             ctrl_view[steer_act[1]] = a
                             sensors.steer_angle_rad = a
@@ -318,13 +321,12 @@ _PYTHON_EVERY = 20000
 time: a Ctrl-C waits no longer; the turn itself costs under a microsecond)."""
 
 
-def _native_step(ctrl, opts, chain, driver):
+def _native_step(ctrl, opts, chain):
     """The controller's compiled step if the whole run can take the compiled tick: a
     compiled controller, the model's motor and booster blocks (or ideal ones), and
-    nothing that runs in Python between steps (a lane-keeping driver, a pacer, a live
-    view); else None."""
+    nothing that runs in Python between steps (a pacer, a live view); else None."""
     if not opts.native or opts.pacer is not None or opts.observer is not None \
-            or opts.booster is not None or driver is not None:
+            or opts.booster is not None:
         return None
     if not opts.ideal_actuators and (type(chain.motor) is not MotorBlock
                                      or type(chain.booster) is not BoosterBlock):

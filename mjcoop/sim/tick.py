@@ -22,6 +22,7 @@ noise. The run's arrays reach it as one table of addresses and sizes
 from __future__ import annotations
 
 import ctypes
+import math
 from pathlib import Path
 
 import mujoco
@@ -36,6 +37,7 @@ from mjcoop.plant.actuator_blocks import _booster_step, _motor_envelope, _motor_
 from mjcoop.plant.chain import _SLOTS, _hydraulics
 from mjcoop.plant.native import f64_array_1d, f64_array_2d, i64_array_1d, time_address
 from mjcoop.sim.checks import C_BAD, C_STOP_ROW, N_CHECK_STATE
+from mjcoop.sim.driver import DS_HANDWHEEL, driver_step
 from mjcoop.sim.native_step import (
     K_BOOSTER,
     K_CALIPER,
@@ -58,21 +60,22 @@ from mjcoop.sim.native_step import (
 # the float arrays (address, size) ...
 (A_QVEL, A_SDATA, A_CTRL, A_FLOSS, A_ACT, A_SENS, A_CMD, A_SIG, A_SIGT, A_REGT, A_REGW,
  A_FS, A_MX, A_MLO, A_MHI, A_MPRM, A_MSPEED, A_BST, A_BBUF, A_BPRM, A_RATIO, A_TPP, A_CAL,
- A_BT, A_MTQ, A_STEER_T, A_STEER_A) = range(27)
-N_A = 27
+ A_BT, A_MTQ, A_STEER_T, A_STEER_A, A_QPOS, A_DPRM, A_DSTATE, A_DBUF) = range(31)
+N_A = 31
 # ... the 2-D float arrays (address, rows, columns) ...
 B_SIGBUF, B_MBUF, B_NOISE = 0, 1, 2
 N_B = 3
 O_B = 2 * N_A
 # ... the int arrays (address, size) ...
-I_SPIN, I_MACT, I_MCTR, I_BCTR, I_SLOT, I_CCTX, I_IST, I_STEER_ACT = range(8)
+I_SPIN, I_MACT, I_MCTR, I_BCTR, I_SLOT, I_CCTX, I_IST, I_STEER_ACT, I_POSE = range(9)
+N_I = 9
 O_I = O_B + 3 * N_B
 # ... and the int scalars
 (X_CTRL_EVERY, X_CHAIN_EVERY, X_N_STEPS, X_BRAKE_STEP, X_ACC, X_GYRO, X_MDELAY, X_BDELAY,
  X_CFN, X_NREGEN, X_IDEAL, X_NOISY, X_STEERING, X_MJ_STEP, X_MODEL, X_DATA, X_TIME,
- X_CHECK) = range(18)
-O_X = O_I + 2 * 8
-N_CTX = O_X + 18
+ X_CHECK, X_DRIVER, X_DRIVER_EVERY) = range(20)
+O_X = O_I + 2 * N_I
+N_CTX = O_X + 20
 # the float scalars (A_FS)
 (FS_DEMAND, FS_PEDAL, FS_HALF_DT, FS_REGEN_NEXT, FS_PCMD, FS_PLINE, FS_PMAX, FS_REGEN_MAX,
  FS_W_STD, FS_A_STD, FS_Y_STD, FS_P_STD, FS_RATIO) = range(13)
@@ -225,7 +228,22 @@ def tick(cx, k, t):  # pragma: no cover - compiled
             sens[S_REGEN] = w
             act[IN_REGEN] = w
         ctrl = _f(cx, A_CTRL)
-        if cx[O_X + X_STEERING] != 0:  # the open-loop steering table
+        if cx[O_X + X_DRIVER] != 0:  # the lane-keeping driver, at its period
+            if k % cx[O_X + X_DRIVER_EVERY] == 0:
+                qpos = _f(cx, A_QPOS)
+                pa = _i(cx, I_POSE)  # qpos: y, quaternion w x y z; qvel: vx
+                w, x_, y_, z_ = qpos[pa[1]], qpos[pa[2]], qpos[pa[3]], qpos[pa[4]]
+                yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
+                vx, vy = qvel[pa[5]], qvel[pa[5] + 1]
+                dst = _f(cx, A_DSTATE)
+                a = driver_step(_f(cx, A_DPRM), dst, _f(cx, A_DBUF), qpos[pa[0]], yaw,
+                                math.sqrt(vx * vx + vy * vy))
+                sact = _i(cx, I_STEER_ACT)
+                ctrl[sact[0]] = a
+                ctrl[sact[1]] = a
+                sens[S_STEER] = a
+                act[IN_HANDWHEEL] = dst[DS_HANDWHEEL]
+        elif cx[O_X + X_STEERING] != 0:  # the open-loop steering table
             a = _interp(t, _f(cx, A_STEER_T), _f(cx, A_STEER_A))
             sact = _i(cx, I_STEER_ACT)
             ctrl[sact[0]] = a
@@ -307,7 +325,8 @@ class TickContext:
                  sig_t, act, regen_t, regen_w, ctrl_every, chain_every, n_steps, brake_step,
                  acc_adr, gyro_adr, demand, pedal, half_dt, ideal=False, noise=None, rng=None,
                  steer_t=None, steer_a=None, steer_act=(0, 0), steer_ratio=1.0,
-                 check_state=None):
+                 check_state=None, driver=None, driver_every=1, qpos=None,
+                 pose_adr=(0, 0, 0, 0, 0, 0)):
         motor, booster = chain.motor, chain.booster
         if ideal:  # stand-ins for the blocks' state, which the tick then leaves alone
             motor, booster = _NoMotor(), _NoBooster()
@@ -354,13 +373,20 @@ class TickContext:
             chain.torque_per_pa, chain.caliper
         f1[A_BT], f1[A_MTQ] = chain.brake_torque, chain.motor_torque_nm
         f1[A_STEER_T], f1[A_STEER_A] = self._steer_t, self._steer_a
+        self._no_driver = np.zeros(1)
+        f1[A_QPOS] = qpos if qpos is not None else self._no_driver
+        f1[A_DPRM] = driver.prm if driver is not None else self._no_driver
+        f1[A_DSTATE] = driver.state if driver is not None else self._no_driver
+        f1[A_DBUF] = driver.buf if driver is not None else self._no_driver
         f2 = [None] * N_B
         f2[B_SIGBUF], f2[B_MBUF], f2[B_NOISE] = sig_buf, motor._buf, self.noise
-        i1 = [None] * 8
+        i1 = [None] * N_I
         i1[I_SPIN], i1[I_MACT], i1[I_MCTR], i1[I_BCTR] = self._spin, self._mact, motor._ctr, \
             booster._ctr
         i1[I_SLOT], i1[I_CCTX], i1[I_IST] = _SLOTS, ctrl_context, self.ist
         i1[I_STEER_ACT] = self._steer_act
+        self._pose = np.array(pose_adr, dtype=np.int64)
+        i1[I_POSE] = self._pose
         for a, want in [(a, np.float64) for a in f1 + f2] + [(a, np.int64) for a in i1]:
             if a.dtype != want or not a.flags.c_contiguous:
                 raise RuntimeError("mjcoop.sim.tick: an array is not C-contiguous "
@@ -377,7 +403,8 @@ class TickContext:
                motor.delay_steps, booster.delay_steps, ctrl_address, len(self._regen_t),
                int(ideal), int(noise is not None), int(steering), mj_step_address(),
                model._address, data._address, time_address(data),
-               check_state.ctypes.data if check_state is not None else 0]
+               check_state.ctypes.data if check_state is not None else 0,
+               int(driver is not None), int(driver_every)]
         if check_state is not None and (check_state.dtype != np.float64
                                         or check_state.size != N_CHECK_STATE):
             raise RuntimeError("mjcoop.sim.tick: the check state is not the callback's")

@@ -35,6 +35,8 @@ def _cases(c):
                                         "yaw_rate_std_rad_s": 0.01,
                                         "booster_pressure_std_pa": 2e4, "seed": 7}}),
         "steering": dataclasses.replace(load_toml("examples/brake_in_turn.toml"), controller=c),
+        "lane_keep": dataclasses.replace(load_toml("examples/split_mu_lane_keep.toml"),
+                                         controller=c),
     }
 
 
@@ -53,7 +55,7 @@ def _same(a, b):
 
 @pytest.mark.parametrize("controller", NATIVE_CONTROLLERS)
 @pytest.mark.parametrize("case", ["mu05", "mu_jump", "regen_step", "late_brake_cut",
-                                  "blocks_1ms", "noise", "steering", "ideal"])
+                                  "blocks_1ms", "noise", "steering", "ideal", "lane_keep"])
 def test_compiled_tick_equals_python_loop(controller, case, monkeypatch):
     ideal = case == "ideal"
     monkeypatch.setattr(TickContext, "NOISE_ROWS", 97)  # several blocks of drawn noise
@@ -66,8 +68,12 @@ def test_compiled_tick_equals_python_loop(controller, case, monkeypatch):
 
 
 def test_runs_that_need_python_between_steps_take_the_python_loop():
-    sc = dataclasses.replace(load_toml("examples/split_mu_lane_keep.toml"), max_time_s=0.5)
-    assert run(sc).summary["compiled_tick"] is False  # the driver runs in Python
+    class View:  # a live view reads the rows as they come: Python between steps
+        def start(self, live):
+            self.live = live
+
+    sc = Scenario(speed_kmh=50, road="mu=0.5", controller="coop", max_time_s=0.5)
+    assert run(sc, RunOptions(observer=View())).summary["compiled_tick"] is False
 
 
 def test_a_subclass_that_overrides_step_runs_its_own_step():
