@@ -18,7 +18,10 @@ Per physics step (``timestep_s``, 1 kHz by default):
    result is the one a step-by-step loop gives.
 
 The hot path holds no allocation, no name lookup and no logging: ids are resolved once
-(mjcoop.plant.model), recording is a row write inside the compiled callback.
+(mjcoop.plant.model), recording is a row write inside the compiled callback. When the
+controller has a compiled step and nothing needs Python between steps (no realtime
+pacer, no live view, the model's or ideal blocks), 1.-3. run as one compiled loop
+(mjcoop.sim.tick) with the same arithmetic, to the bit (tests/sim/test_native_tick.py).
 """
 
 from __future__ import annotations

@@ -8,8 +8,9 @@ At tick ``k`` (time ``t``), in the order of the Python loop (mjcoop.sim.loop):
    booster pressure the blocks apply now, accelerometer, gyro, the driver's demand once
    the pedal is down), the controller's compiled step (mjcoop.sim.native_step), its
    signals into the run's buffer; between block periods the calipers follow at once;
-2. every block period: the battery's regenerative limit (its breakpoints), the motor
-   block and the booster block (each applies the output of its previous period: the
+2. every block period: the battery's regenerative limit (its breakpoints), the steering
+   (the lane-keeping driver at its period, or the open-loop table), the motor block and
+   the booster block (each applies the output of its previous period: the
    sample-and-hold of mjcoop.plant.chain), the calipers and brake torques into MuJoCo;
 
 and returns the number of physics steps to the next tick. :func:`advance` runs the
