@@ -840,12 +840,15 @@ def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     s = numba.carray(sens, native_step.N_SENSORS)
     k = numba.carray(cmd, native_step.N_COMMANDS)
     # the offsets as np.int64, not literals: the same specialisation of abs_step as step()'s
-    abs_step(s, np.int64(native_step.S_WHEEL), s[native_step.S_BOOSTER],
-             s[native_step.S_ACCEL], s[native_step.S_PEDAL], k,
-             np.int64(native_step.K_CALIPER), k, np.int64(native_step.K_MOTOR),
-             native.f64_array_1d(c[X_F], (c[X_F + 1],)),
-             native.i64_array_1d(c[X_I], (c[X_I + 1],)),
-             native.f64_array_1d(c[X_P], (c[X_P + 1],)), numba.carray(sig, c[X_NSIG]))
+    try:
+        abs_step(s, np.int64(native_step.S_WHEEL), s[native_step.S_BOOSTER],
+                 s[native_step.S_ACCEL], s[native_step.S_PEDAL], k,
+                 np.int64(native_step.K_CALIPER), k, np.int64(native_step.K_MOTOR),
+                 native.f64_array_1d(c[X_F], (c[X_F + 1],)),
+                 native.i64_array_1d(c[X_I], (c[X_I + 1],)),
+                 native.f64_array_1d(c[X_P], (c[X_P + 1],)), numba.carray(sig, c[X_NSIG]))
+    except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
+        k[native_step.K_ERROR] = 1.0
     k[native_step.K_BOOSTER] = s[native_step.S_PEDAL]
 
 

@@ -51,6 +51,7 @@ from dataclasses import dataclass, fields
 import numba
 import numpy as np
 
+from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2
 from mjcoop.plant.native import f64_array_1d, f64_array_2d
 from mjcoop.sim.controller import (
@@ -65,6 +66,7 @@ from mjcoop.sim.controller import (
 from mjcoop.sim.native_step import (
     K_BOOSTER,
     K_CALIPER,
+    K_ERROR,
     K_MOTOR,
     N_COMMANDS,
     N_SENSORS,
@@ -961,6 +963,10 @@ class CoopController(Controller):
             if k not in names:
                 raise TypeError(f"CoopController: unknown tuning {k!r}; allowed: {sorted(names)}")
         self.tuning = CoopTuning(**tuning)
+        if not self.tuning.yaw_guard_end_deg > self.tuning.yaw_guard_start_deg:
+            raise InputError(
+                f"controller.yaw_guard_end_deg: must exceed yaw_guard_start_deg "
+                f"({self.tuning.yaw_guard_start_deg:g}), got {self.tuning.yaw_guard_end_deg:g}")
         self.shapes = shape_table()
         self.prm = np.zeros(N_P)
         self.st = np.zeros(N_S)
@@ -1126,12 +1132,16 @@ def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     a1, a2 = f64_array_1d, f64_array_2d
     # the compiled path never has a booster fault (only a booster other than the model's
     # reports one, and such a run takes the Python path): no motor fallback here
-    c[K_BOOSTER] = coop_kernel(
-        a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],)), a2(x[7], (x[8], x[9])),
-        a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15])), s[S_WHEEL:S_WHEEL + 4],
-        s[S_MOTOR:S_MOTOR + 4], s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
-        s[S_REGEN], c[K_MOTOR:K_MOTOR + 4], c[K_CALIPER:K_CALIPER + 4],
-        numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],)))
+    try:
+        c[K_BOOSTER] = coop_kernel(
+            a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],)),
+            a2(x[7], (x[8], x[9])), a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15])),
+            s[S_WHEEL:S_WHEEL + 4], s[S_MOTOR:S_MOTOR + 4], s[S_BOOSTER], s[S_ACCEL],
+            s[S_DEMAND], s[S_YAW], s[S_STEER], s[S_REGEN], c[K_MOTOR:K_MOTOR + 4],
+            c[K_CALIPER:K_CALIPER + 4], numba.carray(sig, (x[20],)), a1(x[16], (x[17],)),
+            a1(x[18], (x[19],)))
+    except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
+        c[K_ERROR] = 1.0
 
 
 _native: list = [None]

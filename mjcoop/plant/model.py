@@ -91,7 +91,9 @@ def build(params: VehicleParams | None = None, xml_path: Path | str | None = Non
     p.validate()
     path = Path(xml_path) if xml_path else SCENE_XML
     try:
-        key = (p, str(path.resolve()), path.stat().st_mtime_ns)
+        # the scene and every file beside it (its includes: vehicle.xml), as they are now
+        key = (p, str(path.resolve()), path.stat().st_mtime_ns,
+               tuple((f.name, f.stat().st_mtime_ns) for f in sorted(path.parent.glob("*.xml"))))
     except OSError:
         key = None  # the file's error is reported below
     if key is not None and key in _COMPILED:

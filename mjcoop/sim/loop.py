@@ -2,7 +2,7 @@
 
 Per physics step (``timestep_s``, 1 kHz by default):
 
-1. every controller period: sensors -> controller -> commands (Python, at its rate);
+1. every controller period: sensors -> controller -> commands (at its rate);
 2. every block period: motor block (torque command -> rotor torque), booster block
    (pressure command -> line pressure), caliper pressures -> brake torque (eq 6), steering
    (the open-loop breakpoints, or every driver period the lane-keeping driver's road-wheel
@@ -65,6 +65,7 @@ from mjcoop.sim.recorder import R_ROW
 from mjcoop.sim.result import WHEELS, Result
 from mjcoop.sim.summary import summarize
 from mjcoop.sim.tick import (
+    CONTROLLER_RAISED,
     NEED_NOISE,
     RUN_END,
     RUN_STOPPED,
@@ -224,6 +225,11 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 if why == NEED_NOISE:
                     tc.draw_noise()
                     continue
+                if why == CONTROLLER_RAISED:
+                    raise RuntimeError(
+                        f"controller {ctrl.name}: its compiled step raised at t = "
+                        f"{d.time:.3f} s (numba cannot carry the exception out of compiled "
+                        "code; RunOptions(native=False) runs its Python step, which shows it)")
                 if why == RUN_END and k < n_steps:
                     continue  # back in Python a moment: signals, other threads
                 if why == RUN_STOPPED:
@@ -337,8 +343,9 @@ def _native_step(ctrl, opts, chain):
     mro = type(ctrl).__mro__
     owner = next((c for c in mro if "native_step" in c.__dict__), None)
     stepper = next((c for c in mro if "step" in c.__dict__), None)
-    if owner is None or mro.index(owner) > mro.index(stepper):
-        return None  # a subclass that overrides step() runs its own step, in Python
+    if owner is None or stepper is None or mro.index(owner) > mro.index(stepper) \
+            or "step" in getattr(ctrl, "__dict__", {}):
+        return None  # a step overridden by a subclass or replaced on the instance: Python
     try:
         mj_step_address()
     except (OSError, RuntimeError, AttributeError):

@@ -11,14 +11,17 @@ controller period as ``f(sensors, commands, signals, context)``:
 * ``sensors``: ``float64[N_SENSORS]``, the :class:`mjcoop.sim.controller.Sensors`
   snapshot as a vector (the ``S_*`` slots below; ``S_FAULT`` is 0.0 or 1.0);
 * ``commands``: ``float64[N_COMMANDS]``, the :class:`~mjcoop.sim.controller.Commands`
-  it writes (the ``K_*`` slots; a NaN caliper pressure: the booster line);
+  it writes (the ``K_*`` slots; a NaN caliper pressure: the booster line); a step whose
+  kernel raises catches it (``try``/``except`` in the cfunc) and sets ``K_ERROR``, and the
+  run stops with an error naming the controller and the time (a cfunc cannot raise: numba
+  would print the exception and go on);
 * ``signals``: the controller's ``signals`` vector.
 
 The compiled step must do exactly what the controller's Python ``step`` does with the
 same snapshot: the loop takes the Python path whenever a run needs Python between steps
-(a lane-keeping driver, a steering table, sensor noise, a realtime pacer, a live view, a
-booster other than the model's), and tests/sim/test_native_tick.py compares the two
-paths' traces bitwise.
+(a realtime pacer, a live view, a booster other than the model's, a ``step`` replaced
+on the instance or overridden by a subclass), and tests/sim/test_native_tick.py compares
+the two paths' traces bitwise.
 """
 
 from __future__ import annotations
@@ -45,7 +48,8 @@ N_SENSORS = 17
 K_BOOSTER = 0  # booster pressure command, Pa
 K_CALIPER = 1  # 4: caliper pressures, Pa (NaN: the booster line)
 K_MOTOR = 5  # 4: motor torque commands at the rotor, N m
-N_COMMANDS = 9
+K_ERROR = 9  # the step set it non-zero: it raised (numba cannot carry the exception out)
+N_COMMANDS = 10
 
 _F64P = types.CPointer(types.float64)
 SIGNATURE = types.void(_F64P, _F64P, _F64P, types.CPointer(types.int64))

@@ -14,9 +14,9 @@ At tick ``k`` (time ``t``), in the order of the Python loop (mjcoop.sim.loop):
    sample-and-hold of mjcoop.plant.chain), the calipers and brake torques into MuJoCo;
 
 and returns the number of physics steps to the next tick. :func:`advance` runs the
-ticks and MuJoCo's C ``mj_step`` between them in one compiled loop, back to Python only
-when the run stops or diverges (the callback's check flags) or needs more drawn sensor
-noise. The run's arrays reach it as one table of addresses and sizes
+ticks and MuJoCo's C ``mj_step`` between them in one compiled loop, back to Python when
+the run stops or diverges (the callback's check flags), needs more drawn sensor noise,
+the controller's compiled step raised, or every ``k_until`` steps. The run's arrays reach it as one table of addresses and sizes
 (:class:`TickContext`), so a call costs a few scalar arguments, not thirty arrays.
 """
 
@@ -42,6 +42,7 @@ from mjcoop.sim.driver import DS_HANDWHEEL, driver_step
 from mjcoop.sim.native_step import (
     K_BOOSTER,
     K_CALIPER,
+    K_ERROR,
     K_MOTOR,
     N_COMMANDS,
     N_SENSORS,
@@ -85,6 +86,9 @@ N_FS = 13
 # the next row of the drawn sensor noise
 IS_J, IS_REGEN, IS_NOISE = 0, 1, 2
 NEED_NOISE = -1
+CONTROLLER_RAISED = -2
+"""What :func:`tick` (and :func:`advance`) return when the controller's compiled step
+raised: the loop stops the run with an error."""
 """What :func:`tick` returns when the drawn noise is used up: the loop draws the next
 block (:meth:`TickContext.draw_noise`) and calls it again for the same step."""
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
@@ -143,8 +147,8 @@ def advance(cx, k, k_until):  # pragma: no cover - compiled
         n_steps = k_until
     while k < n_steps:
         n = tick(cx, k, time[0])
-        if n == NEED_NOISE:
-            return k, NEED_NOISE
+        if n < 0:  # NEED_NOISE, CONTROLLER_RAISED
+            return k, n
         for _ in range(n):
             _mj_step(fn, m, d)
         k += n
@@ -194,6 +198,8 @@ def tick(cx, k, t):  # pragma: no cover - compiled
             sens[S_BOOSTER] += fs[FS_P_STD] * z[6]
         sig = _f(cx, A_SIG)
         call_step(cx[O_X + X_CFN], sens, cmd, sig, _i(cx, I_CCTX))
+        if cmd[K_ERROR] != 0.0:
+            return CONTROLLER_RAISED
         j = ist[IS_J]
         sigbuf = _f2(cx, B_SIGBUF)
         for i in range(sig.shape[0]):
@@ -406,8 +412,8 @@ class TickContext:
                model._address, data._address, time_address(data),
                check_state.ctypes.data if check_state is not None else 0,
                int(driver is not None), int(driver_every)]
-        if check_state is not None and (check_state.dtype != np.float64
-                                        or check_state.size != N_CHECK_STATE):
+        if check_state is None or check_state.dtype != np.float64 \
+                or check_state.size != N_CHECK_STATE:
             raise RuntimeError("mjcoop.sim.tick: the check state is not the callback's")
         self._check = check_state
         self.cx = np.array(cx, dtype=np.int64)

@@ -131,3 +131,35 @@ def test_without_mujocos_c_library_a_run_takes_the_python_loop(monkeypatch):
     assert res.summary["compiled_tick"] is False
     monkeypatch.undo()
     _same(res, run(sc))
+
+
+def test_a_compiled_step_that_raises_stops_the_run_with_an_error_naming_it():
+    from mjcoop.sim.controller import NoController
+    from mjcoop.sim.native_step import K_ERROR, compile_step
+
+    def failing(sens, cmd, sig, ctx):  # what a controller's cfunc does on an exception
+        ctx[0] += 1
+        if ctx[0] > 30:
+            cmd[K_ERROR] = 1.0
+
+    cf = compile_step(failing)
+
+    class Failing(NoController):
+        name = "failing"
+
+        def native_step(self):
+            self._ctx = np.zeros(1, dtype=np.int64)
+            return cf.address, self._ctx
+
+    sc = Scenario(speed_kmh=50, road="mu=0.5", max_time_s=2.0)
+    with pytest.raises(RuntimeError, match=r"controller failing: its compiled step raised at "
+                                           r"t = 0\.300 s"):
+        run(sc, RunOptions(controller=Failing()))
+
+
+def test_coop_refuses_a_yaw_guard_that_ends_before_it_starts():
+    from controllers.coop import CoopController
+    from mjcoop.errors import InputError
+
+    with pytest.raises(InputError, match="controller.yaw_guard_end_deg"):
+        CoopController(yaw_guard_start_deg=0.5, yaw_guard_end_deg=0.5)
