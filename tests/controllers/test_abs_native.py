@@ -73,7 +73,8 @@ def _both_paths(scenario, calls):
                                  cmd.motor_torque_cmd_nm, py.signals)))
         _sensor_vector(t_s, s, sens)
         f(sens.ctypes.data, kvec.ctypes.data, sig.ctypes.data, context.ctypes.data)
-        b.append(np.concatenate((kvec, sig)))
+        assert kvec[ns.K_ERROR] == -1.0  # no error flagged (the step only sets it on one)
+        b.append(np.concatenate((kvec[:ns.K_ERROR], sig)))
     return np.array(a), np.array(b), py
 
 
