@@ -71,6 +71,18 @@ def _motor_envelope(speed, prm, lo, hi):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def motor_regen_limit(power_w, max_regen_w, speed, x, lo, hi, prm):  # pragma: no cover - compiled
+    """:meth:`MotorBlock.set_regen_limit_w` on the block's arrays (the Python loop's and
+    the compiled tick's one implementation): the regenerating side of the envelope at the
+    smaller limit, the held torque clipped into the new envelope."""
+    prm[4] = max_regen_w if max_regen_w < power_w else power_w  # min(power, max)
+    _motor_envelope(speed, prm, lo, hi)
+    for i in range(x.shape[0]):
+        v = x[i] if x[i] > lo[i] else lo[i]  # np.clip's order
+        x[i] = v if v < hi[i] else hi[i]
+
+
+@numba.njit(cache=True)
 def _motor_step_speed(u, speed, x, buf, d, ctr, lo, hi, prm):  # pragma: no cover - compiled
     _motor_envelope(speed, prm, lo, hi)
     _motor_step(u, x, buf, d, ctr, lo, hi, prm)
@@ -179,9 +191,8 @@ class MotorBlock(Block):
         full or cold battery): the envelope's regenerating side is the smaller of it and
         ``max_regen_power_w``. The torque held now is clamped to it at once: the inverter
         follows a lowered limit within its current loop, far faster than a block period."""
-        self._prm[4] = min(float(power_w), self.params.max_regen_power_w)
-        _motor_envelope(self._speed, self._prm, self._lo, self._hi)
-        np.clip(self._x, self._lo, self._hi, out=self._x)
+        motor_regen_limit(float(power_w), float(self.params.max_regen_power_w), self._speed,
+                          self._x, self._lo, self._hi, self._prm)
 
     @property
     def nan_commands(self) -> int:

@@ -80,6 +80,17 @@ def driver_step(prm, state, buf, y_m, yaw_rad, speed_mps):  # pragma: no cover -
     return state[DS_ROAD_WHEEL]
 
 
+@numba.njit(cache=True)
+def driver_step_from_state(prm, state, buf, qpos, qvel, pose):  # pragma: no cover - compiled
+    """:func:`driver_step` on the pose read from MuJoCo's state: ``pose`` = the chassis'
+    free joint addresses of y, the quaternion w x y z (qpos) and vx (qvel). The speed is
+    ``sqrt(vx^2 + vy^2)``: numba's ``math.hypot`` is not CPython's to the bit."""
+    w, x_, y_, z_ = qpos[pose[1]], qpos[pose[2]], qpos[pose[3]], qpos[pose[4]]
+    yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
+    vx, vy = qvel[pose[5]], qvel[pose[5] + 1]
+    return driver_step(prm, state, buf, qpos[pose[0]], yaw, math.sqrt(vx * vx + vy * vy))
+
+
 class LaneKeepDriver:
     """The ``lane_keep`` driver of one run. :meth:`step` every ``params.period_s``: one
     call of the compiled :func:`driver_step` on the driver's arrays, which the loop's
@@ -136,3 +147,7 @@ class LaneKeepDriver:
         """One driver period: sees the pose, returns the road-wheel angle (rad)."""
         return driver_step(self.prm, self.state, self.buf, float(y_m), float(yaw_rad),
                            float(speed_mps))
+
+    def step_from_state(self, qpos, qvel, pose) -> float:
+        """:meth:`step` on the pose in MuJoCo's state (:func:`driver_step_from_state`)."""
+        return driver_step_from_state(self.prm, self.state, self.buf, qpos, qvel, pose)

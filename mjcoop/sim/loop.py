@@ -157,8 +157,10 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     qpos = d.qpos
     jnt = m.body_jntadr[car.chassis_body]
     # the chassis' free joint: position, then the orientation quaternion (w, x, y, z)
-    qy, qw, qx, qqy, qz = (int(m.jnt_qposadr[jnt]) + i for i in (1, 3, 4, 5, 6))
-    vx_adr = int(m.jnt_dofadr[jnt])
+    qy = int(m.jnt_qposadr[jnt]) + 1
+    # the driver's view of the pose: qpos y and the quaternion (w, x, y, z), qvel vx
+    pose = np.array([qy, *(int(m.jnt_qposadr[jnt]) + i for i in (3, 4, 5, 6)),
+                     int(m.jnt_dofadr[jnt])], dtype=np.int64)
     brake_step = int(round(sc.brake_start_s / dt))
     demand = sc.demand_decel_mps2
     pedal = pedal_pressure_pa(demand, p, car.rolling_radius_m)
@@ -209,7 +211,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                 noise=sn if noisy else None, rng=rng,
                 steer_t=steer_t if steering else None, steer_a=steer_a,
                 steer_act=steer_act, steer_ratio=ratio, check_state=st, driver=driver,
-                driver_every=drv_every, qpos=qpos, pose_adr=(qy, qw, qx, qqy, qz, vx_adr))
+                driver_every=drv_every, qpos=qpos, pose_adr=pose)
             tc.sens[S_REGEN] = regen_w[0]
             advance.compile(_ADVANCE_SIG)  # compiles/loads it before the clock starts
         wall0 = _time.perf_counter()
@@ -276,11 +278,7 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                         act[IN_REGEN] = regen_w[regen_i]
                     if driver is not None:
                         if k % drv_every == 0:
-                            w, x_, y_, z_ = qpos[qw], qpos[qx], qpos[qqy], qpos[qz]
-                            yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
-                            vx, vy = qvel[vx_adr], qvel[vx_adr + 1]
-                            # sqrt, not hypot: numba's hypot is not CPython's to the bit
-                            a = driver.step(qpos[qy], yaw, math.sqrt(vx * vx + vy * vy))
+                            a = driver.step_from_state(qpos, qvel, pose)
                             ctrl_view[steer_act[0]] = a
                             ctrl_view[steer_act[1]] = a
                             sensors.steer_angle_rad = a

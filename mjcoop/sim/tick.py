@@ -23,7 +23,6 @@ the controller's compiled step raised, or every ``k_until`` steps. The run's arr
 from __future__ import annotations
 
 import ctypes
-import math
 from pathlib import Path
 
 import mujoco
@@ -34,11 +33,11 @@ from numba import types
 from numba.extending import intrinsic
 
 from mjcoop.channels import INPUT_SLOT
-from mjcoop.plant.actuator_blocks import _booster_step, _motor_envelope, _motor_step_speed
+from mjcoop.plant.actuator_blocks import _booster_step, _motor_step_speed, motor_regen_limit
 from mjcoop.plant.chain import _SLOTS, _hydraulics
 from mjcoop.plant.native import f64_array_1d, f64_array_2d, i64_array_1d, time_address
 from mjcoop.sim.checks import C_BAD, C_STOP_ROW, N_CHECK_STATE
-from mjcoop.sim.driver import DS_HANDWHEEL, driver_step
+from mjcoop.sim.driver import DS_HANDWHEEL, driver_step_from_state
 from mjcoop.sim.native_step import (
     K_BOOSTER,
     K_CALIPER,
@@ -86,16 +85,16 @@ N_FS = 13
 # the next row of the drawn sensor noise
 IS_J, IS_REGEN, IS_NOISE = 0, 1, 2
 NEED_NOISE = -1
+"""What :func:`tick` returns when the drawn noise is used up: the loop draws the next
+block (:meth:`TickContext.draw_noise`) and calls it again for the same step."""
 CONTROLLER_RAISED = -2
 """What :func:`tick` (and :func:`advance`) return when the controller's compiled step
 raised: the loop stops the run with an error."""
-"""What :func:`tick` returns when the drawn noise is used up: the loop draws the next
-block (:meth:`TickContext.draw_noise`) and calls it again for the same step."""
-IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
 # what advance() returns with the step it reached
 RUN_END, RUN_STOPPED = 0, 1
 IN_DEMAND = INPUT_SLOT["demand_decel_mps2"]
 IN_REGEN = INPUT_SLOT["regen_limit_w"]
+IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
 
 
 @numba.njit(cache=True, inline="always")
@@ -227,36 +226,20 @@ def tick(cx, k, t):  # pragma: no cover - compiled
             # envelope at the block's speeds, the held torque clipped to it
             w = regw[r]
             if cx[O_X + X_IDEAL] == 0:  # (an ideal motor has no envelope)
-                mprm[4] = fs[FS_REGEN_MAX] if fs[FS_REGEN_MAX] < w else w
-                _motor_envelope(mspeed, mprm, mlo, mhi)
-                for i in range(mx.shape[0]):  # np.clip's rule, to the bit
-                    v = mx[i] if mx[i] > mlo[i] else mlo[i]
-                    mx[i] = v if v < mhi[i] else mhi[i]
+                motor_regen_limit(w, fs[FS_REGEN_MAX], mspeed, mx, mlo, mhi, mprm)
             sens[S_REGEN] = w
             act[IN_REGEN] = w
         ctrl = _f(cx, A_CTRL)
         if cx[O_X + X_DRIVER] != 0:  # the lane-keeping driver, at its period
             if k % cx[O_X + X_DRIVER_EVERY] == 0:
-                qpos = _f(cx, A_QPOS)
-                pa = _i(cx, I_POSE)  # qpos: y, quaternion w x y z; qvel: vx
-                w, x_, y_, z_ = qpos[pa[1]], qpos[pa[2]], qpos[pa[3]], qpos[pa[4]]
-                yaw = math.atan2(2.0 * (w * z_ + x_ * y_), 1.0 - 2.0 * (y_ * y_ + z_ * z_))
-                vx, vy = qvel[pa[5]], qvel[pa[5] + 1]
                 dst = _f(cx, A_DSTATE)
-                a = driver_step(_f(cx, A_DPRM), dst, _f(cx, A_DBUF), qpos[pa[0]], yaw,
-                                math.sqrt(vx * vx + vy * vy))
-                sact = _i(cx, I_STEER_ACT)
-                ctrl[sact[0]] = a
-                ctrl[sact[1]] = a
-                sens[S_STEER] = a
-                act[IN_HANDWHEEL] = dst[DS_HANDWHEEL]
+                _steer(cx, ctrl, sens, act,
+                       driver_step_from_state(_f(cx, A_DPRM), dst, _f(cx, A_DBUF),
+                                              _f(cx, A_QPOS), qvel, _i(cx, I_POSE)),
+                       dst[DS_HANDWHEEL])
         elif cx[O_X + X_STEERING] != 0:  # the open-loop steering table
             a = _interp(t, _f(cx, A_STEER_T), _f(cx, A_STEER_A))
-            sact = _i(cx, I_STEER_ACT)
-            ctrl[sact[0]] = a
-            ctrl[sact[1]] = a
-            sens[S_STEER] = a
-            act[IN_HANDWHEEL] = a * fs[FS_RATIO]
+            _steer(cx, ctrl, sens, act, a, a * fs[FS_RATIO])
         # ActuatorChain.update_blocks
         fs[FS_PCMD] = cmd[K_BOOSTER]
         mact = _i(cx, I_MACT)
@@ -310,6 +293,16 @@ def _interp(x, xp, fp):  # pragma: no cover - compiled
         if np.isnan(r) and fp[j] == fp[j + 1]:
             r = fp[j]
     return r
+
+
+@numba.njit(cache=True, inline="always")
+def _steer(cx, ctrl, sens, act, road_wheel_rad, handwheel_rad):  # pragma: no cover - compiled
+    """The steering angle into both steering servos, the steering sensor and the trace."""
+    sact = _i(cx, I_STEER_ACT)
+    ctrl[sact[0]] = road_wheel_rad
+    ctrl[sact[1]] = road_wheel_rad
+    sens[S_STEER] = road_wheel_rad
+    act[IN_HANDWHEEL] = handwheel_rad
 
 
 @numba.njit(cache=True, inline="always")
