@@ -57,6 +57,21 @@ pressure ramps (same rate) to the measured one and follows it again.
 The returned pressure is always finite and within ``0..max_pressure_pa``; no exception
 escapes ``step()``: bus errors are counted as ``tx_error`` / ``rx_error``; anything else
 counts ``internal_error`` and falls back at once.
+
+The battery's regenerative limit (``BMS_RegenLimit``). A CanBooster is also the loop's
+``RunOptions.battery``: the loop calls :meth:`regen_limit_w` at every block tick with the
+scenario's limit now, and the plant's motors and ``Sensors.regen_power_limit_w`` take
+what it returns. ``regen_limit_source="scenario"`` (default): it returns the scenario's
+value and publishes it once per CAN cycle (after the command), so that an ECU on the bus
+sees the limit the simulated motors obey. ``"bus"``: the limit comes from the frames of
+a real BMS or a test bench, supervised like the status stream (CRC with the data ID,
+alive counter, with a key its authentication frame, an E2E state machine of its own with
+the same thresholds): before the first valid frame, the scenario's value; then the
+last valid frame's, held; once the state machine goes ``INVALID`` (``timeout_cycles``
+cycles without a valid frame, or too many errors) 0 W, regeneration off, until
+``recover_cycles`` good cycles bring it back: a VCU must not regenerate on a limit it
+can no longer trust, and the friction brakes take over. Its events are counted apart
+(:attr:`bms_counts`; ``report()["bms"]``), and never touch the booster's fallback.
 """
 
 from __future__ import annotations
@@ -83,6 +98,11 @@ REJECT_KINDS = ("foreign_id", "bad_length", "bad_checksum", "decode_error", "err
 EVENT_KINDS = REJECT_KINDS + ("missing", "timeout", "invalid", "restart", "alive_gap",
                               "node_fault", "implausible", "tx_error", "rx_error",
                               "internal_error", "nan_command", "recovered", "fallback")
+BMS_REJECT_KINDS = ("bad_length", "bad_checksum", "decode_error", "implausible",
+                    "alive_frozen", "wrong_sequence", "auth_fail", "stale", "flood")
+BMS_EVENT_KINDS = BMS_REJECT_KINDS + ("alive_gap", "timeout", "invalid", "recovered", "tx_error")
+"""Events of the ``BMS_RegenLimit`` stream (:attr:`CanBooster.bms_counts`)."""
+REGEN_SOURCES = ("scenario", "bus")
 # frames judged per cycle beyond which the pump gives up for this cycle (a flooder that
 # outruns the receiver must not keep the loop in the pump)
 _PUMP_MAX = 200_000
@@ -259,6 +279,8 @@ class CanBooster:
         (else the run starts in fallback).
     pace : realtime only: pace the loop at each ``step()`` (block period). False when the
         loop paces itself per physics step with a :class:`RealtimePacer` of its own.
+    regen_limit_source : ``"scenario"`` (publish the scenario's regenerative limit) or
+        ``"bus"`` (take it from ``BMS_RegenLimit`` frames); module docstring.
     """
 
     def __init__(self, bus=None, *, period_s: float = 0.005, mode: str = "lockstep",
@@ -270,11 +292,15 @@ class CanBooster:
                  max_echo_lag: int = 2, fallback: str = "model",
                  fallback_ramp_pa_s: float = 1.0e7, key: bytes | None = None, log=None,
                  reset_timeout_s: float = 5.0, require_node: bool = True,
-                 spin_s: float = 0.0005, pace: bool = True, dbc_path: str | None = None):
+                 spin_s: float = 0.0005, pace: bool = True, dbc_path: str | None = None,
+                 regen_limit_source: str = "scenario"):
         if mode not in ("lockstep", "realtime"):
             raise InputError(f"hil.mode: must be lockstep or realtime, got {mode!r}")
         if fallback not in ("model", "release"):
             raise InputError(f"hil.fallback: must be model or release, got {fallback!r}")
+        if regen_limit_source not in REGEN_SOURCES:
+            raise InputError(f"hil.regen_limit_source: must be scenario or bus, got "
+                             f"{regen_limit_source!r}")
         self.e2e_cfg = E.E2EConfig(max_delta_counter=max_delta_counter,
                                    window_cycles=window_cycles, max_errors_valid=max_errors,
                                    timeout_cycles=timeout_cycles,
@@ -297,6 +323,13 @@ class CanBooster:
         self._shadow.reset()
         self.node = node
         self.auth = Authenticator(key) if key is not None else None
+        self.regen_limit_source = regen_limit_source
+        self._bms_rx = regen_limit_source == "bus"
+        # the BMS is a sender of its own: its freshness values are its own (simulated BMS)
+        # or checked against a reference of their own (a BMS on the bus)
+        self.bms_auth = Authenticator(key) if key is not None else None
+        self.bms_sm = E.E2EStateMachine(self.e2e_cfg)
+        self._bms_counter = E.CounterCheck(self.e2e_cfg.max_delta_counter)
         self.rx_timeout_s = float(rx_timeout_s)
         self.timeout_cycles = timeout_cycles
         self.recover_cycles = recover_cycles
@@ -358,6 +391,23 @@ class CanBooster:
         self._begin_cycle(None)
         self.pacer.reset()
         self._t_log0 = time.time()
+        self._init_bms()
+
+    def _init_bms(self) -> None:
+        self.bms_counts = {k: 0 for k in BMS_EVENT_KINDS}
+        self.bms_first_cycle: dict[str, int] = {}
+        self.bms_frames_sent = 0
+        self.bms_frames_ok = 0
+        self._bms_alive = 0
+        self._regen_profile_w = None
+        """The scenario's limit the loop gave last (published; None: not yet given)."""
+        self._regen_bus_w = 0.0
+        """The value of the last valid frame (bus)."""
+        self._bms_since = 0
+        self._bms_pending: list[_Pending] = []
+        self.bms_sm.reset(E.NODATA)
+        self._bms_counter.resync()
+        self._bms_begin_cycle()
 
     def _clear_counts(self) -> None:
         self.counts = {k: 0 for k in EVENT_KINDS}
@@ -535,6 +585,7 @@ class CanBooster:
         self._n_stream += stream
         log = self._log
         sid, aid = self.codec.status_id, self.codec.status_auth_id
+        bid, baid = self.codec.bms_id, self.codec.bms_auth_id
         limit = self.e2e_cfg.max_frames_per_cycle
         for msg in frames:
             if log is not None:
@@ -543,6 +594,17 @@ class CanBooster:
                 self._event("error_frame")
                 continue
             fid = msg.arbitration_id
+            if self._bms_rx and (fid == bid or fid == baid) and not msg.is_extended_id:
+                self._bms_n += 1
+                if self._bms_n > limit:
+                    continue  # a flood: judged at the end of the cycle
+                if fid == bid:
+                    self._on_bms(msg)
+                elif self.bms_auth is not None:
+                    self._on_bms_auth(msg)
+                else:
+                    self._bms_event("auth_fail")  # an authentication frame nobody asked for
+                continue
             if msg.is_extended_id or (fid != sid and fid != aid):
                 self._event("foreign_id")
                 continue
@@ -633,6 +695,153 @@ class CanBooster:
             self._event("implausible")
         self._worse(E.OK)
         self._candidates.append(st)
+
+    # -- the battery's regenerative limit ------------------------------------------------
+    def regen_limit_w(self, t_s: float, profile_w: float) -> float:
+        """``RunOptions.battery``: the regenerative limit per motor the plant and the
+        controller get now, given the scenario's value ``profile_w`` (module docstring)."""
+        if not self._bms_rx:
+            self._regen_profile_w = profile_w
+            return profile_w
+        state = self.bms_sm.state
+        if state == E.NODATA:
+            return profile_w
+        if state == E.INVALID:
+            return 0.0
+        return self._regen_bus_w
+
+    @property
+    def regen_limit_state(self) -> str:
+        """The BMS stream's E2E state (``bus``); ``published`` with the scenario's."""
+        return E.STATE_NAMES[self.bms_sm.state] if self._bms_rx else "published"
+
+    def _bms_event(self, kind: str, n: int = 1) -> None:
+        self.bms_counts[kind] += n
+        self.bms_first_cycle.setdefault(kind, self.cycles)
+
+    def _bms_begin_cycle(self) -> None:
+        self._bms_status = E.NONEWDATA
+        self._bms_value = None
+        self._bms_n = 0
+
+    def _on_bms(self, msg) -> None:
+        kind, lim = self.codec.check_regen_limit(msg)
+        if kind != "ok":
+            self._bms_event(kind if kind in self.bms_counts else "decode_error")
+            if self.bms_auth is None:
+                self._bms_status = max(self._bms_status, E.ERROR)
+            return
+        if self.bms_auth is None:
+            self._judge_bms(lim)
+            return
+        if len(self._bms_pending) >= self.e2e_cfg.max_frames_per_cycle:
+            self._bms_event("auth_fail")
+            del self._bms_pending[0]
+        self._bms_pending.append(_Pending(bytes(msg.data), lim))
+
+    def _on_bms_auth(self, msg) -> None:
+        got = self.codec.decode_auth(self.codec.bms_auth, msg)
+        if got is None:
+            self._bms_event("auth_fail")
+            return
+        fv, mac = got
+        bid = self.codec.bms_id
+        pend = self._bms_pending
+        for i in range(len(pend) - 1, -1, -1):
+            if self.bms_auth.matches(bid, pend[i].data, fv, mac):
+                p = pend.pop(i)
+                break
+        else:
+            self._bms_event("auth_fail")
+            return
+        if not self.bms_auth.fresh(fv):
+            self._bms_event("stale")
+            return
+        self.bms_auth.accept(fv)
+        self._judge_bms(p.status)
+
+    def _judge_bms(self, lim) -> None:
+        """The profile check of a limit frame that passed its CRC (and its
+        authentication): alive counter, range."""
+        if self._bms_since >= self.timeout_cycles:
+            self._bms_counter.resync()  # after a silence the counter starts afresh
+        self._bms_since = 0
+        status, lost = self._bms_counter.check(lim.alive)
+        if status == E.REPEATED:
+            self._bms_event("alive_frozen")
+            self._bms_status = max(self._bms_status, status)
+            return
+        if status == E.WRONGSEQUENCE:
+            self._bms_event("wrong_sequence")
+            self._bms_status = max(self._bms_status, status)
+            return
+        if lost:
+            self._bms_event("alive_gap", lost)
+        if not 0.0 <= lim.power_w <= self.codec.bms_max_w:
+            self._bms_event("implausible")  # the signal has room beyond its range
+            self._bms_status = max(self._bms_status, E.ERROR)
+            return
+        self._bms_status = max(self._bms_status, E.OK)
+        self._bms_value = lim.power_w
+
+    def _bms_cycle(self, t_sim: float) -> None:
+        """Once per CAN cycle, after the exchange: publish the limit (scenario), or close
+        the BMS stream's cycle (bus)."""
+        if not self._bms_rx:
+            if self._regen_profile_w is not None:
+                self._send_bms(self._regen_profile_w, t_sim)
+            return
+        if self._bms_n > self.e2e_cfg.max_frames_per_cycle:
+            self._bms_event("flood")
+            self._bms_status = E.ERROR
+        if self._bms_pending:  # an authentication frame may come in the next cycle
+            keep = []
+            for p in self._bms_pending:
+                p.age += 1
+                if p.age > 1:
+                    self._bms_event("auth_fail")
+                else:
+                    keep.append(p)
+            self._bms_pending = keep
+        self._bms_since += 1
+        status = self._bms_status
+        usable = status == E.OK and self._bms_value is not None
+        sm = self.bms_sm
+        was = sm.state
+        now = sm.update(status, usable)
+        if now == E.INVALID and was != E.INVALID:
+            self._bms_event("timeout" if sm.last_transition == "timeout" else "invalid")
+        elif was == E.INVALID and now != E.INVALID:
+            self._bms_event("recovered")
+        if usable:
+            self._regen_bus_w = self._bms_value
+            self.bms_frames_ok += 1
+        self._bms_begin_cycle()
+
+    def _send_bms(self, power_w: float, t_sim: float) -> None:
+        alive = self._bms_alive
+        self._bms_alive = (alive + 1) % P.ALIVE_MOD
+        codec = self.codec
+        try:
+            data = codec.encode_regen_limit(power_w, alive)
+            msg = can.Message(arbitration_id=codec.bms_id, is_extended_id=False, data=data)
+            self.bus.send(msg, timeout=0.05)
+            amsg = None
+            if self.bms_auth is not None:
+                fv, mac = self.bms_auth.sign(codec.bms_id, data)
+                amsg = can.Message(arbitration_id=codec.bms_auth_id, is_extended_id=False,
+                                   data=codec.encode_auth(codec.bms_auth, fv, mac))
+                self.bus.send(amsg, timeout=0.05)
+        except Exception as exc:  # noqa: BLE001 - any bus failure is counted, not raised
+            self._bms_event("tx_error")
+            self._last_exc = repr(exc)
+            return
+        self.bms_frames_sent += 1
+        if self._log is not None:
+            t = self._log_time(t_sim)
+            self._log.write(msg, t, is_rx=False)
+            if amsg is not None:
+                self._log.write(amsg, t, is_rx=False)
 
     def _end_cycle(self):
         """Close the cycle: flood and collision rules, the state machine, events.
@@ -753,6 +962,7 @@ class CanBooster:
                   else self._exchange_realtime(c, t_sim))
             if st is not None and not self._in_fallback:
                 self._p_meas = self._clamp(st.pressure_pa)
+            self._bms_cycle(t_sim)
             self.cycles += 1
         dp = self.fallback_ramp_pa_s * self.period_s
         if self._in_fallback:
@@ -814,7 +1024,17 @@ class CanBooster:
             "hil_fault_active": bool(self.fault_active),
             "hil_e2e_state": self.e2e_state,
             "hil_authenticated": self.auth is not None,
+            "hil_regen_limit_source": self.regen_limit_source,
+            "hil_regen_limit_state": self.regen_limit_state,
         }
+        if self._bms_rx:
+            out.update({
+                "hil_bms_frames_ok": int(self.bms_frames_ok),
+                "hil_bms_rejected": int(sum(self.bms_counts[k] for k in BMS_REJECT_KINDS)),
+                "hil_bms_timeouts": int(self.bms_counts["timeout"]),
+            })
+        else:
+            out["hil_bms_frames_sent"] = int(self.bms_frames_sent)
         if self.mode == "realtime":
             out.update(self.realtime_stats())
         else:
@@ -847,6 +1067,12 @@ class CanBooster:
             "timeout_cycles": self.timeout_cycles,
             "recover_cycles": self.recover_cycles,
             "last_exception": self._last_exc,
+            "bms": {"regen_limit_source": self.regen_limit_source,
+                    "state": self.regen_limit_state,
+                    "frames_sent": int(self.bms_frames_sent),
+                    "frames_ok": int(self.bms_frames_ok),
+                    "counts": {k: v for k, v in self.bms_counts.items() if v},
+                    "first_detected_cycle": dict(self.bms_first_cycle)},
         }
         if self.mode == "realtime":
             rep["realtime"] = self.realtime_stats()

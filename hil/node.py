@@ -118,6 +118,7 @@ class BoosterNode(P.ThreadedService):
                                      max_pa=self.codec.status_max_pa)
         self.faults = FaultSchedule(faults or FaultConfig(), self.cycle_s)
         self.auth = Authenticator(key) if key is not None else None
+        self._not_mine = frozenset((self.codec.bms_id, self.codec.bms_auth_id))
         self._pending: list[tuple[bytes, P.Command]] = []
         self.rx_counts = {k: 0 for k in ("ok", "foreign_id", "bad_length", "bad_checksum",
                                          "decode_error", "error_frame", "alive_repeat",
@@ -167,6 +168,8 @@ class BoosterNode(P.ThreadedService):
         if self.auth is not None and msg.arbitration_id == self.codec.cmd_auth_id \
                 and not msg.is_extended_id:
             return self._authenticate(msg)
+        if msg.arbitration_id in self._not_mine and not msg.is_extended_id:
+            return False  # a frame of the database for another node (a booster filters it)
         kind, cmd = self.codec.check_command(msg)
         if kind != "ok":
             if kind == "bad_checksum":

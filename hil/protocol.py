@@ -31,6 +31,8 @@ CMD_MSG = "VCU_BoosterCmd"
 STATUS_MSG = "BST_Status"
 CMD_AUTH_MSG = "VCU_BoosterCmdAuth"
 STATUS_AUTH_MSG = "BST_StatusAuth"
+BMS_MSG = "BMS_RegenLimit"
+BMS_AUTH_MSG = "BMS_RegenLimitAuth"
 
 # command signals
 CMD_PRESSURE = "BstCmd_PressureReq"
@@ -43,11 +45,16 @@ ST_STATE = "BstSt_State"
 ST_ALIVE = "BstSt_AliveCounter"
 ST_ECHO = "BstSt_CmdAliveEcho"
 ST_CRC = "BstSt_Checksum"
+# battery-management signals
+BMS_POWER = "BmsRgn_PowerLimitPerMotor"
+BMS_ALIVE = "BmsRgn_AliveCounter"
+BMS_CRC = "BmsRgn_Checksum"
 ST_FAULT_BITS = ("BstSt_FltCmdTimeout", "BstSt_FltCmdChecksum", "BstSt_FltCmdAlive",
                  "BstSt_FltSensor", "BstSt_FltActuator")
 # authentication frames (hil.secoc): {message: (freshness signal, MAC signal)}
 AUTH_SIGNALS = {CMD_AUTH_MSG: ("BstCmdAuth_Freshness", "BstCmdAuth_Mac"),
-                STATUS_AUTH_MSG: ("BstStAuth_Freshness", "BstStAuth_Mac")}
+                STATUS_AUTH_MSG: ("BstStAuth_Freshness", "BstStAuth_Mac"),
+                BMS_AUTH_MSG: ("BmsRgnAuth_Freshness", "BmsRgnAuth_Mac")}
 
 # BstCmd_Mode
 MODE_STANDBY, MODE_PRESSURE_CONTROL, MODE_RESET = 0, 1, 2
@@ -119,8 +126,18 @@ class Command:
     alive: int
 
 
+@dataclass
+class RegenLimit:
+    """A decoded, checked ``BMS_RegenLimit`` frame."""
+
+    power_w: float
+    """The regenerative power limit per motor, W."""
+    alive: int
+
+
 class Codec:
-    """Encode and check the two messages of the database.
+    """Encode and check the messages of the database (the booster's command and status,
+    the battery's regenerative limit, their authentication frames).
 
     ``check_*`` return ``(kind, value)``: ``kind`` is ``"ok"`` with the decoded
     :class:`Command` / :class:`Status`, or the reason for rejecting the frame:
@@ -149,6 +166,14 @@ class Codec:
         self.status_auth = db.get_message_by_name(STATUS_AUTH_MSG)
         self.cmd_auth_id = self.cmd_auth.frame_id
         self.status_auth_id = self.status_auth.frame_id
+        self.bms = db.get_message_by_name(BMS_MSG)
+        self.bms_id = self.bms.frame_id
+        self.bms_len = self.bms.length
+        self._bms_crc_byte = self._crc_byte(self.bms, BMS_CRC)
+        sig = self.bms.get_signal_by_name(BMS_POWER)
+        self.bms_max_w = float(sig.maximum)
+        self.bms_auth = db.get_message_by_name(BMS_AUTH_MSG)
+        self.bms_auth_id = self.bms_auth.frame_id
 
     @staticmethod
     def _crc_byte(msg, name: str) -> int:
@@ -186,9 +211,16 @@ class Codec:
             values[name] = (int(fault_bits) >> i) & 1
         return self._encode(self.status, ST_CRC, self._st_crc_byte, values)
 
+    def encode_regen_limit(self, power_w: float, alive: int) -> bytes:
+        """``BMS_RegenLimit`` frame data: ``power_w`` (per motor) clamped to the DBC range
+        and rounded to the signal's 1 W by cantools."""
+        w = min(max(float(power_w), 0.0), self.bms_max_w)
+        return self._encode(self.bms, BMS_CRC, self._bms_crc_byte,
+                            {BMS_POWER: w, BMS_ALIVE: int(alive) % ALIVE_MOD})
+
     def encode_auth(self, msg, freshness: int, mac: int) -> bytes:
-        """Data of an authentication frame (``msg``: :attr:`cmd_auth` or
-        :attr:`status_auth`)."""
+        """Data of an authentication frame (``msg``: :attr:`cmd_auth`,
+        :attr:`status_auth` or :attr:`bms_auth`)."""
         fv, mc = AUTH_SIGNALS[msg.name]
         return msg.encode({fv: int(freshness), mc: int(mac)}, scaling=False, strict=True)
 
@@ -243,6 +275,12 @@ class Codec:
                 bits |= 1 << i
         return "ok", Status(float(d[ST_PRESSURE]) * PA_PER_BAR, int(d[ST_STATE]),
                             int(d[ST_ALIVE]), int(d[ST_ECHO]), bits)
+
+    def check_regen_limit(self, msg):
+        kind, d = self._check(msg, self.bms_id, self.bms_len, self._bms_crc_byte, self.bms)
+        if kind != "ok":
+            return kind, None
+        return "ok", RegenLimit(float(d[BMS_POWER]), int(d[BMS_ALIVE]))
 
 
 def open_bus(interface: str = "virtual", channel: str | int | None = "mjcoop-hil",

@@ -97,6 +97,11 @@ class HilConfig:
     names the file as ``--trace`` does; a scenario's ``[hil] log`` refuses an existing
     file unless this is true)."""
     faults: FaultConfig = field(default_factory=FaultConfig)
+    regen_limit_source: str = "scenario"
+    """Where the battery's regenerative limit comes from: ``scenario`` (the scenario's
+    value or profile, published every cycle as ``BMS_RegenLimit`` for the ECUs on the
+    bus) or ``bus`` (``BMS_RegenLimit`` frames of a real BMS or a test bench drive the
+    plant's limit and ``Sensors.regen_power_limit_w``; hil.can_booster)."""
 
     def validate(self) -> None:
         """Every setting in its range (the one numeric check, :class:`mjcoop.errors.Range`),
@@ -118,6 +123,9 @@ class HilConfig:
                              f"(--hil-channel, e.g. can0, PCAN_USBBUS1, 0)")
         if self.fallback not in ("model", "release"):
             raise InputError(f"hil.fallback: must be model or release, got {self.fallback!r}")
+        if self.regen_limit_source not in ("scenario", "bus"):
+            raise InputError(f"hil.regen_limit_source: must be scenario or bus, got "
+                             f"{self.regen_limit_source!r}")
         ch = self.channel
         if isinstance(ch, str):
             if not 0 < len(ch) <= 100 or not ch.isprintable():
@@ -390,7 +398,8 @@ def make_can_booster(scenario, cfg: HilConfig | None = None):
               "timeout_cycles": cfg.timeout_cycles, "recover_cycles": cfg.recover_cycles,
               "rx_timeout_s": cfg.rx_timeout_s, "fallback": cfg.fallback, "log": cfg.log,
               "window_cycles": cfg.e2e_window_cycles, "max_errors": cfg.e2e_max_errors,
-              "max_delta_counter": cfg.e2e_max_delta_counter, "key": key}
+              "max_delta_counter": cfg.e2e_max_delta_counter, "key": key,
+              "regen_limit_source": cfg.regen_limit_source}
     closers = []
     try:
         if cfg.node == "local":
@@ -454,7 +463,9 @@ def run_hil(scenario, cfg: HilConfig | None = None, options=None):
     from .can_booster import RealtimePacer
 
     with make_can_booster(scenario, cfg) as cb:
-        opts = dataclasses.replace(options or RunOptions(), booster=cb)
+        # the CanBooster is the battery too: it publishes the scenario's regenerative
+        # limit, or hands the loop the one on the bus (regen_limit_source)
+        opts = dataclasses.replace(options or RunOptions(), booster=cb, battery=cb)
         if cb.mode == "realtime":
             # pace every physics step (the physics rate), not only the block period
             cb.pace = False
@@ -565,6 +576,9 @@ def add_cli_arguments(p, *, hil_flag: bool = True) -> None:
     p.add_argument("--hil-noise-bar", type=float, default=None, help="node sensor noise (bar)")
     p.add_argument("--hil-seed", type=int, default=None)
     p.add_argument("--hil-fallback", choices=("model", "release"), default=None)
+    p.add_argument("--hil-regen-limit-source", choices=("scenario", "bus"), default=None,
+                   help="the battery's regenerative limit: the scenario's, published on the "
+                        "bus (default), or from BMS_RegenLimit frames on the bus")
     p.add_argument("--hil-log", action="append", default=None, metavar="PATH.blf|PATH.asc",
                    help="write the CAN traffic (repeatable; replaces an existing file)")
     p.add_argument("--hil-key-file", default=None, metavar="PATH",
@@ -592,7 +606,8 @@ def config_from_args(args, base: HilConfig | None = None) -> HilConfig | None:
                        ("hil_channel", "channel"), ("hil_bitrate", "bitrate"),
                        ("hil_cycle_ms", "cycle_ms"), ("hil_noise_bar", "noise_bar"),
                        ("hil_seed", "seed"), ("hil_fallback", "fallback"),
-                       ("hil_key_file", "key_file")):
+                       ("hil_key_file", "key_file"),
+                       ("hil_regen_limit_source", "regen_limit_source")):
         v = getattr(args, flag, None)
         if v is not None:
             kw[name] = v
@@ -607,7 +622,7 @@ def config_from_args(args, base: HilConfig | None = None) -> HilConfig | None:
     fk = {}
     flags = {f"hil.{name}": f"--hil-{name.replace('_', '-')}" for name in
              ("node", "interface", "channel", "bitrate", "cycle_ms", "noise_bar", "seed",
-              "fallback", "log")}
+              "fallback", "log", "regen_limit_source")}
     for flag, field_name, scale, _ in _FAULT_FLAGS:
         v = getattr(args, flag[2:].replace("-", "_"), None)
         if v is not None:

@@ -88,6 +88,12 @@ class RunOptions:
     booster: object | None = None
     """A booster block (same interface as mjcoop's) to use instead of the model, e.g. a
     CAN booster from hil/."""
+    battery: object | None = None
+    """The battery's regenerative limit from elsewhere than the scenario's profile:
+    ``battery.regen_limit_w(t_s, profile_w) -> float`` is called at every block tick,
+    before the blocks step, with the profile's value now; what it returns is the plant's
+    limit and ``Sensors.regen_power_limit_w`` (hil/: the BMS frame on the CAN bus). It
+    also sees the profile's value, so that it can publish it. Takes the Python loop."""
     pacer: object | None = None
     """Realtime pacing: ``pacer.wait(k)`` is called before physics step k (hil/)."""
     ideal_actuators: bool = False
@@ -182,6 +188,8 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
     chain.motor.set_regen_limit_w(regen_w[0])
     sensors.regen_power_limit_w = float(regen_w[0])
     act[IN_REGEN] = regen_w[0]
+    battery = opts.battery
+    regen_now = float(regen_w[0])
     half_dt = 0.5 * dt
     sn = sc.sensors
     noisy = sn.enabled
@@ -273,9 +281,17 @@ def _run(car: model_mod.CarModel, sc: Scenario, opts: RunOptions) -> Result:
                         while regen_i + 1 < len(regen_t) and d.time >= regen_t[regen_i + 1] - half_dt:
                             regen_i += 1
                         regen_next_s = regen_t[regen_i + 1] if regen_i + 1 < len(regen_t) else math.inf
-                        chain.motor.set_regen_limit_w(regen_w[regen_i])
-                        sensors.regen_power_limit_w = float(regen_w[regen_i])
-                        act[IN_REGEN] = regen_w[regen_i]
+                        if battery is None:
+                            chain.motor.set_regen_limit_w(regen_w[regen_i])
+                            sensors.regen_power_limit_w = float(regen_w[regen_i])
+                            act[IN_REGEN] = regen_w[regen_i]
+                    if battery is not None:
+                        w = battery.regen_limit_w(d.time, float(regen_w[regen_i]))
+                        if w != regen_now:
+                            regen_now = w
+                            chain.motor.set_regen_limit_w(w)
+                            sensors.regen_power_limit_w = w
+                            act[IN_REGEN] = w
                     if driver is not None:
                         if k % drv_every == 0:
                             a = driver.step_from_state(qpos, qvel, pose)
@@ -331,9 +347,10 @@ time: a Ctrl-C waits no longer; the turn itself costs under a microsecond)."""
 def _native_step(ctrl, opts, chain):
     """The controller's compiled step if the whole run can take the compiled tick: a
     compiled controller, the model's motor and booster blocks (or ideal ones), and
-    nothing that runs in Python between steps (a pacer, a live view); else None."""
+    nothing that runs in Python between steps (a pacer, a live view, a battery); else
+    None."""
     if not opts.native or opts.pacer is not None or opts.observer is not None \
-            or opts.booster is not None:
+            or opts.booster is not None or opts.battery is not None:
         return None
     if not opts.ideal_actuators and (type(chain.motor) is not MotorBlock
                                      or type(chain.booster) is not BoosterBlock):
