@@ -59,7 +59,8 @@ escapes ``step()``: bus errors are counted as ``tx_error`` / ``rx_error``; anyth
 counts ``internal_error`` and falls back at once.
 
 The battery's regenerative limit (``BMS_RegenLimit``). A CanBooster is also the loop's
-``RunOptions.battery``: the loop calls :meth:`regen_limit_w` at every block tick with the
+``RunOptions.battery`` (``run_hil`` passes it; a caller of ``run`` passes
+``battery=cb`` itself, or nothing is published nor taken from the bus): the loop calls :meth:`regen_limit_w` at every block tick with the
 scenario's limit now, and the plant's motors and ``Sensors.regen_power_limit_w`` take
 what it returns. ``regen_limit_source="scenario"`` (default): it returns the scenario's
 value and publishes it once per CAN cycle (after the command), so that an ECU on the bus

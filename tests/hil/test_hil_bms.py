@@ -9,6 +9,8 @@ mu = 0.5 for the 16 kW -> 0 W step).
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import uuid
 
 import can
@@ -49,11 +51,13 @@ class Bench:
     in this process: deterministic), one frame with ``schedule(cycle)`` W (None: silent;
     ``("bad", w)``: a frame with a wrong checksum)."""
 
-    def __init__(self, cb, channel: str, schedule):
+    def __init__(self, cb, channel: str, schedule, key: bytes | None = None):
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.cb = cb
         self.schedule = schedule
         self.alive = 0
+        self.key = key
+        self.fv = 1000
         self._serve = cb.node.service
         cb.node.service = self.service
 
@@ -62,18 +66,28 @@ class Bench:
         w = self.schedule(self.cb.cycles)
         if w is not None:
             bad = isinstance(w, tuple)
-            self.bus.send(_bench_frame(w[1] if bad else w, self.alive, bad_crc=bad))
+            frame = _bench_frame(w[1] if bad else w, self.alive, bad_crc=bad)
+            self.bus.send(frame)
             self.alive += 1
+            if self.key is not None:  # its authentication frame, MAC by the stdlib's hmac
+                mac = hmac.digest(self.key, BMS.frame_id.to_bytes(2, "big") + bytes(frame.data)
+                                  + self.fv.to_bytes(4, "big"), hashlib.sha256)[:4]
+                auth = DB.get_message_by_name("BMS_RegenLimitAuth")
+                data = auth.encode({"BmsRgnAuth_Freshness": self.fv,
+                                    "BmsRgnAuth_Mac": int.from_bytes(mac, "big")})
+                self.bus.send(can.Message(arbitration_id=auth.frame_id, is_extended_id=False,
+                                          data=data))
+                self.fv += 1
         return n
 
     def close(self):
         self.bus.shutdown()
 
 
-def _run_with_bench(sc, schedule, **cfg):
+def _run_with_bench(sc, schedule, bench_key=None, **cfg):
     ch = f"bms-{uuid.uuid4()}"
     with make_can_booster(sc, HilConfig(channel=ch, regen_limit_source="bus", **cfg)) as cb:
-        bench = Bench(cb, ch, schedule)
+        bench = Bench(cb, ch, schedule, bench_key)
         try:
             res = run(sc, RunOptions(booster=cb, battery=cb))
             return res, cb.report()
@@ -166,8 +180,9 @@ def test_a_step_to_zero_on_the_bus_hands_coops_braking_to_the_booster():
     res, rep = _run_with_bench(sc, lambda c: 16000.0 if c < 200 else 0.0)
     s, tr = res.summary, res.traces
     t, lim = tr["time_s"], tr["regen_limit_w"]
-    assert (lim[t < 2.0] == 16000.0).all()
-    assert (lim[t > 2.0 + 2 * CYCLE] == 0.0).all()
+    # the frame of cycle 200 (t = 2.00 s) is the limit from the next block tick on
+    assert (lim[t < 2.005 - 1e-6] == 16000.0).all()
+    assert (lim[t > 2.005 - 1e-6] == 0.0).all()
     power = _regen_power_w(tr)
     assert (power <= lim[:, None] * 1.02 + 1.0).all()  # 1 W: the 0 W case
     print(f"\nbus 16 kW -> 0 W at 2 s: efficiency {s['efficiency']:.3f}, stopping time "
@@ -189,3 +204,49 @@ def test_bad_regen_limit_source_is_refused_in_one_line(tmp_path, capsys):
     assert main(["brake", "--scenario", str(f)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "hil.regen_limit_source" in err
+
+
+def test_with_a_key_the_limit_is_authenticated_both_ways(tmp_path):
+    """With authentication on, each published limit frame is followed by its
+    BMS_RegenLimitAuth frame (HMAC-SHA256 over identifier, data and freshness, computed
+    here with the standard library); on the bus side, a bench's frames without their
+    authentication frames are never used (the scenario's value stays), with them they
+    are."""
+    from hil.secoc import write_new_key
+
+    key_file = tmp_path / "k.hex"
+    key = write_new_key(key_file)
+    sc = Scenario(speed_kmh=60.0, road="dry_asphalt", controller="none", max_time_s=0.3,
+                  regen_limit=((0.0, 12000.0),))
+    ch = f"bms-{uuid.uuid4()}"
+    listener = can.Bus(interface="virtual", channel=ch)
+    try:
+        _res, rep = run_hil(sc, HilConfig(channel=ch, key_file=str(key_file)))
+        msgs = []
+        while (m := listener.recv(timeout=0.0)) is not None:
+            msgs.append(m)
+    finally:
+        listener.shutdown()
+    auth = DB.get_message_by_name("BMS_RegenLimitAuth")
+    pairs = [(a, b) for a, b in zip(msgs, msgs[1:]) if a.arbitration_id == BMS.frame_id]
+    assert len(pairs) == rep["cycles"] > 20
+    fvs = []
+    for frame, af in pairs:
+        assert af.arbitration_id == auth.frame_id
+        d = auth.decode(bytes(af.data))
+        fv = d["BmsRgnAuth_Freshness"]
+        mac = hmac.digest(key, (BMS.frame_id.to_bytes(2, "big") + bytes(frame.data)
+                                + fv.to_bytes(4, "big")), hashlib.sha256)[:4]
+        assert d["BmsRgnAuth_Mac"] == int.from_bytes(mac, "big")
+        assert BMS.decode(bytes(frame.data))["BmsRgn_PowerLimitPerMotor"] == 12000.0
+        fvs.append(fv)
+    assert np.all(np.diff(fvs) == 1)
+
+    res, rep = _run_with_bench(sc, lambda c: 3000.0, key_file=str(key_file))
+    assert (res.traces["regen_limit_w"] == 12000.0).all()
+    assert rep["bms"]["counts"]["auth_fail"] >= rep["cycles"] - 1
+    assert rep["bms"]["state"] == "NODATA" and rep["bms"]["frames_ok"] == 0
+
+    res, rep = _run_with_bench(sc, lambda c: 3000.0, bench_key=key, key_file=str(key_file))
+    assert (res.traces["regen_limit_w"][res.traces["time_s"] > 0.005 - 1e-6] == 3000.0).all()
+    assert rep["bms"]["counts"] == {} and rep["bms"]["state"] == "VALID"
