@@ -34,7 +34,8 @@ class Channel:
     step) or ``input`` (held between updates)."""
     description: str
     entity: str
-    """rerun entity path under the run's prefix."""
+    """rerun entity path under the run's prefix; scalar channels that share one are the
+    series of one entity (in table order)."""
     label: str
     """rerun series name; ``{w}`` is the wheel."""
     held: bool = False
@@ -49,13 +50,13 @@ def _c(name, unit, per_wheel, source, description, entity, label, held=False) ->
 CHANNELS: tuple[Channel, ...] = (
     _c("time_s", "s", False, "recorder", "simulation time", "", "time"),
     _c("x_m", "m", False, "recorder", "chassis centre of mass, world x (initial heading)",
-       "vehicle/x", "x"),
+       "vehicle/position", "x"),
     _c("y_m", "m", False, "recorder", "chassis centre of mass, world y (left of initial heading)",
-       "vehicle/y", "y"),
-    _c("z_m", "m", False, "recorder", "chassis centre of mass height", "vehicle/z", "z"),
-    _c("yaw_rad", "rad", False, "recorder", "chassis yaw angle", "vehicle/yaw", "yaw"),
+       "vehicle/position", "y"),
+    _c("z_m", "m", False, "recorder", "chassis centre of mass height", "vehicle/position", "z"),
+    _c("yaw_rad", "rad", False, "recorder", "chassis yaw angle", "vehicle/attitude", "yaw"),
     _c("pitch_rad", "rad", False, "recorder", "chassis pitch angle, nose down positive",
-       "vehicle/pitch", "pitch"),
+       "vehicle/attitude", "pitch"),
     _c("yaw_rate_rad_s", "rad/s", False, "recorder", "chassis yaw rate", "vehicle/yaw_rate",
        "yaw rate"),
     _c("vehicle_speed_mps", "m/s", False, "recorder",
@@ -75,7 +76,7 @@ CHANNELS: tuple[Channel, ...] = (
        "true speed of the centre of mass over the road, |v| in x-y (stop detection and "
        "scoring use this)", "vehicle/ground_speed", "ground speed"),
     _c("roll_rad", "rad", False, "recorder", "chassis roll angle, right side down positive",
-       "vehicle/roll", "roll"),
+       "vehicle/attitude", "roll"),
     _c("regen_limit_w", "W", False, "input",
        "the battery's regenerative power limit per motor (the BMS's signal, [battery])",
        "battery/regen_limit", "regen limit", held=True),

@@ -34,10 +34,12 @@ def _chunks(path: Path, entity: str) -> list:
 
 
 def _read_series(
-    path: Path, entity: str, component: str = "Scalars:scalars", instance: int | None = None
+    path: Path, entity: str, component: str = "Scalars:scalars", instance: int | None = None,
+    width: int = 4,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(sim_time in ns, values) of one entity's temporal component, sorted by time;
-    ``instance``: which of a four-wheel entity's series (0..3 = fl fr rl rr)."""
+    ``instance``: which of the series of an entity of ``width`` series (a four-wheel
+    entity: 0..3 = fl fr rl rr; the car's position: 0..2 = x y z)."""
     times, values = [], []
     for ch in _chunks(path, entity):
         if ch.is_static:
@@ -47,11 +49,11 @@ def _read_series(
             continue
         col = rb.column(component)
         lens = np.diff(np.asarray(col.offsets))
-        width = 1 if instance is None else 4
-        assert np.all(lens == width), f"{entity}: expected {width} scalar(s) per row"
+        per_row = 1 if instance is None else width
+        assert np.all(lens == per_row), f"{entity}: expected {per_row} scalar(s) per row"
         times.append(rb.column(TIMELINE).cast(pa.int64()).to_numpy())
         flat = np.asarray(col.flatten().to_numpy(zero_copy_only=False))
-        values.append(flat if instance is None else flat.reshape(-1, 4)[:, instance])
+        values.append(flat if instance is None else flat.reshape(-1, width)[:, instance])
     assert times, f"no temporal data for {entity} in {path}"
     t = np.concatenate(times)
     v = np.concatenate(values)
@@ -81,14 +83,15 @@ def _latest_at(ns_stored: np.ndarray, vals: np.ndarray, ns_query: np.ndarray) ->
 
 
 def assert_round_trip(path: Path, entity: str, t: np.ndarray, ref: np.ndarray,
-                      *, ends_at_last: bool = True, instance: int | None = None) -> int:
+                      *, ends_at_last: bool = True, instance: int | None = None,
+                      width: int = 4) -> int:
     """The stored samples of ``entity`` are the trace's own (time stamps exact, values
     exact), start at its first row and end at its last (``ends_at_last=False``: a
     controller's signal, logged at its own period, ends at its last period), and read
     back with latest-at give the whole trace sample by sample (``instance``: one series
-    of a four-wheel entity). Returns the number of stored samples."""
+    of an entity of ``width`` series). Returns the number of stored samples."""
     ns_ref = _expected_ns(t)
-    ns, vals = _read_series(path, entity, instance=instance)
+    ns, vals = _read_series(path, entity, instance=instance, width=width)
     assert ns[0] == ns_ref[0], entity
     assert ns[-1] == ns_ref[-1] if ends_at_last else ns[-1] <= ns_ref[-1], entity
     pos = np.searchsorted(ns_ref, ns)

@@ -184,6 +184,18 @@ def _series_style(path: str, variant: int, wheel: str = "") -> tuple[list[int], 
     return _shade(_SCALAR_RGB.get(path, (100, 100, 100)), 0.0, variant), width
 
 
+# the series of an entity of several scalar traces (position x y z, attitude yaw pitch
+# roll), by position: the usual axis colours, x (roll) red, y (pitch) green, z (yaw) blue
+_AXIS_RGB = {"x": (214, 39, 40), "y": (44, 160, 44), "z": (31, 119, 180),
+             "roll": (214, 39, 40), "pitch": (44, 160, 44), "yaw": (31, 119, 180)}
+_OTHER_RGB = ((148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127))
+
+
+def _group_style(label: str, i: int, variant: int) -> tuple[list[int], float]:
+    rgb = _AXIS_RGB.get(label, _OTHER_RGB[i % len(_OTHER_RGB)])
+    return _shade(rgb, 0.0, variant), max(1.0, 2.0 - 0.7 * variant)
+
+
 # --- helpers -----------------------------------------------------------------------
 
 
@@ -229,19 +241,31 @@ def _time_column(ns: np.ndarray) -> rr.TimeColumn:
 
 class _Channel:
     """One entity's time series: where it goes, how its series are named, and the full
-    array it reads from. A per-wheel quantity is one entity holding four series (the
-    instances fl fr rl rr, in that order), so the four share one time column."""
+    arrays it reads from. A per-wheel quantity is one entity holding four series (the
+    instances fl fr rl rr, in that order), so the four share one time column; so are
+    scalar traces that the table puts on one entity path (the car's position x y z, its
+    attitude yaw pitch roll), in table order: one row of several values instead of
+    several rows is what saves a recording's work (rerun's cost is per row)."""
 
-    __slots__ = ("path", "labels", "unit", "values", "display", "is_code", "held")
+    __slots__ = ("path", "labels", "unit", "values", "sources", "display", "is_code", "held",
+                 "per_wheel")
 
-    def __init__(self, path, labels, unit, values, display, is_code, held):
+    def __init__(self, path, labels, unit, values, display, is_code, held, per_wheel=False):
         self.path = path
         self.labels = labels  # one per series
         self.unit = unit  # as stored (after the display conversion)
         self.values = values  # (n,) or (n, 4) float64 array as recorded
+        self.sources = None  # several scalar traces: their (n,) arrays, one per label
         self.display = display  # None or the recorded -> stored conversion
         self.is_code = is_code
         self.held = held  # zero-order held by construction: drawn as steps
+        self.per_wheel = per_wheel
+
+    def rows(self, lo: int, hi: int) -> np.ndarray:
+        """Rows ``lo:hi`` as one C-contiguous float64 array, ``(k,)`` or ``(k, series)``."""
+        if self.sources is None:
+            return self.values[lo:hi]
+        return np.stack([a[lo:hi] for a in self.sources], axis=1)
 
 
 # Recorded but not logged as time series: the wheel spin rate is the wheel speed over
@@ -258,6 +282,7 @@ def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: 
     """The time series of one group of traces (``n`` rows each), in trace order.
     ``copy=False``: keep float64 arrays as they are (views a running run still fills)."""
     out: list[_Channel] = []
+    by_path: dict[str, _Channel] = {}
     for name, values in traces.items():
         if name == "time_s" or name in _NOT_SERIES:
             continue
@@ -283,9 +308,22 @@ def _channels(traces: Mapping[str, Any], units: Mapping[str, str], table, root: 
             label_t = f"{{w}} {label_t}"
         shown_unit, fn = _DISPLAY_UNITS.get(unit, (unit, None))
         labels = [label_t.format(w=w) for w in WHEELS] if arr.ndim == 2 else [label_t]
-        out.append(_Channel(path, labels, shown_unit, np.ascontiguousarray(arr) if copy else arr,
-                            fn, is_code,
-                            is_code or root == "controller" or name in _HELD_PLANT))
+        held = is_code or root == "controller" or name in _HELD_PLANT
+        arr = np.ascontiguousarray(arr) if copy else arr
+        first = by_path.get(path)
+        if first is not None:  # a further scalar trace of a shared entity path
+            if (arr.ndim, first.values.ndim, shown_unit, held) != (1, 1, first.unit, first.held):
+                warnings.warn(f"rerun_log: skipping trace {name!r}: its entity {path!r} holds "
+                              f"other traces of another shape, unit or drawing", stacklevel=4)
+                continue
+            if first.sources is None:
+                first.sources = [first.values]
+            first.sources.append(arr)
+            first.labels.append(label_t)
+            continue
+        c = by_path[path] = _Channel(path, labels, shown_unit, arr, fn, is_code, held,
+                                     per_wheel=arr.ndim == 2)
+        out.append(c)
     return out
 
 
@@ -353,8 +391,12 @@ class _Static:
 
 
 def _style_chunk(p: str, c: _Channel, variant: int):
-    wheels = WHEELS if len(c.labels) == 4 else ("",)
-    styles = [_series_style(c.path, variant, w) for w in wheels]
+    if c.per_wheel:
+        styles = [_series_style(c.path, variant, w) for w in WHEELS]
+    elif len(c.labels) > 1:
+        styles = [_group_style(lab, i, variant) for i, lab in enumerate(c.labels)]
+    else:
+        styles = [_series_style(c.path, variant)]
     rgba = [(col[0] << 24) | (col[1] << 16) | (col[2] << 8) | 255 for col, _ in styles]
     SL = rr.SeriesLines
     cols = [
@@ -394,8 +436,7 @@ class SeriesWriter:
         self.groups = groups
         self.sent = [0] * len(groups)  # rows decided, per group
         cap = max((len(t) for t, _ in groups), default=0)
-        self._offsets = np.arange(cap + 1, dtype=np.int32)
-        self._offsets4 = 4 * self._offsets
+        self._offsets = {1: np.arange(cap + 1, dtype=np.int32)}  # by series per row
         self._last_index = (None, 0, 0, None)  # (time array, i0, hi, its _Index): reused
 
     def names(self) -> dict[str, str]:
@@ -438,12 +479,16 @@ class SeriesWriter:
         p = self.prefix
         full_index = None  # shared by the channels that keep every row
         for c in chans:
-            seg = c.values[i0:hi]
-            bits = c.values[lo:hi2].view(np.int64)
+            block = c.rows(lo, hi2)
+            seg = block[off:off + n_out]
+            bits = block.view(np.int64)
             diff = bits[1:] != bits[:-1]  # diff[m]: row lo+m+1 differs from row lo+m
-            if diff.ndim == 2:  # four wheels: a row is kept where any of them changes
-                diff = diff.any(axis=1)
-            base = self._offsets4 if seg.ndim == 2 else self._offsets
+            if diff.ndim == 2:  # several series: a row is kept where any of them changes
+                diff = _any_per_row(diff)
+            width = 1 if seg.ndim == 1 else seg.shape[1]
+            base = self._offsets.get(width)
+            if base is None:
+                base = self._offsets[width] = width * self._offsets[1]
             if i0 == 0:
                 keep[0] = True
                 keep[1:] = diff[: n_out - 1]
@@ -478,6 +523,19 @@ class SeriesWriter:
                 p + c.path, indexes=[index], columns=[_ScalarColumn(vals, offsets)], strict=True
             )
         self.sent[group] = hi
+
+
+def _any_per_row(flags: np.ndarray) -> np.ndarray:
+    """``flags.any(axis=1)`` of a C-contiguous ``(n, w)`` bool array, without numpy's
+    reduction over a short axis (about 30 times slower here): a row of 2, 4 or 8 flags
+    is one unsigned integer, else the columns are OR-ed."""
+    w = flags.shape[1]
+    if w in (2, 4, 8):
+        return flags.view(np.dtype(f"u{w}"))[:, 0] != 0
+    out = flags[:, 0].copy()
+    for j in range(1, w):
+        out |= flags[:, j]
+    return out
 
 
 def entity_paths(result: Any, prefix: str = "") -> dict[str, list[str]]:
@@ -606,6 +664,80 @@ def _rolling_radius(tr: Mapping[str, np.ndarray], veh: VehicleParams) -> float:
     return veh.tire.radius_m
 
 
+def _static_chunk(path: str, arch: Any) -> Chunk:
+    """A static archetype as a chunk, to be sent with others in one ``send_chunks``."""
+    return Chunk.from_columns(path, [], [_Static(b.component_descriptor(), b.as_arrow_array())
+                                         for b in arch.as_component_batches()])
+
+
+_F32X3 = pa.list_(pa.field("item", pa.float32(), nullable=False), 3)
+_F32X4 = pa.list_(pa.field("item", pa.float32(), nullable=False), 4)
+_TRANSLATION = rr.Transform3D.descriptor_translation()
+_QUATERNION = rr.Transform3D.descriptor_quaternion()
+
+
+class _VectorColumn:
+    """One fixed-size float32 vector per row (``Transform3D.columns``' layout, built here
+    from numpy like :class:`_ScalarColumn`)."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor, values: np.ndarray, vtype: pa.DataType):
+        inner = pa.FixedSizeListArray.from_arrays(
+            pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1)), type=vtype)
+        self.descriptor = descriptor
+        self.array = pa.ListArray.from_arrays(
+            pa.array(np.arange(len(values) + 1, dtype=np.int32)), inner)
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+def _send_pose(rec, path: str, ns: np.ndarray, translation: np.ndarray,
+               quaternion: np.ndarray) -> None:
+    rec.send_columns(path, indexes=[_Index(ns)],
+                     columns=[_VectorColumn(_TRANSLATION, translation, _F32X3),
+                              _VectorColumn(_QUATERNION, quaternion, _F32X4)], strict=True)
+
+
+_GEOMETRY_CHUNKS: dict[tuple, list] = {}
+
+
+def _geometry_chunks(world: str, ch, bx: dict, by: dict, variant: int, label: str,
+                     radius: float, wheels: bool) -> list:
+    """The scene's static parts that depend on the car only (the frame, the chassis, the
+    tyres and spokes): built once per process and car and reused by later recordings,
+    like the series' styles."""
+    key = (world, ch.wheelbase_m, ch.track_m, tuple(bx.values()), tuple(by.values()),
+           variant, label, radius, wheels)
+    chunks = _GEOMETRY_CHUNKS.get(key)
+    if chunks is None:
+        chunks = [_static_chunk(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+                  _chassis_chunk(f"{world}/vehicle", ch, bx, by, variant, label)]
+        for w in WHEELS if wheels else ():
+            ent = f"{world}/wheel_{w}"
+            chunks.append(_static_chunk(f"{ent}/tyre", rr.Cylinders3D(
+                lengths=[0.2],
+                radii=[radius],
+                centers=[[0.0, 0.0, 0.0]],
+                rotation_axis_angles=[rr.RotationAxisAngle(axis=[1, 0, 0], degrees=90.0)],
+                colors=[[40, 40, 40, 255]],
+                fill_mode=rr.components.FillMode.Solid,
+            )))
+            chunks.append(_static_chunk(f"{ent}/spoke", rr.Boxes3D(
+                half_sizes=[[radius * 0.95, 0.11, 0.04]],
+                colors=[_shade(_WHEEL_RGB[w], 0.0, variant)],
+                fill_mode=rr.components.FillMode.Solid,
+            )))
+        if len(_GEOMETRY_CHUNKS) > 64:  # a long batch of different cars: start over
+            _GEOMETRY_CHUNKS.clear()
+        _GEOMETRY_CHUNKS[key] = chunks
+    return chunks
+
+
 def _log_3d(
     rec: rr.RecordingStream, result: Any, p: str, ns: np.ndarray, variant: int, rate_hz: float,
     body_from: int = 0,
@@ -614,13 +746,13 @@ def _log_3d(
     row were sent already (a live view)."""
     tr = result.traces
     world = f"{p}world"
-    rec.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    _log_road(rec, world, getattr(result, "road_patches", []) or [], tr)
+    road = _road_chunk(world, getattr(result, "road_patches", []) or [], tr)
+    statics = [] if road is None else [road]
     if not all(k in tr for k in ("x_m", "y_m", "yaw_rad")) or len(ns) == 0:
+        rec.send_chunks([_static_chunk(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP), *statics])
         return
     t = np.asarray(tr["time_s"], dtype=float)
     idx = _subsample(t, rate_hz)
-    tcol = _time_column(ns[idx])
     x = np.asarray(tr["x_m"], dtype=float)
     y = np.asarray(tr["y_m"], dtype=float)
     yaw = np.asarray(tr["yaw_rad"], dtype=float)
@@ -644,71 +776,34 @@ def _log_3d(
         c, s = math.cos(yaw[0]), math.sin(yaw[0])
         for i, w in enumerate(WHEELS):
             bx[w], by[w] = c * dx[i] + s * dy[i], -s * dx[i] + c * dy[i]
-    _log_chassis(rec, body, ch, bx, by, variant, p[:-1] or "vehicle")
     path_idx = idx if len(idx) <= 2000 else idx[:: math.ceil(len(idx) / 2000)]
-    rec.log(
-        f"{world}/path",
-        rr.LineStrips3D(
-            [np.stack([x[path_idx], y[path_idx], np.full(len(path_idx), 0.01)], axis=1)],
-            colors=[_shade((70, 110, 170), 0.0, variant)],
-            radii=0.03,
-        ),
-        static=True,
-    )
+    statics.append(_static_chunk(f"{world}/path", rr.LineStrips3D(
+        [np.stack([x[path_idx], y[path_idx], np.full(len(path_idx), 0.01)], axis=1)],
+        colors=[_shade((70, 110, 170), 0.0, variant)],
+        radii=0.03,
+    )))
+    rec.send_chunks([*_geometry_chunks(world, ch, bx, by, variant, p[:-1] or "vehicle", radius,
+                                       has_wheels), *statics])
     if not has_wheels:
         return
-    omega = (
-        np.asarray(tr["wheel_speed_rad_s"], dtype=float)
-        if "wheel_speed_rad_s" in tr
-        else np.zeros((len(t), 4))
-    )
     # wheel spin angle (trapezoidal integral of the spin rate), so locking is visible
-    spin = np.zeros_like(omega)
-    if len(t) > 1:
-        spin[1:] = np.cumsum(0.5 * (omega[1:] + omega[:-1]) * np.diff(t)[:, None], axis=0)
-    spin = np.mod(spin, 2 * math.pi)
+    if "wheel_speed_rad_s" in tr:
+        omega = np.asarray(tr["wheel_speed_rad_s"], dtype=float)
+        spin = np.zeros((len(t), 4))
+        if len(t) > 1:
+            spin[1:] = np.cumsum(0.5 * (omega[1:] + omega[:-1]) * np.diff(t)[:, None], axis=0)
+        spin = np.mod(spin[idx], 2 * math.pi)
+    else:
+        spin = np.zeros((len(idx), 4))
+    tns = ns[idx]
     for i, w in enumerate(WHEELS):
-        ent = f"{world}/wheel_{w}"
-        rec.send_columns(
-            ent,
-            indexes=[tcol],
-            columns=rr.Transform3D.columns(
-                translation=np.stack([wx[idx, i], wy[idx, i], np.full(len(idx), radius)], axis=1),
-                quaternion=_quat_zy(yaw[idx], spin[idx, i]),
-            ),
-            strict=True,
-        )
-        rec.log(
-            f"{ent}/tyre",
-            rr.Cylinders3D(
-                lengths=[0.2],
-                radii=[radius],
-                centers=[[0.0, 0.0, 0.0]],
-                rotation_axis_angles=[rr.RotationAxisAngle(axis=[1, 0, 0], degrees=90.0)],
-                colors=[[40, 40, 40, 255]],
-                fill_mode=rr.components.FillMode.Solid,
-            ),
-            static=True,
-        )
-        rec.log(
-            f"{ent}/spoke",
-            rr.Boxes3D(
-                half_sizes=[[radius * 0.95, 0.11, 0.04]],
-                colors=[_shade(_WHEEL_RGB[w], 0.0, variant)],
-                fill_mode=rr.components.FillMode.Solid,
-            ),
-            static=True,
-        )
+        _send_pose(rec, f"{world}/wheel_{w}", tns,
+                   np.stack([wx[idx, i], wy[idx, i], np.full(len(idx), radius)], axis=1),
+                   _quat_zy(yaw[idx], spin[:, i]))
 
 
 def _send_body(rec, body: str, ns, x, y, z, yaw, pitch) -> None:
-    rec.send_columns(
-        body,
-        indexes=[_time_column(ns)],
-        columns=rr.Transform3D.columns(
-            translation=np.stack([x, y, z], axis=1), quaternion=_quat_zy(yaw, pitch)),
-        strict=True,
-    )
+    _send_pose(rec, body, ns, np.stack([x, y, z], axis=1), _quat_zy(yaw, pitch))
 
 
 def _chassis_frame(ch) -> tuple[dict, dict]:
@@ -718,11 +813,11 @@ def _chassis_frame(ch) -> tuple[dict, dict]:
             {"fl": half, "fr": -half, "rl": half, "rr": -half})
 
 
-def _log_chassis(rec, body: str, ch, bx: dict, by: dict, variant: int, label: str) -> None:
+def _chassis_chunk(body: str, ch, bx: dict, by: dict, variant: int, label: str) -> Chunk:
     wheelbase = abs((bx["fl"] + bx["fr"]) / 2 - (bx["rl"] + bx["rr"]) / 2) or ch.wheelbase_m
     track = abs((by["fl"] + by["rl"]) / 2 - (by["fr"] + by["rr"]) / 2) or ch.track_m
     cx = sum(bx.values()) / 4
-    rec.log(
+    return _static_chunk(
         f"{body}/chassis",
         rr.Boxes3D(
             centers=[[cx, 0.0, 0.05]],
@@ -732,15 +827,13 @@ def _log_chassis(rec, body: str, ch, bx: dict, by: dict, variant: int, label: st
             labels=[label],
             show_labels=label != "vehicle",  # a run's name only where several share the view
         ),
-        static=True,
     )
 
 
-def _log_road(
-    rec: rr.RecordingStream, world: str, patches: list[Mapping[str, Any]], tr: Mapping[str, Any]
-) -> None:
+def _road_chunk(world: str, patches: list[Mapping[str, Any]], tr: Mapping[str, Any]
+                ) -> Chunk | None:
     if not patches:
-        return
+        return None
     half_w = 2.0
     if "wheel_y_m" in tr and len(tr["wheel_y_m"]):
         half_w = max(
@@ -765,8 +858,8 @@ def _log_road(
         colors.append(list(_surface_rgb(p.get("surface", ""))) + [255])
         labels.append(f"{p.get('surface', '?')} mu={_fmt(float(p.get('peak_mu', float('nan'))))}")
     if not centers:
-        return
-    rec.log(
+        return None
+    return _static_chunk(
         f"{world}/road",
         rr.Boxes3D(
             centers=centers,
@@ -776,7 +869,6 @@ def _log_road(
             show_labels=False,  # side by side on a split road they overlap; see info/road
             fill_mode=rr.components.FillMode.Solid,
         ),
-        static=True,
     )
 
 
@@ -815,23 +907,15 @@ def log_result(
     return written
 
 
-def _log_summary(rec: rr.RecordingStream, p: str, result: Any) -> None:
-    md = rr.MediaType.MARKDOWN
-    rec.log(f"{p}info/summary", rr.TextDocument(_summary_md(result), media_type=md), static=True)
+def _text_chunk(path: str, markdown: str) -> Chunk:
+    return _static_chunk(path, rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN))
 
 
-def _log_texts(rec: rr.RecordingStream, p: str, result: Any, written: Mapping[str, str],
-               summary: bool = True) -> None:
-    md = rr.MediaType.MARKDOWN
-    rec.log(f"{p}info/scenario", rr.TextDocument(_scenario_md(result), media_type=md), static=True)
-    if summary:
-        _log_summary(rec, p, result)
-    rec.log(
-        f"{p}info/road",
-        rr.TextDocument(_road_md(getattr(result, "road_patches", []) or []), media_type=md),
-        static=True,
-    )
-    rec.log(f"{p}info/channels", rr.TextDocument(_channels_md(written), media_type=md), static=True)
+def _log_texts(rec: rr.RecordingStream, p: str, result: Any, written: Mapping[str, str]) -> None:
+    docs = (("scenario", _scenario_md(result)), ("summary", _summary_md(result)),
+            ("road", _road_md(getattr(result, "road_patches", []) or [])),
+            ("channels", _channels_md(written)))
+    rec.send_chunks([_text_chunk(f"{p}info/{name}", md) for name, md in docs])
 
 
 # panel name -> relative entity paths (a wheel entity holds the four wheels' series)
@@ -889,12 +973,14 @@ def blueprint(prefixes: Iterable[str] = ("",),
     main, more = _panels()
 
     def view(name: str, rel: list[str]) -> rrb.TimeSeriesView:
+        # a legend property only where it is not the viewer's default (shown, bottom
+        # right): each property is one more message in every file
+        corner = LEGEND_CORNERS.get(name)
         return rrb.TimeSeriesView(
             name=name,
             origin="/",
             contents=[f"/{p}{r}" for p in ps for r in rel],
-            plot_legend=rrb.PlotLegend(corner=LEGEND_CORNERS.get(name, "RightBottom"),
-                                       visible=True),
+            plot_legend=None if corner is None else rrb.PlotLegend(corner=corner, visible=True),
             axis_x=rrb.TimeAxis(link="LinkToGlobal"),
         )
 
@@ -938,7 +1024,20 @@ def blueprint(prefixes: Iterable[str] = ("",),
     )
 
 
-_make_blueprint = blueprint  # save_rrd's `blueprint` flag shadows the function
+_BLUEPRINTS: dict[tuple, rrb.Blueprint] = {}
+
+
+def _make_blueprint(prefixes: list[str], extent: tuple[float, float, float, float]
+                    ) -> rrb.Blueprint:
+    """:func:`blueprint`, built once per process for each layout (prefixes and path
+    extent; a Blueprint is not changed by writing it) and reused by later files."""
+    key = (tuple(prefixes), tuple(float(v) for v in extent))
+    bp = _BLUEPRINTS.get(key)
+    if bp is None:
+        if len(_BLUEPRINTS) > 64:  # a long batch of different stops: start over
+            _BLUEPRINTS.clear()
+        bp = _BLUEPRINTS[key] = blueprint(prefixes, extent)
+    return bp
 
 
 def _as_named(results: Any) -> list[tuple[str, Any]]:
@@ -1162,13 +1261,14 @@ class _LiveObserver:
         self._live_groups = [g for g, (_, (c,)) in enumerate(groups) if c.path in shown]
         self.piece_s = np.full(len(groups) + 1, self.FIRST_PIECE_S)
         world = f"{self.prefix}world"
-        self.rec.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         sc = live.scenario
-        _log_road(self.rec, world, sc.road.to_dicts(), {})
         ch = sc.vehicle.chassis
         bx, by = _chassis_frame(ch)
-        _log_chassis(self.rec, f"{world}/vehicle", ch, bx, by, self.variant,
-                     self.prefix[:-1] or "vehicle")
+        road = _road_chunk(world, sc.road.to_dicts(), {})
+        self.rec.send_chunks([_static_chunk(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP),
+                              _chassis_chunk(f"{world}/vehicle", ch, bx, by, self.variant,
+                                             self.prefix[:-1] or "vehicle"),
+                              *([] if road is None else [road])])
         dt = sc.vehicle.sim.timestep_s
         self._body_stride = max(1, round((1.0 / RATE_3D_HZ) / dt))
         self._body = tuple(live.plant[k] for k in ("x_m", "y_m", "z_m", "yaw_rad", "pitch_rad"))

@@ -172,13 +172,17 @@ def test_signals_round_trip_sample_by_sample(rrd, result):
         ("/controller/mu_est", 0): (ct["mu_est"], same, True),
         ("/controller/abs_phase", 3): (ct["abs_phase"].astype(float), same, True),
         ("/controller/mode", None): (ct["mode"].astype(float), same, True),
+        # the car's position: one entity, x y z (z alone changes once)
+        ("/vehicle/position", 2): (np.stack([tr["x_m"], tr["y_m"], tr["z_m"]], axis=1), same,
+                                   False),
     }
     assert np.max(np.abs(_expected_ns(t) * 1e-9 - t)) < 1e-12
     ns_ref = _expected_ns(t)
     for (entity, inst), (raw, shown, steps) in checks.items():
         raw = np.ascontiguousarray(raw, dtype=np.float64)
         ref = shown(raw if inst is None else raw[:, inst])
-        stored = assert_round_trip(rrd, entity, t, ref, instance=inst)
+        width = raw.shape[1] if raw.ndim == 2 else 1
+        stored = assert_round_trip(rrd, entity, t, ref, instance=inst, width=width)
         try:
             mode = _read_static(rrd, entity, "SeriesLines:interpolation_mode")
         except AssertionError:
@@ -192,7 +196,7 @@ def test_signals_round_trip_sample_by_sample(rrd, result):
         rows = {0, len(raw) - 1, *change.tolist()}
         if not steps:
             rows |= set((change - 1).tolist())
-            ns, vals = _read_series(rrd, entity, instance=inst)
+            ns, vals = _read_series(rrd, entity, instance=inst, width=width)
             # the line through the stored points is the line through every sample
             np.testing.assert_array_equal(np.interp(ns_ref, ns, vals), ref, err_msg=entity)
         assert stored == len(rows), entity
@@ -209,6 +213,10 @@ def test_units_in_series_names(rrd):
         f"{w} slip [-]" for w in WHEELS]
     assert _read_static(rrd, "/controller/t_limit", "SeriesLines:names") == [
         f"{w} T_limit [N·m]" for w in WHEELS]
+    assert _read_static(rrd, "/vehicle/position", "SeriesLines:names") == [
+        "x [m]", "y [m]", "z [m]"]
+    assert _read_static(rrd, "/vehicle/attitude", "SeriesLines:names") == [
+        "yaw [rad]", "pitch [rad]", "roll [rad]"]
 
 
 def test_rrd_verify_cli(rrd):
@@ -481,9 +489,9 @@ def test_pieces_give_the_same_file_content_as_one_push(tmp_path, result):
         rec.flush()
         rec.disconnect()
     for entity, names in rerun_log.entity_paths(result).items():
-        for inst in [None] if len(names) == 1 else range(4):
-            a = _read_series(paths["whole"], "/" + entity, instance=inst)
-            b = _read_series(paths["pieces"], "/" + entity, instance=inst)
+        for inst in [None] if len(names) == 1 else range(len(names)):
+            a = _read_series(paths["whole"], "/" + entity, instance=inst, width=len(names))
+            b = _read_series(paths["pieces"], "/" + entity, instance=inst, width=len(names))
             np.testing.assert_array_equal(a[0], b[0], err_msg=entity)
             np.testing.assert_array_equal(a[1], b[1], err_msg=entity)
     assert len([c for c in _chunks(paths["pieces"], "/vehicle/speed") if not c.is_static]) > 10
@@ -495,9 +503,7 @@ def test_pieces_give_the_same_file_content_as_one_push(tmp_path, result):
 _DOC_PATHS = {
     "vehicle_speed_mps": ("vehicle/speed", False), "vehicle_accel_mps2": ("vehicle/accel", False),
     "demand_decel_mps2": ("vehicle/demand_decel", False),
-    "yaw_rate_rad_s": ("vehicle/yaw_rate", False), "x_m": ("vehicle/x", False),
-    "y_m": ("vehicle/y", False), "z_m": ("vehicle/z", False), "yaw_rad": ("vehicle/yaw", False),
-    "pitch_rad": ("vehicle/pitch", False), "roll_rad": ("vehicle/roll", False),
+    "yaw_rate_rad_s": ("vehicle/yaw_rate", False),
     "ground_speed_mps": ("vehicle/ground_speed", False),
     "handwheel_angle_rad": ("driver/handwheel", False),
     "regen_limit_w": ("battery/regen_limit", False),
@@ -509,6 +515,9 @@ _DOC_PATHS = {
     "brake_torque_nm": ("brake_torque", True), "motor_torque_cmd_nm": ("motor_torque_cmd", True),
     "motor_torque_nm": ("motor_torque", True),
 }
+# docs/rerun.md's entities of several scalar traces: entity -> its traces, series in order
+_DOC_GROUPS = {"vehicle/position": ("x_m", "y_m", "z_m"),
+               "vehicle/attitude": ("yaw_rad", "pitch_rad", "roll_rad")}
 _DOC_SUFFIXES = ("_mps2", "_rad_s", "_mps", "_pa", "_nm", "_n")  # dropped from controller paths
 
 
@@ -532,6 +541,9 @@ def test_every_series_of_a_coop_stop_is_the_run_s_own_trace(tmp_path):
     for name, (rel, per_wheel) in _DOC_PATHS.items():
         expected[f"/wheel/{rel}" if per_wheel else f"/{rel}"] = _shown(res.traces[name],
                                                                        res.units[name])
+    for entity, names in _DOC_GROUPS.items():
+        expected[f"/{entity}"] = np.stack([_shown(res.traces[n], res.units[n]) for n in names],
+                                          axis=1)
     for name, values in res.controller_traces.items():
         stem = next((name[: -len(s)] for s in _DOC_SUFFIXES if name.endswith(s)), name)
         expected[f"/controller/{stem}"] = _shown(values, res.units[f"controller_{name}"])
@@ -542,6 +554,6 @@ def test_every_series_of_a_coop_stop_is_the_run_s_own_trace(tmp_path):
         if ref.ndim == 1:
             assert_round_trip(path, entity, t, ref)
         else:
-            for i in range(4):
-                assert_round_trip(path, entity, t, ref[:, i], instance=i)
+            for i in range(ref.shape[1]):
+                assert_round_trip(path, entity, t, ref[:, i], instance=i, width=ref.shape[1])
     assert [p.name for p in path.parent.iterdir()] == [path.name]  # no temporary left
