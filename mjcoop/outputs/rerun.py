@@ -346,7 +346,10 @@ class _Index:
     __slots__ = ("array",)
 
     def __init__(self, ns: np.ndarray):
-        self.array = pa.array(ns.view("timedelta64[ns]"), type=pa.duration("ns"))
+        # the int64 buffer as a duration array as it is (pa.array converts timedelta64
+        # element by element: ~10 times slower)
+        ns = np.ascontiguousarray(ns, dtype=np.int64)
+        self.array = pa.Array.from_buffers(pa.duration("ns"), len(ns), [None, pa.py_buffer(ns)])
 
     def timeline_name(self) -> str:
         return TIMELINE
