@@ -244,8 +244,8 @@ class _Channel:
     arrays it reads from. A per-wheel quantity is one entity holding four series (the
     instances fl fr rl rr, in that order), so the four share one time column; so are
     scalar traces that the table puts on one entity path (the car's position x y z, its
-    attitude yaw pitch roll), in table order: one row of several values instead of
-    several rows is what saves a recording's work (rerun's cost is per row)."""
+    attitude yaw pitch roll), in table order: a row carries a row id, a time stamp and an
+    offset (28 bytes) besides its values, and rerun encodes and compresses every byte."""
 
     __slots__ = ("path", "labels", "unit", "values", "sources", "display", "is_code", "held",
                  "per_wheel")
