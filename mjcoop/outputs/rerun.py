@@ -235,10 +235,6 @@ def _sim_time_ns(time_s: np.ndarray) -> np.ndarray:
     return np.rint(np.asarray(time_s, dtype=np.float64) * 1e9).astype(np.int64)
 
 
-def _time_column(ns: np.ndarray) -> rr.TimeColumn:
-    return rr.TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
-
-
 class _Channel:
     """One entity's time series: where it goes, how its series are named, and the full
     arrays it reads from. A per-wheel quantity is one entity holding four series (the
