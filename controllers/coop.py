@@ -99,6 +99,26 @@ from .estimators import (
 )
 from .radius import PH_RELEASE, REF_WHEEL, RS_K, RS_PHASE, radius_params, radius_state, radius_step
 
+ABLATIONS = (
+    ("slip PI", ("the slip PI trim through the motors", {"slip_pi": False})),
+    ("mu probe", ("the initial mu probe (off: mu_max until a wheel slips)", {"mu_probe": False})),
+    ("pressure cap", ("the per-wheel cap on the booster pressure", {"pressure_cap": False})),
+    ("regen reserve", ("the motors' torque reserve for the trim", {"regen_reserve": 0.0})),
+    ("booster lead", ("the lead on the pressure target", {"booster_lead_s": 0.0})),
+    ("motor lead", ("the motors' friction cancellation extrapolated by their lag",
+                    {"motor_lead": False})),
+    ("over-slip hand-over", ("a front wheel's trim handed to the booster beyond "
+                             "``overslip``", {"overslip": 1.0})),
+    ("dump", ("the line released while a wheel is beyond ``dump_slip``",
+              {"dump_slip": 2.0})),
+    ("yaw control", ("the direct yaw-moment control", {"dyc": False})),
+    ("radius estimate", ("the rolling-radius drift estimate", {"radius_release_fraction": 0.0})),
+)
+"""The additions to the paper's section 3 that ``mjcoop table --ablation`` switches off one
+at a time (name, (what, options)); all of them together is the last row there. An
+over-slip of 1.0 is a locked wheel's (the rule all but never acts: only on a wheel turning
+backwards), a dump slip of 2.0 one no wheel reaches."""
+
 
 @dataclass(frozen=True)
 class CoopTuning:
@@ -125,6 +145,11 @@ class CoopTuning:
     spinning back up from a slip is not free yet)."""
     accel_filter_tau_s: float = 0.02
     """Low-pass on the deceleration used for the load transfer of eq 14-15."""
+    mu_probe: bool = True
+    """The initial mu probe (an addition): before a wheel has slipped its mu is assumed
+    to rise from ``mu_initial`` at ``probe_rate_per_s``. False: it is assumed to be
+    ``mu_max`` until the wheels' slip says otherwise (the booster builds to the ideal
+    curve's pressure at once, as the paper's eq 19-22 with nothing measured yet)."""
     mu_initial: float = 0.15
     """mu assumed when braking starts, before any wheel has slipped: low enough that the
     motors alone can hold it at 100 km/h (no booster pressure yet on an unknown road)."""
@@ -153,6 +178,9 @@ class CoopTuning:
     99 % slip (before that, the data cannot tell it apart)."""
     id_slip_min: float = 0.004
     id_speed_min_mps: float = 3.0
+    slip_pi: bool = True
+    """The slip PI trim through the motors (an addition: the paper's eq 23 has none);
+    False: the motors make ``T_limit`` less the measured friction, nothing more."""
     slip_bandwidth_rad_s: float = 30.0
     """Crossover of the slip loop through the motors (phase margin ~45 deg with the
     motor's 10 ms lag and 10 ms delay); gain scheduled with speed."""
@@ -173,6 +201,10 @@ class CoopTuning:
     written."""
     pressure_rate_filter_s: float = 0.01
     """Low-pass on the measured pressure's rate of change used by ``motor_lead``."""
+    pressure_cap: bool = True
+    """The per-wheel cap on the pressure (an addition): no wheel's friction torque beyond
+    its target plus what its motor can take back. False: the pressure is the largest
+    need (eq 21-22), whatever that leaves the other wheels (the dump below stays)."""
     overslip: float = 0.2
     """A wheel slipping beyond this (and twice its target) hands its slip trim to the
     booster: its motor alone, reversed to the limit, cannot take the friction back..."""
@@ -258,8 +290,8 @@ class CoopTuning:
  P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
  P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
  P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP,
- P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL) = range(81)
-N_P = 81
+ P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON) = range(83)
+N_P = 83
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
@@ -615,7 +647,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         trim = 0.0
         pint0 = wst[W_PINT, i]
         if braking:
-            if not low:
+            if not low and prm[P_SLIPPI] > 0.0:
                 kp = prm[P_SLIPBW] * prm[P_J] * vd / rr
                 e = wst[W_LAM, i] - wst[W_LAMT, i]
                 pint = wst[W_PINT, i]
@@ -833,6 +865,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             over = (wst[W_LAM, i] > 2.0 * wst[W_LAMT, i]
                     and wst[W_LAM, i] > (prm[P_OVERSLIP] if i < 2 else prm[P_OVERREAR]))
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
+            if prm[P_CAPON] == 0.0:
+                cap = prm[P_PMAX]
             if wst[W_LAM, i] > prm[P_DUMPSLIP] and (not low or pregen > 0.0):
                 # a wheel all but stopped (a road that turned slippery under it): its
                 # force estimate is frozen and says nothing; release the line until it
@@ -956,6 +990,12 @@ class CoopController(Controller):
     def options(self) -> dict:
         return changed_fields(self.tuning)
 
+    @classmethod
+    def ablations(cls) -> dict[str, tuple[str, dict]]:
+        """Each addition beyond the paper's section 3 (module docstring), and the
+        options of :class:`CoopTuning` that switch it off."""
+        return dict(ABLATIONS)
+
     def __init__(self, **tuning):
         super().__init__()
         names = {f.name for f in fields(CoopTuning)}
@@ -1018,8 +1058,9 @@ class CoopController(Controller):
         q[P_FREEACC] = tu.free_accel_mps2
         q[P_WACCLP] = 1.0 - math.exp(-dt / 0.01)
         q[P_ALP] = 1.0 - math.exp(-dt / tu.accel_filter_tau_s)
-        q[P_MU0] = tu.mu_initial
-        q[P_PROBE] = tu.probe_rate_per_s
+        # without the probe a wheel that has not slipped yet assumes the highest mu
+        q[P_MU0] = tu.mu_initial if tu.mu_probe else tu.mu_max
+        q[P_PROBE] = tu.probe_rate_per_s if tu.mu_probe else 0.0
         q[P_MUUP] = tu.mu_rise_rate_per_s
         q[P_MUDOWN] = 1.0 - math.exp(-dt / tu.mu_fall_tau_s)
         q[P_MUMAX] = tu.mu_max
@@ -1063,6 +1104,8 @@ class CoopController(Controller):
         md = p.motor_dynamics
         q[P_TMOT] = (md.time_constant_s + md.delay_s) if tu.motor_lead else 0.0
         q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
+        q[P_SLIPPI] = 1.0 if tu.slip_pi else 0.0
+        q[P_CAPON] = 1.0 if tu.pressure_cap else 0.0
         q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)

@@ -171,8 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
     _outputs_group(d, out_help="write Figure 4/5/8 PNGs")
 
     t = sub.add_parser("table", help="results table: none, abs, coop on every surface")
-    t.add_argument_group("run").add_argument("--speed", type=float, default=100.0, metavar="KMH",
-                                             help="initial speed in km/h (default 100)")
+    g = t.add_argument_group("run")
+    g.add_argument("--speed", type=float, default=100.0, metavar="KMH",
+                   help="initial speed in km/h (default 100)")
+    g.add_argument("--ablation", action="store_true",
+                   help="instead: the controller with each of its additions switched off "
+                        "(mu=0.5, dry asphalt, snow)")
+    g.add_argument("--controller", default="coop", help="for --ablation (default coop)")
     _outputs_group(t, json_help="print the rows as one JSON object")
 
     e = sub.add_parser("bench", help="step-time benchmark, ratios taken in one run")
@@ -588,6 +593,16 @@ def _table(args) -> int:
     from mjcoop.table import results_table  # lazy: start-up time (each command loads what it uses)
 
     _SPEED.check("--speed", args.speed)
+    if args.ablation:
+        # lazy: start-up time (each command loads what it uses)
+        from mjcoop.table import ablation_table, ablation_variants
+
+        ablation_variants(args.controller)  # refused before anything runs
+        with Progress(args) as progress:
+            text = ablation_table(args.controller, speed_kmh=args.speed, as_json=args.json,
+                                  progress=progress)
+        print(text)
+        return 0
     with Progress(args) as progress:
         text = results_table(speed_kmh=args.speed, as_json=args.json, progress=progress)
     print(text)

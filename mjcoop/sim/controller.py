@@ -117,6 +117,13 @@ class Controller(ABC):
         """The tuning this instance runs with, for the summary (none here)."""
         return {}
 
+    @classmethod
+    def ablations(cls) -> dict[str, tuple[str, dict]]:
+        """The controller's additions that can be switched off, for ``mjcoop table
+        --ablation``: ``{name: (what it is, the options that switch it off)}`` (none
+        here)."""
+        return {}
+
     def reset(self, ctx: ControllerContext) -> None:
         """Called once before the run; keep ``ctx`` for calibration data."""
         self.ctx = ctx
