@@ -30,6 +30,7 @@ from mjcoop.inputs.actuator_params import BoosterParams, DrivetrainParams, Motor
 from mjcoop.inputs.params import BrakeParams, ChassisParams, MotorParams, TireParams
 from mjcoop.plant.actuators import booster_matrices, mech_matrices, validate_motor_params
 from mjcoop.plant.blocks import Block
+from mjcoop.plant.native import compiled_only
 from mjcoop.plant.zoh import zoh
 
 
@@ -47,7 +48,7 @@ def motor_lag_matrices(dyn_params: MotorDynamicsParams) -> tuple[np.ndarray, np.
     return np.array([[-1.0 / tau]]), np.array([[1.0 / tau]])
 
 
-@numba.njit(cache=True)
+@compiled_only
 def _motor_envelope(speed, prm, lo, hi):  # pragma: no cover - compiled
     tmax, pmax, pregen, gear = prm[2], prm[3], prm[4], prm[5]
     for i in range(speed.shape[0]):
@@ -70,7 +71,7 @@ def _motor_envelope(speed, prm, lo, hi):  # pragma: no cover - compiled
                 hi[i] = lr
 
 
-@numba.njit(cache=True)
+@compiled_only
 def motor_regen_limit(power_w, max_regen_w, speed, x, lo, hi, prm):  # pragma: no cover - compiled
     """:meth:`MotorBlock.set_regen_limit_w` on the block's arrays (the Python loop's and
     the compiled tick's one implementation): the regenerating side of the envelope at the
@@ -82,13 +83,13 @@ def motor_regen_limit(power_w, max_regen_w, speed, x, lo, hi, prm):  # pragma: n
         x[i] = v if v < hi[i] else hi[i]
 
 
-@numba.njit(cache=True)
+@compiled_only
 def _motor_step_speed(u, speed, x, buf, d, ctr, lo, hi, prm):  # pragma: no cover - compiled
     _motor_envelope(speed, prm, lo, hi)
     _motor_step(u, x, buf, d, ctr, lo, hi, prm)
 
 
-@numba.njit(cache=True)
+@compiled_only
 def _motor_step(u, x, buf, d, ctr, lo, hi, prm):  # pragma: no cover - compiled
     a, b, tmax = prm[0], prm[1], prm[2]
     row = ctr[0]
@@ -191,8 +192,8 @@ class MotorBlock(Block):
         full or cold battery): the envelope's regenerating side is the smaller of it and
         ``max_regen_power_w``. The torque held now is clamped to it at once: the inverter
         follows a lowered limit within its current loop, far faster than a block period."""
-        motor_regen_limit(float(power_w), float(self.params.max_regen_power_w), self._speed,
-                          self._x, self._lo, self._hi, self._prm)
+        motor_regen_limit_entry(float(power_w), float(self.params.max_regen_power_w),
+                                self._speed, self._x, self._lo, self._hi, self._prm)
 
     @property
     def nan_commands(self) -> int:
@@ -205,7 +206,7 @@ class MotorBlock(Block):
         if sp.shape != (self.n,):
             raise InputError(f"wheel_speed_rad_s: expected {self.n} values, got {sp.size}")
         self._speed[:] = sp
-        _motor_envelope(self._speed, self._prm, self._lo, self._hi)
+        _motor_envelope_entry(self._speed, self._prm, self._lo, self._hi)
 
     def step(self, u, wheel_speed_rad_s=None):
         if (type(u) is np.ndarray and u.shape == (self.n,) and u.dtype == np.float64
@@ -213,8 +214,8 @@ class MotorBlock(Block):
                 and wheel_speed_rad_s.shape == (self.n,) and wheel_speed_rad_s.dtype == np.float64):
             # the loop's path: one compiled call, no copies
             self._speed[:] = wheel_speed_rad_s
-            _motor_step_speed(u, self._speed, self._x, self._buf, self.delay_steps, self._ctr,
-                              self._lo, self._hi, self._prm)
+            _motor_step_speed_entry(u, self._speed, self._x, self._buf, self.delay_steps,
+                                    self._ctr, self._lo, self._hi, self._prm)
             return self._out
         if wheel_speed_rad_s is not None:
             self.set_speed(wheel_speed_rad_s)
@@ -228,8 +229,8 @@ class MotorBlock(Block):
                 self._u[:] = uu
             else:
                 raise InputError(f"motor command: expected {self.n} values, got {uu.size}")
-        _motor_step(self._u, self._x, self._buf, self.delay_steps, self._ctr, self._lo,
-                    self._hi, self._prm)
+        _motor_step_entry(self._u, self._x, self._buf, self.delay_steps, self._ctr, self._lo,
+                          self._hi, self._prm)
         return self._out
 
     @property
@@ -349,8 +350,8 @@ class BoosterBlock(Block):
         return int(self._ctr[1])
 
     def step(self, u):
-        return _booster_step(float(u), self._st, self._buf, self._ctr, self.delay_steps,
-                             self._prm)
+        return _booster_step_entry(float(u), self._st, self._buf, self._ctr, self.delay_steps,
+                                   self._prm)
 
     @property
     def output(self) -> float:
@@ -365,7 +366,7 @@ class BoosterBlock(Block):
         return np.array([self._st[0], self._st[1], *delayed])
 
 
-@numba.njit(cache=True)
+@compiled_only
 def _booster_step(u, st, buf, ctr, delay, prm):  # pragma: no cover - compiled
     """One booster period (the steps of :class:`BoosterBlock`): ``st`` = [P, dP/dt],
     ``ctr`` = [delay-line index, NaN commands], ``prm`` = the ZOH matrix entries
@@ -424,3 +425,12 @@ def caliper_torques(p_out: float, brake_params: BrakeParams) -> tuple[float, flo
     front_pa, rear_pa = caliper_pressures(p_out, brake_params)
     return (brake_params.front.torque_per_pa * front_pa,
             brake_params.rear.torque_per_pa * rear_pa)
+
+
+# the Python-callable twins of the kernels above, for the blocks' own methods (the
+# compiled tick calls the kernels themselves: mjcoop.plant.native.compiled_only)
+_motor_envelope_entry = numba.njit(cache=True)(_motor_envelope.py_func)
+motor_regen_limit_entry = numba.njit(cache=True)(motor_regen_limit.py_func)
+_motor_step_speed_entry = numba.njit(cache=True)(_motor_step_speed.py_func)
+_motor_step_entry = numba.njit(cache=True)(_motor_step.py_func)
+_booster_step_entry = numba.njit(cache=True)(_booster_step.py_func)

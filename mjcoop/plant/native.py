@@ -28,6 +28,7 @@ import llvmlite.binding as llvm
 import numpy as np
 from llvmlite import ir
 from numba import types
+from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 
 SLOT_SYMBOL = "mjcoop_native_callback_context_v1"
@@ -75,6 +76,26 @@ def i64_ptr(typingctx, addr):
     return sig, codegen
 
 
+def _populate(context, builder, arrty, addr_v, dims):
+    """The C-ordered array ``arrty`` at address ``addr_v`` (an int64 value) with the int64
+    values ``dims`` as its shape, no meminfo (memory that Python owns)."""
+    from numba.core import cgutils  # lazy: only while numba compiles
+    from numba.np.arrayobj import make_array, populate_array
+
+    dtype = arrty.dtype
+    ary = make_array(arrty)(context, builder)
+    itemsize = context.get_constant(types.intp, context.get_abi_sizeof(
+        context.get_data_type(dtype)))
+    strides = [itemsize] * arrty.ndim
+    for i in range(arrty.ndim - 2, -1, -1):  # C order
+        strides[i] = builder.mul(strides[i + 1], dims[i + 1])
+    data = builder.inttoptr(addr_v, context.get_data_type(dtype).as_pointer())
+    populate_array(ary, data=data, shape=cgutils.pack_array(builder, dims),
+                   strides=cgutils.pack_array(builder, strides), itemsize=itemsize,
+                   meminfo=None)
+    return ary._getvalue()
+
+
 def _array_at(dtype, ndim):
     arrty = types.Array(dtype, ndim, "C")
 
@@ -85,26 +106,48 @@ def _array_at(dtype, ndim):
 
         def codegen(context, builder, signature, args):
             from numba.core import cgutils  # lazy: only while numba compiles
-            from numba.np.arrayobj import make_array, populate_array
 
             addr_v, shape_v = args
-            ary = make_array(arrty)(context, builder)
-            itemsize = context.get_constant(types.intp, context.get_abi_sizeof(
-                context.get_data_type(dtype)))
             dims = [builder.sext(v, ir.IntType(64)) if v.type.width < 64 else v
                     for v in cgutils.unpack_tuple(builder, shape_v, ndim)]
-            strides = [itemsize] * ndim
-            for i in range(ndim - 2, -1, -1):  # C order
-                strides[i] = builder.mul(strides[i + 1], dims[i + 1])
-            data = builder.inttoptr(addr_v, context.get_data_type(dtype).as_pointer())
-            populate_array(ary, data=data, shape=cgutils.pack_array(builder, dims),
-                           strides=cgutils.pack_array(builder, strides), itemsize=itemsize,
-                           meminfo=None)
-            return ary._getvalue()
+            return _populate(context, builder, arrty, addr_v, dims)
 
         return sig, codegen
 
     typer.__name__ = f"array_at_{dtype}_{ndim}d"
+    return intrinsic(typer)
+
+
+def array_in_table(dtype, ndim, base, stride):
+    """``X(table, i)``: the array whose address and shape an ``int64`` table holds at
+    ``table[base + stride * i]`` (the address) and the ``ndim`` slots after it (the
+    shape), for a non-negative ``i``. One intrinsic where an inlined helper of
+    :func:`f64_array_1d` would be copied, re-analysed and typed at each of its uses
+    (about 2 s of the compiled tick's cold compile)."""
+    arrty = types.Array(dtype, ndim, "C")
+
+    def typer(typingctx, table, i):
+        if not (isinstance(table, types.Array) and table.dtype == types.int64
+                and table.ndim == 1 and isinstance(i, types.Integer)):
+            return None
+        sig = arrty(table, i)
+
+        def codegen(context, builder, signature, args):
+            table_v, i_v = args
+            tab = context.make_array(signature.args[0])(context, builder, table_v)
+            i64 = ir.IntType(64)
+            k = builder.add(builder.mul(
+                context.cast(builder, i_v, signature.args[1], types.int64),
+                ir.Constant(i64, stride)), ir.Constant(i64, base))
+
+            def slot(j):
+                return builder.load(builder.gep(tab.data, [builder.add(k, ir.Constant(i64, j))]))
+
+            return _populate(context, builder, arrty, slot(0), [slot(1 + d) for d in range(ndim)])
+
+        return sig, codegen
+
+    typer.__name__ = f"array_in_table_{dtype}_{ndim}d_{base}_{stride}"
     return intrinsic(typer)
 
 
@@ -113,6 +156,31 @@ f64_array_2d = _array_at(types.float64, 2)
 i64_array_1d = _array_at(types.int64, 1)
 """``X(address, shape)``: a C-ordered array view of memory that Python owns (what
 ``numba.carray`` makes, at a fraction of its compile time)."""
+
+
+class _CompiledOnly(CPUDispatcher):
+    """A numba dispatcher without the Python entry (see :func:`compiled_only`)."""
+
+    def __call__(self, *args, **kws):
+        raise TypeError(f"{self.py_func.__qualname__} is compiled-only: call it from numba "
+                        "code (its Python-callable twin, where there is one, has an _entry "
+                        "name)")
+
+
+def compiled_only(py_func=None, **options):
+    """``numba.njit`` for a kernel that only other compiled code calls: no Python entry
+    and no C entry built (about two thirds of a small kernel's compile when the cache is
+    cold), and not cached on its own (its compiled callers, which are, hold its code; a
+    cold caller compiles it once in its process). Called from Python it raises
+    TypeError. A kernel that Python calls as well gets a twin for that,
+    ``numba.njit(cache=True)(kernel.py_func)``: the same source, compiled apart, and only
+    where Python calls it."""
+    def wrap(f):
+        return _CompiledOnly(py_func=f, locals={}, targetoptions={
+            "nopython": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True,
+            **options})
+
+    return wrap if py_func is None else wrap(py_func)
 
 
 @intrinsic

@@ -57,10 +57,10 @@ and longitudinal forces pitch and yaw the chassis through the suspension joints.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from mjcoop.inputs.params import VehicleParams
+from mjcoop.plant.native import compiled_only
 
 # Layout of the per-wheel output row of the kernel.
 OUT_FZ, OUT_FX, OUT_FY, OUT_SLIP, OUT_ALPHA, OUT_MU, OUT_KAPPA_T, OUT_VX = range(8)
@@ -104,7 +104,7 @@ def reset_state(state: np.ndarray) -> None:
     state[T_LAST_T] = np.nan
 
 
-@numba.njit(cache=True, fastmath=False)
+@compiled_only(fastmath=False)
 def tire_kernel(time, xpos, xmat, xipos, cvel, subtree_com, xfrc, wheel_bodies, chassis,
                 prm, road_starts, road_coef, state, out):  # pragma: no cover - compiled
     """Compute the tyre and drag forces and write them into ``xfrc``; each wheel's

@@ -47,6 +47,7 @@ import numba
 import numpy as np
 
 from mjcoop.inputs.driver_params import DriverParams
+from mjcoop.plant.native import compiled_only
 
 # the driver's parameter vector and state vector (the compiled step reads them)
 (DP_LANE_Y, DP_PREVIEW, DP_K_LAT, DP_K_HEAD, DP_RATE_STEP, DP_HW_MAX, DP_RATIO) = range(7)
@@ -55,7 +56,7 @@ DS_J, DS_HANDWHEEL, DS_ROAD_WHEEL, DS_COMMAND = range(4)
 N_DS = 4
 
 
-@numba.njit(cache=True)
+@compiled_only
 def driver_step(prm, state, buf, y_m, yaw_rad, speed_mps):  # pragma: no cover - compiled
     """One driver period (:meth:`LaneKeepDriver.step`): sees the pose, returns the
     road-wheel angle (rad); ``state``: the step count, hand-wheel, road-wheel and
@@ -80,7 +81,7 @@ def driver_step(prm, state, buf, y_m, yaw_rad, speed_mps):  # pragma: no cover -
     return state[DS_ROAD_WHEEL]
 
 
-@numba.njit(cache=True)
+@compiled_only
 def driver_step_from_state(prm, state, buf, qpos, qvel, pose):  # pragma: no cover - compiled
     """:func:`driver_step` on the pose read from MuJoCo's state: ``pose`` = the chassis'
     free joint addresses of y, the quaternion w x y z (qpos) and vx (qvel). The speed is
@@ -145,9 +146,15 @@ class LaneKeepDriver:
 
     def step(self, y_m: float, yaw_rad: float, speed_mps: float) -> float:
         """One driver period: sees the pose, returns the road-wheel angle (rad)."""
-        return driver_step(self.prm, self.state, self.buf, float(y_m), float(yaw_rad),
-                           float(speed_mps))
+        return driver_step_entry(self.prm, self.state, self.buf, float(y_m), float(yaw_rad),
+                                 float(speed_mps))
 
     def step_from_state(self, qpos, qvel, pose) -> float:
         """:meth:`step` on the pose in MuJoCo's state (:func:`driver_step_from_state`)."""
-        return driver_step_from_state(self.prm, self.state, self.buf, qpos, qvel, pose)
+        return driver_step_from_state_entry(self.prm, self.state, self.buf, qpos, qvel, pose)
+
+
+# the Python-callable twins for LaneKeepDriver (the compiled tick calls the kernels:
+# mjcoop.plant.native.compiled_only)
+driver_step_entry = numba.njit(cache=True)(driver_step.py_func)
+driver_step_from_state_entry = numba.njit(cache=True)(driver_step_from_state.py_func)

@@ -35,7 +35,7 @@ from numba.extending import intrinsic
 from mjcoop.channels import INPUT_SLOT
 from mjcoop.plant.actuator_blocks import _booster_step, _motor_step_speed, motor_regen_limit
 from mjcoop.plant.chain import _SLOTS, _hydraulics
-from mjcoop.plant.native import f64_array_1d, f64_array_2d, i64_array_1d, time_address
+from mjcoop.plant.native import array_in_table, compiled_only, f64_array_1d, time_address
 from mjcoop.sim.checks import C_BAD, C_STOP_ROW, N_CHECK_STATE
 from mjcoop.sim.driver import DS_HANDWHEEL, driver_step_from_state
 from mjcoop.sim.native_step import (
@@ -97,21 +97,12 @@ IN_REGEN = INPUT_SLOT["regen_limit_w"]
 IN_HANDWHEEL = INPUT_SLOT["handwheel_angle_rad"]
 
 
-@numba.njit(cache=True, inline="always")
-def _f(cx, i):  # pragma: no cover - compiled
-    return f64_array_1d(cx[2 * i], (cx[2 * i + 1],))
-
-
-@numba.njit(cache=True, inline="always")
-def _f2(cx, i):  # pragma: no cover - compiled
-    b = O_B + 3 * i
-    return f64_array_2d(cx[b], (cx[b + 1], cx[b + 2]))
-
-
-@numba.njit(cache=True, inline="always")
-def _i(cx, i):  # pragma: no cover - compiled
-    b = O_I + 2 * i
-    return i64_array_1d(cx[b], (cx[b + 1],))
+_f = array_in_table(types.float64, 1, 0, 2)
+"""``_f(cx, A_*)``: the float array of the table's slot."""
+_f2 = array_in_table(types.float64, 2, O_B, 3)
+"""``_f2(cx, B_*)``: the 2-D float array of the table's slot."""
+_i = array_in_table(types.int64, 1, O_I, 2)
+"""``_i(cx, I_*)``: the int array of the table's slot."""
 
 
 @intrinsic
@@ -156,7 +147,7 @@ def advance(cx, k, k_until):  # pragma: no cover - compiled
     return k, RUN_END
 
 
-@numba.njit(cache=True)
+@compiled_only
 def tick(cx, k, t):  # pragma: no cover - compiled
     """The tick at physics step ``k``, time ``t`` (see the module docstring); returns
     the physics steps to make before the next one."""
