@@ -443,17 +443,17 @@ SIG_PHASE, SIG_REF, SIG_SLIP, SIG_ACC, SIG_PM, SIG_IN, SIG_OUT, SIG_GMA, N_SIG =
 # --------------------------------------------------------------------------- compiled step
 # Python's max(a, b) and min(a, b) return a unless b is strictly larger (smaller): the
 # same choice here, for bitwise the same result with -0.0 or NaN.
-@numba.njit(cache=True)
+@native.compiled_only
 def _max(a, b):
     return b if b > a else a
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _min(a, b):
     return b if b < a else a
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _phase_of(st):
     if st == S_NORMAL:
         return PHASE_OFF
@@ -464,7 +464,7 @@ def _phase_of(st):
     return PHASE_HOLD
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _gentle(F, P):
     """Scale of the build steps: 1 above ``low_speed_mps``, falling in proportion to the
     reference speed below it (down to ``low_speed_min_scale``)."""
@@ -476,7 +476,7 @@ def _gentle(F, P):
     return _max(P[P_LOW_SPEED_MIN_SCALE], g)
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _pulse_to(c, target, F, I, P, EF):
     """Open channel ``c``'s inlet long enough (whole ms, at least one) for the ECU's
     valve model ``EF`` to reach ``target`` from its present pressure."""
@@ -494,7 +494,7 @@ def _pulse_to(c, target, F, I, P, EF):
 
 # callers pass the state as np.int64(S_...): a bare constant is a literal to numba, and
 # each value would compile a specialisation of its own
-@numba.njit(cache=True)
+@native.compiled_only
 def _enter(c, state, F, I, P, EF):
     prev = I[I_STATE + c]
     I[I_STATE + c] = state
@@ -513,7 +513,7 @@ def _enter(c, state, F, I, P, EF):
         I[I_SEEN_PLUS_A + c] = 0
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
     """One ECU tick of channel ``c`` in the low-speed mode: the pressure is held at a
     target below the last instability pressure, and the target only steps down."""
@@ -568,7 +568,7 @@ def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
         I[I_PULSE_MS + c] = 0
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
     """One ECU tick of channel ``c``: wheel acceleration ``a``, the same relative to the
     car ``a_rel``, slip and speed deficit ``dv`` against the reference."""
@@ -653,7 +653,7 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
         _enter(c, np.int64(S_PULSE), F, I, P, EF)
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _ecu(accel_x, pedal, F, I, P, MI, EF, sig):
     """The ECU tick: filtered accelerations, reference speed, slips, the road's
     deceleration, the GMA limit, each channel's logic, and the published signals."""
@@ -762,7 +762,7 @@ def _ecu(accel_x, pedal, F, I, P, MI, EF, sig):
     sig[SIG_GMA] = F[F_GMA_LIMIT]
 
 
-@numba.njit(cache=True)
+@native.compiled_only
 def _drive_valves(F, I, P, MI, EF, EI):
     """This call's valve commands, from each channel's state; a build pulse keeps the
     inlet open for its remaining whole milliseconds. The ECU's model gets the same."""

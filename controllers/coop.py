@@ -53,7 +53,7 @@ import numpy as np
 
 from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2
-from mjcoop.plant.native import f64_array_1d, f64_array_2d
+from mjcoop.plant.native import compiled_only, f64_array_1d, f64_array_2d
 from mjcoop.sim.controller import (
     Commands,
     Controller,
@@ -97,7 +97,15 @@ from .estimators import (
     shape_table,
     speed_step,
 )
-from .radius import PH_RELEASE, REF_WHEEL, RS_K, RS_PHASE, radius_params, radius_state, radius_step
+from .radius import (
+    PH_RELEASE,
+    REF_WHEEL,
+    RS_K,
+    RS_PHASE,
+    radius_params,
+    radius_state,
+    radius_step_compiled,
+)
 
 
 @dataclass(frozen=True)
@@ -312,7 +320,7 @@ limit); braking at the estimated road limit (the paper's case); still probing th
 (some wheel has not slipped yet); below ``low_speed_mps`` (slip no longer fed back)."""
 
 
-@numba.njit(cache=True)
+@compiled_only
 def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cover
     """Deceleration (m/s^2) with every front tyre at mu_f and every rear one at mu_r,
     eq 14-15 load transfer and road load f_aero (eq 18-19; equal mus: a = mu g + F/m)."""
@@ -442,7 +450,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
     kr = int(wst[W_SEL, REF_WHEEL])
     lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
-    v = radius_step(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
+    v = radius_step_compiled(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
                     kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE],
                     0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
     rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1

@@ -30,6 +30,7 @@ import numba
 import numpy as np
 
 from mjcoop.inputs.road import BURCKHARDT
+from mjcoop.plant.native import compiled_only
 from mjcoop.plant.zoh import zoh
 
 # ---------------------------------------------------------------- Figure 11 family
@@ -68,7 +69,7 @@ def shape_table() -> np.ndarray:
     return tab
 
 
-@numba.njit(cache=True)
+@compiled_only
 def shape_mu(tab, k, slip):  # pragma: no cover - compiled
     """Unit-peak shape ``S_k(slip)``."""
     return tab[k, SH_C1] * (1.0 - math.exp(-tab[k, SH_C2] * slip)) - tab[k, SH_C3] * slip
@@ -117,7 +118,7 @@ def observer_step(w, u, wh, integ, ad00, ad01, ad10, ad11, bd00, bd01, bd10, bd1
 # ---------------------------------------------------------------- vehicle speed
 
 
-@numba.njit(cache=True)
+@compiled_only
 def speed_step(v, a_mps2, vw, free_t, free_min_s, dt, k_up, k_roll,
                up_rate):  # pragma: no cover - compiled
     """Vehicle speed estimate: ``v`` integrated with the (pitch compensated)
@@ -157,7 +158,7 @@ def speed_step(v, a_mps2, vw, free_t, free_min_s, dt, k_up, k_roll,
 # ---------------------------------------------------------------- mu estimation
 
 
-@numba.njit(cache=True)
+@compiled_only
 def fit_update(i, tab, slip, rho, weight, forget, ida, idb, idc):  # pragma: no cover
     """Add the point ``(slip, rho)`` of wheel ``i`` with weight ``weight`` to the
     exponentially forgotten (factor ``forget`` per point) least-squares fits
@@ -176,7 +177,7 @@ def fit_update(i, tab, slip, rho, weight, forget, ida, idb, idc):  # pragma: no 
         idb[i, k] = forget * idb[i, k] + weight * rho * s
 
 
-@numba.njit(cache=True)
+@compiled_only
 def select_shape(i, j, tab, ida, idb, idc, cur, max_slip, admit, hysteresis):  # pragma: no cover
     """The shape of smallest summed residual over wheels ``i`` and ``j`` (one side of
     the car: same road), among those admissible: a shape whose 99 % slip exceeds
@@ -208,7 +209,7 @@ def select_shape(i, j, tab, ida, idb, idc, cur, max_slip, admit, hysteresis):  #
     return cur
 
 
-@numba.njit(cache=True)
+@compiled_only
 def fitted_peak(i, k, ida, idb):  # pragma: no cover
     """Peak ``X`` of shape ``k`` fitted to wheel ``i``'s data (0 without data)."""
     if ida[i, k] <= 1e-12:

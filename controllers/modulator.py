@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from mjcoop.plant.native import compiled_only
+
 BAR = 1e5  # Pa: the parameters below are given in bar
 
 # float64 state of one unit
@@ -62,7 +64,7 @@ class ModulatorParams:
     """Solenoid switching delay (command to flow), both directions, both valves."""
 
 
-@numba.njit(cache=True)
+@compiled_only
 def modulator_step(dt, master_pa, f, m):
     """Advance the unit on the arrays ``f`` (float64, ``MF_*``) and ``m`` (int64, ``MI_*``)
     by ``dt`` with the master pressure ``master_pa``: :meth:`HydraulicModulator.step`."""
@@ -185,4 +187,9 @@ class HydraulicModulator:
         """Advance all four channels by ``dt`` with the commands in ``inlet_cmd`` and
         ``outlet_cmd`` (set by the ECU) and the master (booster) pressure ``master_pa``.
         Each valve acts on the command of ``valve_delay_s`` ago (a delay line)."""
-        modulator_step(float(dt), float(master_pa), self.f, self.m)
+        modulator_step_entry(float(dt), float(master_pa), self.f, self.m)
+
+
+# the Python-callable twin for HydraulicModulator.step (the ABS's compiled step calls
+# modulator_step: mjcoop.plant.native.compiled_only)
+modulator_step_entry = numba.njit(cache=True)(modulator_step.py_func)

@@ -36,6 +36,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from mjcoop.plant.native import compiled_only
+
 # -------------------------------------------------------------- parameters
 (RP_DT, RP_FRAC, RP_VMIN, RP_SETTLE0, RP_SETTLE_SIGMA, RP_SIGMA, RP_AVG, RP_TMAX, RP_KMIN,
  RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD, RP_MUDROP, RP_WATCH,
@@ -209,3 +211,8 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
             rs[RS_PHASE] = PH_DONE
         return v
     return v
+
+
+radius_step_compiled = compiled_only(radius_step.py_func)
+""":func:`radius_step` for compiled callers (coop's kernel): no Python entry built when the
+cache is cold (mjcoop.plant.native.compiled_only)."""

@@ -163,8 +163,7 @@ class _CompiledOnly(CPUDispatcher):
 
     def __call__(self, *args, **kws):
         raise TypeError(f"{self.py_func.__qualname__} is compiled-only: call it from numba "
-                        "code (its Python-callable twin, where there is one, has an _entry "
-                        "name)")
+                        "code, or its Python-callable twin where there is one")
 
 
 def compiled_only(py_func=None, **options):
@@ -172,9 +171,9 @@ def compiled_only(py_func=None, **options):
     and no C entry built (about two thirds of a small kernel's compile when the cache is
     cold), and not cached on its own (its compiled callers, which are, hold its code; a
     cold caller compiles it once in its process). Called from Python it raises
-    TypeError. A kernel that Python calls as well gets a twin for that,
-    ``numba.njit(cache=True)(kernel.py_func)``: the same source, compiled apart, and only
-    where Python calls it."""
+    TypeError (where numba would crash the process). A kernel that Python calls as well
+    gets a twin for that, ``numba.njit(cache=True)(kernel.py_func)`` (``*_entry``): the
+    same source, compiled apart, and only in a process whose Python calls it."""
     def wrap(f):
         return _CompiledOnly(py_func=f, locals={}, targetoptions={
             "nopython": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True,
