@@ -48,7 +48,7 @@ def motor_lag_matrices(dyn_params: MotorDynamicsParams) -> tuple[np.ndarray, np.
     return np.array([[-1.0 / tau]]), np.array([[1.0 / tau]])
 
 
-@compiled_only
+@numba.njit(cache=True)
 def _motor_envelope(speed, prm, lo, hi):  # pragma: no cover - compiled
     tmax, pmax, pregen, gear = prm[2], prm[3], prm[4], prm[5]
     for i in range(speed.shape[0]):
@@ -71,7 +71,7 @@ def _motor_envelope(speed, prm, lo, hi):  # pragma: no cover - compiled
                 hi[i] = lr
 
 
-@compiled_only
+@numba.njit(cache=True)
 def motor_regen_limit(power_w, max_regen_w, speed, x, lo, hi, prm):  # pragma: no cover - compiled
     """:meth:`MotorBlock.set_regen_limit_w` on the block's arrays (the Python loop's and
     the compiled tick's one implementation): the regenerating side of the envelope at the
@@ -192,8 +192,8 @@ class MotorBlock(Block):
         full or cold battery): the envelope's regenerating side is the smaller of it and
         ``max_regen_power_w``. The torque held now is clamped to it at once: the inverter
         follows a lowered limit within its current loop, far faster than a block period."""
-        motor_regen_limit_entry(float(power_w), float(self.params.max_regen_power_w),
-                                self._speed, self._x, self._lo, self._hi, self._prm)
+        motor_regen_limit(float(power_w), float(self.params.max_regen_power_w), self._speed,
+                          self._x, self._lo, self._hi, self._prm)
 
     @property
     def nan_commands(self) -> int:
@@ -206,7 +206,7 @@ class MotorBlock(Block):
         if sp.shape != (self.n,):
             raise InputError(f"wheel_speed_rad_s: expected {self.n} values, got {sp.size}")
         self._speed[:] = sp
-        _motor_envelope_entry(self._speed, self._prm, self._lo, self._hi)
+        _motor_envelope(self._speed, self._prm, self._lo, self._hi)
 
     def step(self, u, wheel_speed_rad_s=None):
         if (type(u) is np.ndarray and u.shape == (self.n,) and u.dtype == np.float64
@@ -427,10 +427,10 @@ def caliper_torques(p_out: float, brake_params: BrakeParams) -> tuple[float, flo
             brake_params.rear.torque_per_pa * rear_pa)
 
 
-# the Python-callable twins of the kernels above, for the blocks' own methods (the
-# compiled tick calls the kernels themselves: mjcoop.plant.native.compiled_only)
-_motor_envelope_entry = numba.njit(cache=True)(_motor_envelope.py_func)
-motor_regen_limit_entry = numba.njit(cache=True)(motor_regen_limit.py_func)
+# the Python-callable twins of the compiled-only kernels above, for the blocks' own
+# methods (the compiled tick calls the kernels: mjcoop.plant.native.compiled_only).
+# _motor_envelope and motor_regen_limit have no twin: a run's set-up calls them from
+# Python, compiled tick or not, and one compilation then serves both
 _motor_step_speed_entry = numba.njit(cache=True)(_motor_step_speed.py_func)
 _motor_step_entry = numba.njit(cache=True)(_motor_step.py_func)
 _booster_step_entry = numba.njit(cache=True)(_booster_step.py_func)

@@ -16,10 +16,9 @@ import numpy as np
 from mjcoop.channels import INPUT_SLOT
 from mjcoop.errors import whole_steps
 from mjcoop.plant.actuator_blocks import BoosterBlock, MotorBlock
-from mjcoop.plant.native import compiled_only
 
 
-@compiled_only
+@numba.njit(cache=True)
 def _hydraulics(p_cmd, p_line, caliper_cmd, ratio, torque_per_pa, p_max, motor_cmd, motor_tq,
                 caliper, brake_torque, frictionloss, spin, act, slot):  # pragma: no cover - compiled
     # slot: where the chain's channels start in the recorder's input vector (_SLOTS)
@@ -145,12 +144,7 @@ class ActuatorChain:
 
     def apply(self, cmd, act) -> None:
         """Caliper pressures -> brake torques -> MuJoCo; fill the recorder's vector."""
-        _hydraulics_entry(self._p_cmd, self.booster_pressure_pa, cmd.caliper_pressure_pa,
-                          self.ratio, self.torque_per_pa, self.p_max, cmd.motor_torque_cmd_nm,
-                          self.motor_torque_nm, self.caliper, self.brake_torque,
-                          self._frictionloss, self._spin, act, _SLOTS)
-
-
-# the Python-callable twin for ActuatorChain.apply (the compiled tick calls _hydraulics:
-# mjcoop.plant.native.compiled_only)
-_hydraulics_entry = numba.njit(cache=True)(_hydraulics.py_func)
+        _hydraulics(self._p_cmd, self.booster_pressure_pa, cmd.caliper_pressure_pa, self.ratio,
+                    self.torque_per_pa, self.p_max, cmd.motor_torque_cmd_nm,
+                    self.motor_torque_nm, self.caliper, self.brake_torque, self._frictionloss,
+                    self._spin, act, _SLOTS)
