@@ -840,13 +840,19 @@ def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     s = numba.carray(sens, native_step.N_SENSORS)
     k = numba.carray(cmd, native_step.N_COMMANDS)
     # the offsets as np.int64, not literals: the same specialisation of abs_step as step()'s
+    wo, co, mo = (np.int64(native_step.S_WHEEL), np.int64(native_step.K_CALIPER),
+                  np.int64(native_step.K_MOTOR))
+    master, accel, pedal = (s[native_step.S_BOOSTER], s[native_step.S_ACCEL],
+                            s[native_step.S_PEDAL])
+    f = native.f64_array_1d(c[X_F], (c[X_F + 1],))
+    i = native.i64_array_1d(c[X_I], (c[X_I + 1],))
+    p = native.f64_array_1d(c[X_P], (c[X_P + 1],))
+    g = numba.carray(sig, c[X_NSIG])
+    # the try holds the one call, its arguments made before it (none of them can raise):
+    # on Python 3.11 numba splits a try's code at each instruction that could, and the
+    # argument expressions inside it cost 2-3 s of the cold compile
     try:
-        abs_step(s, np.int64(native_step.S_WHEEL), s[native_step.S_BOOSTER],
-                 s[native_step.S_ACCEL], s[native_step.S_PEDAL], k,
-                 np.int64(native_step.K_CALIPER), k, np.int64(native_step.K_MOTOR),
-                 native.f64_array_1d(c[X_F], (c[X_F + 1],)),
-                 native.i64_array_1d(c[X_I], (c[X_I + 1],)),
-                 native.f64_array_1d(c[X_P], (c[X_P + 1],)), numba.carray(sig, c[X_NSIG]))
+        abs_step(s, wo, master, accel, pedal, k, co, k, mo, f, i, p, g)
     except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
         k[native_step.K_ERROR] = 1.0
     k[native_step.K_BOOSTER] = s[native_step.S_PEDAL]

@@ -1140,16 +1140,23 @@ def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     a1, a2 = f64_array_1d, f64_array_2d
     # the compiled path never has a booster fault (only a booster other than the model's
     # reports one, and such a run takes the Python path): no motor fallback here
+    prm, tab, st = a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],))
+    wst, ida, idb = a2(x[7], (x[8], x[9])), a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15]))
+    w, tm, mot, cal = (s[S_WHEEL:S_WHEEL + 4], s[S_MOTOR:S_MOTOR + 4], c[K_MOTOR:K_MOTOR + 4],
+                       c[K_CALIPER:K_CALIPER + 4])
+    p, a, d, y, st_rad, rg = (s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
+                              s[S_REGEN])
+    g, rprm, rad = numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],))
+    # the try holds the one call, its arguments made before it (none of them can raise):
+    # on Python 3.11 numba splits a try's code at each instruction that could, and the
+    # argument expressions inside it cost 2-3 s of the cold compile
     try:
-        c[K_BOOSTER] = coop_kernel(
-            a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],)),
-            a2(x[7], (x[8], x[9])), a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15])),
-            s[S_WHEEL:S_WHEEL + 4], s[S_MOTOR:S_MOTOR + 4], s[S_BOOSTER], s[S_ACCEL],
-            s[S_DEMAND], s[S_YAW], s[S_STEER], s[S_REGEN], c[K_MOTOR:K_MOTOR + 4],
-            c[K_CALIPER:K_CALIPER + 4], numba.carray(sig, (x[20],)), a1(x[16], (x[17],)),
-            a1(x[18], (x[19],)))
+        out = coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p, a, d, y, st_rad, rg, mot, cal,
+                          g, rprm, rad)
     except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
         c[K_ERROR] = 1.0
+        return
+    c[K_BOOSTER] = out
 
 
 _native: list = [None]
