@@ -53,7 +53,7 @@ import numpy as np
 
 from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2
-from mjcoop.plant.native import f64_array_1d, f64_array_2d
+from mjcoop.plant.native import compiled_only, f64_array_1d, f64_array_2d
 from mjcoop.sim.controller import (
     Commands,
     Controller,
@@ -97,7 +97,15 @@ from .estimators import (
     shape_table,
     speed_step,
 )
-from .radius import PH_RELEASE, REF_WHEEL, RS_K, RS_PHASE, radius_params, radius_state, radius_step
+from .radius import (
+    PH_RELEASE,
+    REF_WHEEL,
+    RS_K,
+    RS_PHASE,
+    radius_params,
+    radius_state,
+    radius_step_compiled,
+)
 
 ABLATIONS = (
     ("slip PI", ("the slip PI trim through the motors", {"slip_pi": False})),
@@ -344,7 +352,7 @@ limit); braking at the estimated road limit (the paper's case); still probing th
 (some wheel has not slipped yet); below ``low_speed_mps`` (slip no longer fed back)."""
 
 
-@numba.njit(cache=True)
+@compiled_only
 def _ideal_axle_decel(mu_f, mu_r, m, g, L, lf, lr, h, f_aero):  # pragma: no cover
     """Deceleration (m/s^2) with every front tyre at mu_f and every rear one at mu_r,
     eq 14-15 load transfer and road load f_aero (eq 18-19; equal mus: a = mu g + F/m)."""
@@ -474,7 +482,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
     kr = int(wst[W_SEL, REF_WHEEL])
     lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
-    v = radius_step(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
+    v = radius_step_compiled(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
                     kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE],
                     0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
     rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
@@ -1175,16 +1183,23 @@ def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     a1, a2 = f64_array_1d, f64_array_2d
     # the compiled path never has a booster fault (only a booster other than the model's
     # reports one, and such a run takes the Python path): no motor fallback here
+    prm, tab, st = a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],))
+    wst, ida, idb = a2(x[7], (x[8], x[9])), a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15]))
+    w, tm, mot, cal = (s[S_WHEEL:S_WHEEL + 4], s[S_MOTOR:S_MOTOR + 4], c[K_MOTOR:K_MOTOR + 4],
+                       c[K_CALIPER:K_CALIPER + 4])
+    p, a, d, y, st_rad, rg = (s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
+                              s[S_REGEN])
+    g, rprm, rad = numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],))
+    # the try holds the one call, its arguments made before it (none of them can raise):
+    # on Python 3.11 numba splits a try's code at each instruction that could, and the
+    # argument expressions inside it cost 2-3 s of the cold compile
     try:
-        c[K_BOOSTER] = coop_kernel(
-            a1(x[0], (x[1],)), a2(x[2], (x[3], x[4])), a1(x[5], (x[6],)),
-            a2(x[7], (x[8], x[9])), a2(x[10], (x[11], x[12])), a2(x[13], (x[14], x[15])),
-            s[S_WHEEL:S_WHEEL + 4], s[S_MOTOR:S_MOTOR + 4], s[S_BOOSTER], s[S_ACCEL],
-            s[S_DEMAND], s[S_YAW], s[S_STEER], s[S_REGEN], c[K_MOTOR:K_MOTOR + 4],
-            c[K_CALIPER:K_CALIPER + 4], numba.carray(sig, (x[20],)), a1(x[16], (x[17],)),
-            a1(x[18], (x[19],)))
+        out = coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p, a, d, y, st_rad, rg, mot, cal,
+                          g, rprm, rad)
     except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
         c[K_ERROR] = 1.0
+        return
+    c[K_BOOSTER] = out
 
 
 _native: list = [None]
