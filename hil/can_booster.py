@@ -635,25 +635,32 @@ class CanBooster:
         self._pending.append(_Pending(bytes(msg.data), st))
 
     def _on_status_auth(self, msg) -> None:
-        got = self.codec.decode_auth(self.codec.status_auth, msg)
+        p = self._authenticated(msg, self.codec.status_auth, self.codec.status_id,
+                                self._pending, self.auth, self._event)
+        if p is not None:
+            self._judge(p.status)
+
+    def _authenticated(self, msg, auth_msg, frame_id, pend, auth, event):
+        """The pending frame that the authentication frame ``msg`` vouches for (removed
+        from ``pend``), or None after telling ``event`` why not (``auth_fail``: no such
+        frame or a bad MAC; ``stale``: a freshness value already used)."""
+        got = self.codec.decode_auth(auth_msg, msg)
         if got is None:
-            self._event("auth_fail")
-            return
+            event("auth_fail")
+            return None
         fv, mac = got
-        sid = self.codec.status_id
-        pend = self._pending
         for i in range(len(pend) - 1, -1, -1):
-            if self.auth.matches(sid, pend[i].data, fv, mac):
+            if auth.matches(frame_id, pend[i].data, fv, mac):
                 p = pend.pop(i)
                 break
         else:
-            self._event("auth_fail")
-            return
-        if not self.auth.fresh(fv):
-            self._event("stale")
-            return
-        self.auth.accept(fv)
-        self._judge(p.status)
+            event("auth_fail")
+            return None
+        if not auth.fresh(fv):
+            event("stale")
+            return None
+        auth.accept(fv)
+        return p
 
     def _judge(self, st) -> None:
         """The E2E profile check of a status frame that passed its CRC (and, with a key,
@@ -741,25 +748,10 @@ class CanBooster:
         self._bms_pending.append(_Pending(bytes(msg.data), lim))
 
     def _on_bms_auth(self, msg) -> None:
-        got = self.codec.decode_auth(self.codec.bms_auth, msg)
-        if got is None:
-            self._bms_event("auth_fail")
-            return
-        fv, mac = got
-        bid = self.codec.bms_id
-        pend = self._bms_pending
-        for i in range(len(pend) - 1, -1, -1):
-            if self.bms_auth.matches(bid, pend[i].data, fv, mac):
-                p = pend.pop(i)
-                break
-        else:
-            self._bms_event("auth_fail")
-            return
-        if not self.bms_auth.fresh(fv):
-            self._bms_event("stale")
-            return
-        self.bms_auth.accept(fv)
-        self._judge_bms(p.status)
+        p = self._authenticated(msg, self.codec.bms_auth, self.codec.bms_id,
+                                self._bms_pending, self.bms_auth, self._bms_event)
+        if p is not None:
+            self._judge_bms(p.status)
 
     def _judge_bms(self, lim) -> None:
         """The profile check of a limit frame that passed its CRC (and its
