@@ -253,6 +253,19 @@ class _Pending:
         self.age = 0
 
 
+def _aged(pending: list, event) -> list:
+    """``pending`` a cycle older: a frame still waiting for its authentication frame after
+    one more cycle counts ``auth_fail`` (through ``event``) and is dropped."""
+    keep = []
+    for p in pending:
+        p.age += 1
+        if p.age > 1:
+            event("auth_fail")
+        else:
+            keep.append(p)
+    return keep
+
+
 class CanBooster:
     """Booster over CAN; see the module docstring.
 
@@ -788,14 +801,7 @@ class CanBooster:
             self._bms_event("flood")
             self._bms_status = E.ERROR
         if self._bms_pending:  # an authentication frame may come in the next cycle
-            keep = []
-            for p in self._bms_pending:
-                p.age += 1
-                if p.age > 1:
-                    self._bms_event("auth_fail")
-                else:
-                    keep.append(p)
-            self._bms_pending = keep
+            self._bms_pending = _aged(self._bms_pending, self._bms_event)
         self._bms_since += 1
         status = self._bms_status
         usable = status == E.OK and self._bms_value is not None
@@ -848,14 +854,7 @@ class CanBooster:
             self._worse(E.ERROR)
         # an authenticated frame's partner may come in the next cycle; not later
         if self._pending:
-            keep = []
-            for p in self._pending:
-                p.age += 1
-                if p.age > 1:
-                    self._event("auth_fail")
-                else:
-                    keep.append(p)
-            self._pending = keep
+            self._pending = _aged(self._pending, self._event)
         self._since_frame += 1
         status = self._status
         self.e2e_status_counts[status] += 1
