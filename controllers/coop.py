@@ -107,6 +107,10 @@ from .radius import (
     radius_step_compiled,
 )
 
+VARIANTS = ("full", "paper")
+"""``[controller] variant``: this module's controller, or the paper's section 3 alone
+(controllers/coop_paper.py)."""
+
 ABLATIONS = (
     ("slip PI", ("the slip PI trim through the motors", {"slip_pi": False})),
     ("mu probe", ("the initial mu probe (off: mu_max until a wheel slips)", {"mu_probe": False})),
@@ -990,8 +994,19 @@ class CoopController(Controller):
     signal_layout = SIGNAL_LAYOUT
 
     @classmethod
-    def from_options(cls, options: dict) -> CoopController:
-        """The scenario's ``[controller]`` options: fields of :class:`CoopTuning`."""
+    def from_options(cls, options: dict) -> Controller:
+        """The scenario's ``[controller]`` options: ``variant`` (``full``, the default, or
+        ``paper``: :class:`controllers.coop_paper.PaperCoopController`), then fields of
+        :class:`CoopTuning` (of ``PaperTuning`` for the paper variant)."""
+        options = dict(options)
+        variant = options.pop("variant", "full")
+        if variant == "paper":
+            # lazy: coop_paper imports this module (pitch_gain)
+            from .coop_paper import PaperCoopController
+            return PaperCoopController.from_options(options)
+        if variant != "full":
+            raise InputError(f"controller.variant: must be one of {', '.join(VARIANTS)}, "
+                             f"got {variant!r}")
         tuning = dataclass_options(CoopTuning, options, "controller")
         return cls(**changed_fields(tuning))
 
