@@ -81,6 +81,7 @@ from mjcoop.sim.native_step import (
     compile_step,
 )
 
+from .coop_paper import PaperCoopController
 from .estimators import (
     N_SHAPES,
     SH_PEAK_MU,
@@ -1001,8 +1002,6 @@ class CoopController(Controller):
         options = dict(options)
         variant = options.pop("variant", "full")
         if variant == "paper":
-            # lazy: coop_paper imports this module (pitch_gain)
-            from .coop_paper import PaperCoopController
             return PaperCoopController.from_options(options)
         if variant != "full":
             raise InputError(f"controller.variant: must be one of {', '.join(VARIANTS)}, "
