@@ -417,8 +417,11 @@ class PaperCoopController(Controller):
         if not tu.mu_min < tu.mu_max:
             raise InputError(f"controller.mu_min: must be below mu_max ({tu.mu_max:g}), "
                              f"got {tu.mu_min:g}")
+        if not tu.mu_min <= tu.mu_initial <= tu.mu_max:
+            raise InputError(f"controller.mu_initial: must be within mu_min and mu_max "
+                             f"({tu.mu_min:g}-{tu.mu_max:g}), got {tu.mu_initial:g}")
         for key in ("sliding_slip", "speed_min_mps", "wheel_speed_min_rad_s",
-                    "free_torque_nm", "speed_pullup_rate_mps2", "mu_initial"):
+                    "free_torque_nm", "speed_pullup_rate_mps2"):
             if getattr(tu, key) < 0.0:
                 raise InputError(f"controller.{key}: must be >= 0, got {getattr(tu, key)!r}")
         self.tuning = tu
@@ -468,7 +471,7 @@ class PaperCoopController(Controller):
         q[Q_TFREE] = tu.free_torque_nm
         q[Q_ALP] = 1.0 - math.exp(-dt / tu.accel_filter_tau_s)
         q[Q_MUK] = 1.0 - math.exp(-dt / tu.mu_filter_tau_s)
-        q[Q_MU0] = min(max(tu.mu_initial, tu.mu_min), tu.mu_max)
+        q[Q_MU0] = tu.mu_initial
         q[Q_MUMAX] = tu.mu_max
         q[Q_MUMIN] = tu.mu_min
         q[Q_LAMS] = tu.sliding_slip

@@ -218,6 +218,8 @@ def test_cli_option_selects_the_paper_variant(capsys):
     ("k_road_map=linear", "controller.k_road_map"),
     ("shape=gravel", "controller.shape"),
     ("observer_bandwidth_rad_s=-5", "controller.observer_bandwidth_rad_s"),
+    ("mu_initial=2.0", "controller.mu_initial"),
+    ("period_s=0.0015", "period"),
     ("slip_pi=false", "controller.slip_pi"),  # the full controller's, not the paper's
 ])
 def test_bad_variant_or_option_is_one_line_exit_2(capsys, option, field):
