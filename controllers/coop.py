@@ -1018,6 +1018,13 @@ class CoopController(Controller):
         options of :class:`CoopTuning` that switch it off."""
         return dict(ABLATIONS)
 
+    @classmethod
+    def variants(cls) -> dict[str, tuple[str, dict]]:
+        """``variant = "paper"``: the paper's section 3 alone (controllers/coop_paper.py),
+        not the same as every addition off (eq 11-12 as the paper defines them, no
+        curve fit)."""
+        return {"paper": ("the paper's section 3 alone", {"variant": "paper"})}
+
     def __init__(self, **tuning):
         super().__init__()
         names = {f.name for f in fields(CoopTuning)}

@@ -112,8 +112,9 @@ ABLATION_SURFACES = ("mu=0.5", "dry_asphalt", "snow")
 
 def ablation_variants(controller: str = "coop") -> list[tuple[str, str, dict]]:
     """``(variant, what, options)``: the controller as shipped, each of its additions
-    (:meth:`~mjcoop.sim.controller.Controller.ablations`) switched off alone, then all of
-    them together. :class:`InputError` for a controller with none."""
+    (:meth:`~mjcoop.sim.controller.Controller.ablations`) switched off alone, all of
+    them together, then its other forms (:meth:`~mjcoop.sim.controller.Controller.variants`,
+    coop's paper variant). :class:`InputError` for a controller with no additions."""
     abl = type(make_controller(controller)).ablations()
     if not abl:
         raise InputError(f"--ablation: the {controller} controller has no additions to switch "
@@ -121,9 +122,11 @@ def ablation_variants(controller: str = "coop") -> list[tuple[str, str, dict]]:
     every: dict = {}
     for _what, opts in abl.values():
         every.update(opts)
+    others = type(make_controller(controller)).variants()
     return ([("full", "as shipped", {})]
             + [(f"{name} off", what, dict(opts)) for name, (what, opts) in abl.items()]
-            + [("all off", "every addition above off", every)])
+            + [("all off", "every addition above off", every)]
+            + [(name, what, dict(opts)) for name, (what, opts) in others.items()])
 
 
 def ablation_rows(controller: str = "coop", speed_kmh: float = 100.0,
@@ -152,7 +155,9 @@ def ablation_rows(controller: str = "coop", speed_kmh: float = 100.0,
 
 
 def _toml_value(v) -> str:
-    return ("true" if v else "false") if isinstance(v, bool) else f"{v:g}"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return f'"{v}"' if isinstance(v, str) else f"{v:g}"
 
 
 def format_ablation(rows: list[dict], controller: str = "coop", speed_kmh: float = 100.0) -> str:

@@ -124,6 +124,12 @@ class Controller(ABC):
         here)."""
         return {}
 
+    @classmethod
+    def variants(cls) -> dict[str, tuple[str, dict]]:
+        """Other forms of the controller that ``mjcoop table --ablation`` runs after the
+        ablations: ``{name: (what it is, the options that select it)}`` (none here)."""
+        return {}
+
     def reset(self, ctx: ControllerContext) -> None:
         """Called once before the run; keep ``ctx`` for calibration data."""
         self.ctx = ctx

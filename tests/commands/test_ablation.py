@@ -79,11 +79,12 @@ def test_the_ablation_table_has_every_variant_on_every_surface():
     rows = ablation_rows("coop", speed_kmh=30.0)
     variants = ablation_variants("coop")
     assert [v[0] for v in variants] == (["full"] + [f"{n} off" for n, _ in ABLATIONS]
-                                        + ["all off"])
+                                        + ["all off", "paper"])
     every = {}
     for _n, (_w, o) in ABLATIONS:
         every.update(o)
-    assert variants[-1][2] == every
+    assert variants[-2][2] == every
+    assert variants[-1][2] == {"variant": "paper"}
     assert len(rows) == 3 * len(variants)
     full = {r["surface"]: r for r in rows if r["variant"] == "full"}
     for road, r in full.items():
