@@ -166,6 +166,10 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("compare", help="the paper's test: ABS vs cooperative control",
                        usage=usage)
     _add_run_options(c, controller=False, out_help="write Figure 17/18 PNGs")
+    c.add_argument("--coop-option", action="append", default=None, metavar="KEY=VALUE",
+                   dest="coop_option",
+                   help="a tuning option of the coop run only (repeatable; a TOML value), "
+                        "e.g. variant=paper: the paper's section 3 alone against the ABS")
 
     d = sub.add_parser("bode", help="frequency responses of motor, in-wheel system, booster")
     _outputs_group(d, out_help="write Figure 4/5/8 PNGs")

@@ -32,9 +32,9 @@ VIEWER_SETTLE_S = 2.0
 its window exits within half a second)."""
 
 
-def controller_options(items: list[str]) -> dict:
-    """``--controller-option KEY=VALUE`` items as a dict; VALUE is read as a TOML value
-    (a bare word that is not one is taken as a string)."""
+def controller_options(items: list[str], flag: str = "--controller-option") -> dict:
+    """``--controller-option KEY=VALUE`` items (or ``flag``'s) as a dict; VALUE is read as
+    a TOML value (a bare word that is not one is taken as a string)."""
     import tomllib  # lazy: start-up time
 
     out = {}
@@ -42,13 +42,13 @@ def controller_options(items: list[str]) -> dict:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key.replace("_", "").replace(".", "").isalnum():
-            raise InputError(f"--controller-option: expected KEY=VALUE, got {item!r}")
+            raise InputError(f"{flag}: expected KEY=VALUE, got {item!r}")
         try:
             value = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             value = text.strip()
         if isinstance(value, (dict, list)):
-            raise InputError(f"--controller-option: {key}: a number, true/false or a string, "
+            raise InputError(f"{flag}: {key}: a number, true/false or a string, "
                              f"got {text!r}")
         out[key] = value
     return out
@@ -85,6 +85,12 @@ def scenario_from_args(args, controller: str | None = None):
         sc = Scenario()
     if given:
         kw["controller_options"] = {**sc.controller_options, **controller_options(given)}
+    coop_given = getattr(args, "coop_option", None)
+    if coop_given:
+        extra = controller_options(coop_given, "--coop-option")  # checked for both runs
+        if ctrl == "coop":
+            kw["controller_options"] = {**kw.get("controller_options", sc.controller_options),
+                                        **extra}
     return dataclasses.replace(sc, **kw) if kw else sc
 
 

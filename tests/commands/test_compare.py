@@ -173,3 +173,25 @@ def test_compare_on_a_split_road_shows_the_stability_figures(tmp_path, capsys):
     assert f"{coop['max_abs_lateral_offset_m']:.2f} m" in text
     plain = Scenario(speed_kmh=30.0)
     assert "max |yaw|" not in format_table({"coop": coop}, plain)
+
+
+@needs_abs
+def test_coop_option_reaches_the_coop_run_only(capsys):
+    """``--coop-option variant=paper``: the coop column is the paper variant (its summary
+    records the option and its stop is the one ``run`` gives that scenario), the ABS
+    column is the ABS's own run; a malformed option is one line and exit 2."""
+    from mjcoop.sim.loop import run
+
+    rc = main(["compare", "--json", "--coop-option", "variant=paper"])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["coop"]["controller_options"] == {"variant": "paper"}
+    assert doc["abs"]["controller_options"] == {}
+    paper = run(Scenario(controller="coop", controller_options={"variant": "paper"})).summary
+    assert doc["coop"]["stopping_time_s"] == pytest.approx(paper["stopping_time_s"], abs=1e-9)
+    full = run(Scenario(controller="coop")).summary
+    assert doc["coop"]["stopping_time_s"] != pytest.approx(full["stopping_time_s"], abs=1e-3)
+    for bad in ("variant", "variant=pap"):
+        assert main(["compare", "--coop-option", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and ("--coop-option" in err[0] or "controller.variant" in err[0])
