@@ -227,6 +227,22 @@ class AbsParams:
     """After ``low_mode_rise_s`` without instability the target rises by this fraction."""
     low_mode_tol_pa: float = 0.3 * BAR
     """Pressure band around the target in which the valves hold."""
+    low_mode_confirm_s: float = 0.010
+    """In the low-speed mode a_rel must stay below -a relative this long to count as
+    instability: wheel-speed noise differentiated at the ECU rate crosses the threshold
+    for single ticks (at three times the README's noise, ~2 m/s^2 of filtered noise
+    against the -3.9 m/s^2 threshold), and each false back-off costs 10 % of the
+    pressure, more than the rises win back."""
+    low_mode_slip: float = 0.12
+    """A wheel past this slip whose slip still grows (a_rel below
+    ``low_mode_creep_a_rel_mps2``) *creeps*: on a flat low-mu curve (snow) a wheel held
+    just above what the road takes runs into slip at far less than -a relative, and a
+    rear axle deep in slip yaws the car (docs/abs.md 4.4)..."""
+    low_mode_creep_a_rel_mps2: float = 0.0
+    low_mode_creep_back_off: float = 0.95
+    """...and lowers the target to this fraction of the present pressure (at most once per
+    ``hold_wait_s``, as a sign of instability): gentler than ``low_mode_back_off``, so that
+    the wheel comes back without its carcass swinging it past the car."""
 
     # --- reference speed
     ref_decel_margin_mps2: float = 0.15
@@ -298,6 +314,49 @@ class AbsParams:
     rear_excess_dump_min_mps: float = 0.1
     """...or this speed, whichever is more."""
 
+    # --- straight stop: yaw-rate feedback on the front axle (docs/abs.md 4.6)
+    yaw_control: bool = True
+    """Hold the heading the driver steers: the yaw gyro against the yaw rate the steering
+    asks (``v_ref delta / L``, the calibration's wheelbase), and that error's integral (the
+    heading error), cap the front wheel on the side the car turns towards below the other
+    front wheel's pressure. Left and right wheels cycle apart (sensor noise, a rear axle
+    deeper in slip on one side), and with the steering held each yaw impulse leaves a
+    heading error that the car keeps for the rest of a long stop."""
+    yaw_gain_pa_per_rad_s: float = 3.0e7
+    """Pressure the capped front wheel must stay below the other by, per rad/s of the
+    combined error (3e7: 0.5 bar per 0.1 deg/s, ~30 N m of yaw moment)..."""
+    yaw_rate_weight: float = 0.3
+    """...the error being this times the yaw-rate error (the ABS's own cycles make the
+    yaw rate swing; the heading is what a long stop accumulates)..."""
+    yaw_heading_time_s: float = 1.0
+    """...plus the heading error over this time..."""
+    yaw_leak_s: float = 600.0
+    """...and the heading error a leaky integral with this time constant (a gyro's bias
+    does not wind it up without end)."""
+    yaw_deadband_rad_s: float = 0.0005
+    """No cap while the combined error is below this (0.03 deg/s)..."""
+    yaw_drift_free_m: float = 0.2
+    """...nor while the heading error would take the car less than this to the side over
+    the whole stop (its length ``v_0^2 / 2 D``, v_0 the reference speed when braking began,
+    D the low-passed road deceleration): on dry asphalt the stop is short and a heading
+    error costs little offset, while each cap costs braking (0.03 of dry-asphalt
+    efficiency without this band); on snow the stop is 200 m and the band is a twentieth
+    of a degree. (Over the distance *left* instead, the band widens as the car slows and
+    the offsets it lets through add up to several times this.)"""
+    yaw_max_pa: float = 20.0 * BAR
+    """Largest cap below the other front wheel."""
+    yaw_steer_max_rad: float = 0.005
+    """Only while the steering (road-wheel angle sensor) stays within this of straight
+    ahead (0.3 deg, ~5 deg of hand-wheel); beyond it the heading error is dropped: the
+    driver holds the heading, and on split mu his counter-steer (the yaw rate the steering
+    asks is not the car's there) would read as a heading error, capping the high-mu front
+    wheel far below what GMA allows (mean deceleration 0.25 g against R13-H's 0.33 g on
+    dry / mu = 0.25)."""
+    yaw_pressure_filter_s: float = 0.1
+    """The cap is set below the other front wheel's modelled pressure low-passed over
+    this, not below its present pressure: a dump of the other wheel does not drag this
+    one down with it."""
+
 
 class _Butter2:
     """Coefficients of a 2nd-order Butterworth low-pass (bilinear, pre-warped)."""
@@ -335,7 +394,12 @@ F_REF = 65  # reference speed, m/s
 F_MASTER = 66  # master pressure sensor, Pa
 F_DECEL_LP = 67  # low-passed road deceleration, m/s^2
 F_GMA_LIMIT = 68  # allowed front left/right pressure difference, Pa
-F_MOD = 69  # N_MF: the plant's valve unit (controllers.modulator's MF_* slots)
+F_PSI = 69  # heading error against the steering's (integral of the yaw-rate error), rad
+F_YAW_U = 70  # the yaw controller's error, rad/s (> 0: turning left of the steering)
+F_PFRONT = 71  # 2: the front wheels' modelled pressures, low-passed, Pa
+F_YAW_DB = 73  # the yaw controller's deadband now, rad/s
+F_V0 = 74  # reference speed when braking began, m/s
+F_MOD = 75  # N_MF: the plant's valve unit (controllers.modulator's MF_* slots)
 F_MODEL = F_MOD + N_MF  # N_MF: the ECU's model of it
 N_F = F_MODEL + N_MF
 # int64 state (per control channel; booleans as 0 / 1), then the tick counts of the calibration
@@ -365,7 +429,10 @@ I_CHANNELS = 61
 I_MOD_N = 62  # size of the plant unit's int state, which starts at N_I (MI_* slots)
 I_MODEL = 63  # where the ECU model's int state starts...
 I_MODEL_N = 64  # ...and its size
-N_I = 65
+I_YAW_ON = 65
+I_LOW_SIGN = 66  # 4: consecutive ticks with a_rel below -a relative (low-speed mode)
+I_LOW_CONFIRM = 70
+N_I = 71
 # float64 calibration, built at reset (AbsParams fields, and what follows from them)
 P_RADIUS = 0
 P_PERIOD = 1
@@ -424,7 +491,21 @@ P_REAR_EXCESS_DUMP_MIN = 57
 P_DRAG_PER_V2 = 58
 P_ROLL_DECEL = 59
 P_DECEL_LP_GAIN = 60
-N_P = 61
+P_LOW_SLIP = 61
+P_YAW = 62  # 1.0 / 0.0
+P_YAW_GAIN = 63
+P_YAW_HEADING = 64
+P_YAW_LEAK = 65
+P_YAW_DEADBAND = 66
+P_YAW_MAX = 67
+P_WHEELBASE = 68
+P_YAW_RATE_WEIGHT = 69
+P_YAW_PF_GAIN = 70
+P_YAW_FREE = 71
+P_YAW_STEER_MAX = 72
+P_LOW_CREEP_A_REL = 73
+P_LOW_CREEP_BACK_OFF = 74
+N_P = 75
 
 SIGNAL_LAYOUT = (
     ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
@@ -533,7 +614,10 @@ def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
         and v - F[F_VTICK + c] < P[P_STALLED_SPIN_UP] * P[P_ECU_DT]
     F[F_VTICK + c] = v
     deep = stalled or (dv > P[P_DV_MIN] and slip > P[P_SLIP_MAX])
-    unstable = deep or a_rel < P[P_MINUS_A_REL]
+    creeping = dv > P[P_DV_MIN] and slip > P[P_LOW_SLIP] and a_rel < P[P_LOW_CREEP_A_REL]
+    I[I_LOW_SIGN + c] = I[I_LOW_SIGN + c] + 1 if a_rel < P[P_MINUS_A_REL] else 0
+    falling = I[I_LOW_SIGN + c] >= I[I_LOW_CONFIRM]
+    unstable = deep or creeping or falling
     if deep:
         # a wheel near lock: release it at the full dump rate
         F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_LOW_DEEP_BACK_OFF] * pm)
@@ -541,7 +625,10 @@ def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
     elif I[I_LOW_WAIT + c] > 0:
         I[I_LOW_WAIT + c] -= 1
     elif unstable:
-        F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_LOW_BACK_OFF] * pm)
+        back = P[P_LOW_BACK_OFF] if falling else P[P_LOW_CREEP_BACK_OFF]
+        # from the target when the pressure is still within its band above it: each
+        # sign lowers the target, and a few of them then cross the band
+        F[F_PTARGET + c] = back * _min(F[F_PTARGET + c], pm)
         I[I_LOW_WAIT + c] = I[I_HOLD_WAIT]
         I[I_LOW_FAST + c] = 0
         I[I_LOW_QUIET + c] = 0
@@ -552,10 +639,12 @@ def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
             I[I_LOW_QUIET + c] = 0
             F[F_PTARGET + c] += _max(P[P_LOW_RISE_FRACTION] * F[F_PTARGET + c], P[P_STEP_MIN])
     target = F[F_PTARGET + c]
-    if pm > target + P[P_LOW_TOL]:
+    # the band, at most a tenth of the target (on ice the target is 2 bar)
+    tol = _min(P[P_LOW_TOL], 0.1 * target)
+    if pm > target + tol:
         I[I_STATE + c] = S_DUMP
         I[I_PULSE_MS + c] = 0
-    elif pm < target - P[P_LOW_TOL] and not unstable:
+    elif pm < target - tol and not unstable:
         if I[I_STATE + c] != S_PULSE:
             I[I_STATE + c] = S_PULSE
             I[I_TICKS + c] = 0
@@ -654,7 +743,7 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
 
 
 @native.compiled_only
-def _ecu(accel_x, pedal, F, I, P, MI, EF, sig):
+def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
     """The ECU tick: filtered accelerations, reference speed, slips, the road's
     deceleration, the GMA limit, each channel's logic, and the published signals."""
     n = I[I_COUNT]
@@ -727,6 +816,23 @@ def _ecu(accel_x, pedal, F, I, P, MI, EF, sig):
     else:
         F[F_GMA_LIMIT] = P[P_GMA_FREE]
         I[I_GMA_ON] = 0
+    for i in range(2):
+        F[F_PFRONT + i] += P[P_YAW_PF_GAIN] * (EF[MF_PRESSURE + i] - F[F_PFRONT + i])
+    if P[P_YAW] != 0.0 and active and abs(steer) < P[P_YAW_STEER_MAX]:
+        e_r = yaw - ref * steer / P[P_WHEELBASE]
+        F[F_PSI] += dt * (e_r - F[F_PSI] / P[P_YAW_LEAK])
+        F[F_YAW_U] = P[P_YAW_RATE_WEIGHT] * e_r + F[F_PSI] / P[P_YAW_HEADING]
+        # the heading error that would drift the car yaw_drift_free_m over the whole stop
+        d_stop = F[F_V0] * F[F_V0] / (2.0 * _max(F[F_DECEL_LP], P[P_REF_DECEL_MIN]))
+        F[F_YAW_DB] = _max(P[P_YAW_DEADBAND],
+                           P[P_YAW_FREE] / (_max(d_stop, 1.0) * P[P_YAW_HEADING]))
+        I[I_YAW_ON] = 1
+    else:
+        F[F_PSI] = 0.0
+        F[F_YAW_U] = 0.0
+        if not active:
+            F[F_V0] = ref
+        I[I_YAW_ON] = 0
     nch = I[I_CHANNELS]
     for c in range(nch):
         if nch == 3 and c == 2:
@@ -792,6 +898,19 @@ def _drive_valves(F, I, P, MI, EF, EI):
         hi = 0 if EF[MF_PRESSURE + 0] > EF[MF_PRESSURE + 1] else 1
         if EF[MF_PRESSURE + hi] - EF[MF_PRESSURE + 1 - hi] >= F[F_GMA_LIMIT]:
             MI[MI_IN_CMD + hi] = 0  # GMA: the high-pressure front wheel waits
+    if I[I_YAW_ON] != 0:
+        u = F[F_YAW_U]
+        d = P[P_YAW_GAIN] * (abs(u) - F[F_YAW_DB])
+        if d > 0.0:
+            # more brake on the left yaws the car left (u > 0): cap the front wheel on
+            # the side it turns towards below the other one
+            side = 0 if u > 0.0 else 1
+            cap = F[F_PFRONT + 1 - side] - _min(d, P[P_YAW_MAX])
+            pm = EF[MF_PRESSURE + side]
+            if pm > cap:
+                MI[MI_IN_CMD + side] = 0
+                if pm > cap + P[P_LOW_TOL] and I[I_COUNT] < P[P_LOW_DUMP_MS]:
+                    MI[MI_OUT_CMD + side] = 1
     if nch == 3:
         MI[MI_IN_CMD + 3] = MI[MI_IN_CMD + 2]
         MI[MI_OUT_CMD + 3] = MI[MI_OUT_CMD + 2]
@@ -801,7 +920,7 @@ def _drive_valves(F, I, P, MI, EF, EI):
 
 
 @numba.njit(cache=True)
-def abs_step(w, wo, master, accel_x, pedal, cal, co, mot, mo, F, I, P, sig):
+def abs_step(w, wo, master, accel_x, pedal, yaw, steer, cal, co, mot, mo, F, I, P, sig):
     """One controller call (1 ms): wheel speeds ``w[wo:wo + 4]`` (rad/s), the master
     pressure sensor, the accelerometer and the pedal pressure in; the plant unit's mean
     caliper pressures to ``cal[co:co + 4]`` and zero motor torques to ``mot[mo:mo + 4]``.
@@ -817,7 +936,7 @@ def abs_step(w, wo, master, accel_x, pedal, cal, co, mot, mo, F, I, P, sig):
     F[F_MASTER] = master
     I[I_COUNT] += 1
     if I[I_COUNT] >= I[I_ECU_EVERY]:
-        _ecu(accel_x, pedal, F, I, P, MI, EF, sig)
+        _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig)
     _drive_valves(F, I, P, MI, EF, EI)
     modulator_step(P[P_PERIOD], master, EF, EI)
     modulator_step(P[P_PERIOD], master, MF, MI)
@@ -844,6 +963,7 @@ def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
                   np.int64(native_step.K_MOTOR))
     master, accel, pedal = (s[native_step.S_BOOSTER], s[native_step.S_ACCEL],
                             s[native_step.S_PEDAL])
+    yaw, steer = s[native_step.S_YAW], s[native_step.S_STEER]
     f = native.f64_array_1d(c[X_F], (c[X_F + 1],))
     i = native.i64_array_1d(c[X_I], (c[X_I + 1],))
     p = native.f64_array_1d(c[X_P], (c[X_P + 1],))
@@ -852,7 +972,7 @@ def _native(sens, cmd, sig, ctx):  # pragma: no cover - compiled
     # on Python 3.11 numba splits a try's code at each instruction that could, and the
     # argument expressions inside it cost 2-3 s of the cold compile
     try:
-        abs_step(s, wo, master, accel, pedal, k, co, k, mo, f, i, p, g)
+        abs_step(s, wo, master, accel, pedal, yaw, steer, k, co, k, mo, f, i, p, g)
     except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
         k[native_step.K_ERROR] = 1.0
     k[native_step.K_BOOSTER] = s[native_step.S_PEDAL]
@@ -967,6 +1087,20 @@ class AbsController(Controller):
         q[P_LOW_DUMP_MS] = p.low_mode_dump_ms
         q[P_LOW_RISE_FRACTION] = p.low_mode_rise_fraction
         q[P_LOW_TOL] = p.low_mode_tol_pa
+        q[P_LOW_SLIP] = p.low_mode_slip
+        q[P_YAW] = 1.0 if p.yaw_control else 0.0
+        q[P_YAW_GAIN] = p.yaw_gain_pa_per_rad_s
+        q[P_YAW_HEADING] = p.yaw_heading_time_s
+        q[P_YAW_LEAK] = p.yaw_leak_s
+        q[P_YAW_DEADBAND] = p.yaw_deadband_rad_s
+        q[P_YAW_MAX] = p.yaw_max_pa
+        q[P_WHEELBASE] = ch.wheelbase_m
+        q[P_YAW_RATE_WEIGHT] = p.yaw_rate_weight
+        q[P_YAW_PF_GAIN] = ecu_dt / (p.yaw_pressure_filter_s + ecu_dt)
+        q[P_YAW_FREE] = p.yaw_drift_free_m
+        q[P_YAW_STEER_MAX] = p.yaw_steer_max_rad
+        q[P_LOW_CREEP_A_REL] = p.low_mode_creep_a_rel_mps2
+        q[P_LOW_CREEP_BACK_OFF] = p.low_mode_creep_back_off
         q[P_REF_DECEL_MARGIN] = p.ref_decel_margin_mps2
         q[P_REF_RISE_MARGIN] = p.ref_rise_margin_mps2
         q[P_QUIET_A_REL] = p.quiet_a_rel_mps2
@@ -1007,6 +1141,7 @@ class AbsController(Controller):
         m[I_HOLD1_MAX] = max(1, round(p.hold_confirm_max_s / p.ecu_period_s))
         m[I_QUIET_TICKS] = max(1, round(p.quiet_s / p.ecu_period_s))
         m[I_LOW_RISE_TICKS] = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
+        m[I_LOW_CONFIRM] = max(1, round(p.low_mode_confirm_s / p.ecu_period_s))
         m[I_CHANNELS] = 3 if p.rear_select_low else 4
         self._native_ctx = None
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
@@ -1017,7 +1152,8 @@ class AbsController(Controller):
         on scratch copies of the state."""
         w = np.full(4, 10.0)
         out = np.zeros(4)
-        abs_step(w, 0, 0.0, 0.0, 0.0, out, 0, out, 0, self.state.copy(), self.istate.copy(),
+        abs_step(w, 0, 0.0, 0.0, 0.0, 0.0, 0.0, out, 0, out, 0, self.state.copy(),
+                 self.istate.copy(),
                  self.prm, np.zeros(self.signals.size))
 
     # ------------------------------------------------------------------ every call
@@ -1025,6 +1161,7 @@ class AbsController(Controller):
         mt = cmd.motor_torque_cmd_nm
         abs_step(sensors.wheel_speed_rad_s, 0, float(sensors.booster_pressure_pa),
                  float(sensors.accel_x_mps2), float(sensors.pedal_pressure_pa),
+                 float(sensors.yaw_rate_rad_s), float(sensors.steer_angle_rad),
                  cmd.caliper_pressure_pa, 0, mt, 0, self.state, self.istate, self.prm,
                  self.signals)
         cmd.booster_pressure_cmd_pa = sensors.pedal_pressure_pa
