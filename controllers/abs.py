@@ -152,6 +152,14 @@ class AbsParams:
     decelerates faster than the car by -a relative (a slow runaway: dump)."""
     slip_max: float = 0.55
     """Slip above which a wheel is dumped whatever its acceleration."""
+    slip_hold_max: float = 1.0
+    """In the hold after -a, a wheel past this slip that still runs away (a_rel below -a
+    relative and falling) dumps without waiting for the growth test (1.0: off, the
+    default). The reference reads 3-8 % low below ~60 km/h on dry asphalt (every wheel
+    slips), so the growth test comes late there and the wheels run to 0.25-0.32 slip; but
+    any value that cuts that costs dry cobblestone, whose peak is at 40 % slip (0.15: its
+    efficiency 0.80 -> 0.72, 0.18: 0.77, 0.22: 0.81 with dry asphalt still at 0.32;
+    docs/abs.md 4.6)."""
     dv_min_mps: float = 0.5
     """Every slip threshold also needs the wheel this much slower than the reference."""
 
@@ -222,9 +230,12 @@ class AbsParams:
     """...a wheel beyond ``slip_max`` or stalled to this fraction, dumped at the full rate."""
     low_mode_dump_ms: int = 1
     """Otherwise the outlet opens this many ms of each ECU period (a slower dump)."""
-    low_mode_rise_s: float = 0.3
-    low_mode_rise_fraction: float = 0.03
-    """After ``low_mode_rise_s`` without instability the target rises by this fraction."""
+    low_mode_rise_s: float = 0.05
+    low_mode_rise_fraction: float = 0.1
+    """After ``low_mode_rise_s`` without instability the target rises by this fraction.
+    (0.3 s and 3 % before the creep rule below: a stop from 30 km/h held 0.9 of a false
+    first instability for most of its 1.1 s; faster rises then ran snow's wheels past the
+    car, which the creep rule now stops before they go deep.)"""
     low_mode_tol_pa: float = 0.3 * BAR
     """Pressure band around the target in which the valves hold."""
     low_mode_confirm_s: float = 0.010
@@ -322,9 +333,10 @@ class AbsParams:
     front wheel's pressure. Left and right wheels cycle apart (sensor noise, a rear axle
     deeper in slip on one side), and with the steering held each yaw impulse leaves a
     heading error that the car keeps for the rest of a long stop."""
-    yaw_gain_pa_per_rad_s: float = 3.0e7
+    yaw_gain_pa_per_rad_s: float = 1.0e8
     """Pressure the capped front wheel must stay below the other by, per rad/s of the
-    combined error (3e7: 0.5 bar per 0.1 deg/s, ~30 N m of yaw moment)..."""
+    combined error (1e8: 1.7 bar per 0.1 deg of heading, ~100 N m of yaw moment; 3e7
+    let the split-mu example drift its right wheels onto the dry side)..."""
     yaw_rate_weight: float = 0.3
     """...the error being this times the yaw-rate error (the ABS's own cycles make the
     yaw rate swing; the heading is what a long stop accumulates)..."""
@@ -346,9 +358,11 @@ class AbsParams:
     yaw_max_pa: float = 20.0 * BAR
     """Largest cap below the other front wheel."""
     yaw_steer_max_rad: float = 0.005
-    """Only while the steering (road-wheel angle sensor) stays within this of straight
-    ahead (0.3 deg, ~5 deg of hand-wheel); beyond it the heading error is dropped: the
-    driver holds the heading, and on split mu his counter-steer (the yaw rate the steering
+    """Only while the steering (road-wheel angle sensor) has stayed within this of straight
+    ahead since braking began (0.3 deg, ~5 deg of hand-wheel); once it has been beyond, the
+    heading error is dropped for the rest of the stop: the driver holds the heading (a
+    lane-keeping driver's counter-steer passes through zero, and a heading hold that came
+    back on each time took the split-mu car from 100 km/h to 20 deg of yaw), and on split mu his counter-steer (the yaw rate the steering
     asks is not the car's there) would read as a heading error, capping the high-mu front
     wheel far below what GMA allows (mean deceleration 0.25 g against R13-H's 0.33 g on
     dry / mu = 0.25)."""
@@ -432,7 +446,8 @@ I_MODEL_N = 64  # ...and its size
 I_YAW_ON = 65
 I_LOW_SIGN = 66  # 4: consecutive ticks with a_rel below -a relative (low-speed mode)
 I_LOW_CONFIRM = 70
-N_I = 71
+I_YAW_STEERED = 71  # the driver has steered during this stop (no heading hold)
+N_I = 72
 # float64 calibration, built at reset (AbsParams fields, and what follows from them)
 P_RADIUS = 0
 P_PERIOD = 1
@@ -505,7 +520,8 @@ P_YAW_FREE = 71
 P_YAW_STEER_MAX = 72
 P_LOW_CREEP_A_REL = 73
 P_LOW_CREEP_BACK_OFF = 74
-N_P = 75
+P_SLIP_HOLD_MAX = 75
+N_P = 76
 
 SIGNAL_LAYOUT = (
     ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
@@ -704,7 +720,9 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
         recovering = (a_rel - a_rel_prev) > P[P_RECOVERING] * P[P_ECU_DT]
         if slip_ok and (slip > P[P_SLIP_MAX] or (dv > F[F_DV0 + c] + grow and slip > P[P_SLIP_MIN]
                                                  and not recovering)) \
-                or (I[I_TOO_DEEP + c] != 0 and not recovering):
+                or (I[I_TOO_DEEP + c] != 0 and not recovering) \
+                or (slip_ok and slip > P[P_SLIP_HOLD_MAX] and a_rel < P[P_MINUS_A_REL]
+                    and a_rel < a_rel_prev):
             _enter(c, np.int64(S_DUMP), F, I, P, EF)
         elif I[I_TICKS + c] >= I[I_HOLD1_MAX] and a_rel < P[P_MINUS_A_REL] \
                 and slip_ok and slip > P[P_SLIP_MIN]:
@@ -817,8 +835,14 @@ def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
         F[F_GMA_LIMIT] = P[P_GMA_FREE]
         I[I_GMA_ON] = 0
     for i in range(2):
-        F[F_PFRONT + i] += P[P_YAW_PF_GAIN] * (EF[MF_PRESSURE + i] - F[F_PFRONT + i])
-    if P[P_YAW] != 0.0 and active and abs(steer) < P[P_YAW_STEER_MAX]:
+        # the envelope of the recent peaks: up at once, down over yaw_pressure_filter_s
+        pf = F[F_PFRONT + i] + P[P_YAW_PF_GAIN] * (EF[MF_PRESSURE + i] - F[F_PFRONT + i])
+        F[F_PFRONT + i] = _max(pf, EF[MF_PRESSURE + i])
+    if active and abs(steer) >= P[P_YAW_STEER_MAX]:
+        I[I_YAW_STEERED] = 1  # the driver steers: for the rest of this stop, his heading
+    elif not active:
+        I[I_YAW_STEERED] = 0
+    if P[P_YAW] != 0.0 and active and I[I_YAW_STEERED] == 0:
         e_r = yaw - ref * steer / P[P_WHEELBASE]
         F[F_PSI] += dt * (e_r - F[F_PSI] / P[P_YAW_LEAK])
         F[F_YAW_U] = P[P_YAW_RATE_WEIGHT] * e_r + F[F_PSI] / P[P_YAW_HEADING]
@@ -1064,6 +1088,7 @@ class AbsController(Controller):
         q[P_SLIP_MIN] = p.slip_min
         q[P_RESUME_A_REL] = p.resume_a_rel_mps2
         q[P_SLIP_MAX] = p.slip_max
+        q[P_SLIP_HOLD_MAX] = p.slip_hold_max
         q[P_DV_MIN] = p.dv_min_mps
         q[P_DUMP_END] = p.dump_end_a_rel_mps2
         q[P_DUMP_LEAD] = p.dump_end_lead_s
