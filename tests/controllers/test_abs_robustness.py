@@ -1,0 +1,97 @@
+"""Robustness of the conventional ABS to a car that differs from its calibration (issue 16,
+points 3-4): the mismatch set of :mod:`mjcoop.mismatch` (each case on dry asphalt,
+mu = 0.5 and snow from 100 km/h, the controller calibrated to the nominal car, the README's
+sensor noise), and the stop from 30 km/h.
+
+References: the issue's acceptance thresholds (ABS efficiency >= 0.80, no wheel locks,
+largest slip above 15 km/h <= 0.25; from 30 km/h efficiency >= 0.80 on dry asphalt,
+mu = 0.5 and snow), and the scenario's 3.5 m lane (the summary's ``left_lane`` verdict:
+the road is uniform and the steering held straight, so a car that leaves its lane was
+yawed by its own brakes).
+
+The cases that do not meet a threshold yet are marked ``xfail(strict=True)`` with the
+figure they reached (docs/abs.md 4.6): they show in every run, and the mark fails the
+day a case passes, so that it is removed then.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from mjcoop import mismatch
+from mjcoop.inputs.scenario import Scenario
+from mjcoop.sim.loop import run
+
+MIN_EFFICIENCY = 0.80  # issue 16: ABS efficiency in every mismatch case, and from 30 km/h
+MAX_SLIP = 0.25  # issue 16: largest slip above 15 km/h
+CASES = [(c, r) for c in mismatch.CASES for r in mismatch.SURFACES]
+
+SLIP_OVER = {  # (case, road): the largest slip above 15 km/h at this commit
+    ("mass +25 %", "dry_asphalt"): 0.28,
+    ("mass -15 %", "dry_asphalt"): 0.30,
+    ("mass -15 %", "mu=0.5"): 0.26,
+    ("mass -15 %", "snow"): 0.34,
+    ("pad mu +25 %", "dry_asphalt"): 0.29,
+    ("pad mu -25 %", "dry_asphalt"): 0.31,
+    ("cg height +20 %", "dry_asphalt"): 0.25,
+    ("cg height +20 %", "snow"): 0.26,
+    ("tyre radius -3 %", "dry_asphalt"): 0.26,
+    ("tyre radius +3 %", "dry_asphalt"): 0.28,
+    ("tyre radius +3 %", "snow"): 0.27,
+    ("sensor noise x3", "dry_asphalt"): 0.27,
+    ("sensor noise x3", "snow"): 0.28,
+}
+"""Where the ABS still runs a wheel past 0.25 slip (its reference speed reads 3-8 % low
+below ~60 km/h on dry asphalt, so its slip-growth test comes late: docs/abs.md 4.6)."""
+
+SLOW_BELOW = {"dry_asphalt": 0.67, "mu=0.5": 0.79}
+"""From 30 km/h: the efficiency reached on these roads at this commit (docs/abs.md 4.4)."""
+
+
+def _marked(pairs, over: dict, what: str):
+    return [pytest.param(*p, marks=pytest.mark.xfail(
+        strict=True, reason=f"{what} {over[p]:.2f} at this commit (docs/abs.md 4.6)"))
+        if p in over else p for p in pairs]
+
+
+@pytest.fixture(scope="module")
+def results():
+    """Each case of the set once: (case, road) -> the summary's figures."""
+    return {(x["case"], x["road"]): x for x in mismatch.rows(100.0, controllers=("abs",))}
+
+
+@pytest.mark.parametrize("case,road", CASES)
+def test_stops_in_its_lane_on_a_uniform_road(results, case, road):
+    x = results[(case, road)]
+    assert x["outcome"] == "stopped", x["outcome"]
+
+
+@pytest.mark.parametrize("case,road", CASES)
+def test_no_wheel_locks(results, case, road):
+    assert not results[(case, road)]["wheel_locked"]
+
+
+@pytest.mark.parametrize("case,road", CASES)
+def test_efficiency_at_least_0_80(results, case, road):
+    assert results[(case, road)]["efficiency"] >= MIN_EFFICIENCY
+
+
+@pytest.mark.parametrize("case,road", _marked(CASES, SLIP_OVER, "max slip"))
+def test_max_slip_above_15_kmh_at_most_0_25(results, case, road):
+    assert results[(case, road)]["max_slip"] <= MAX_SLIP
+
+
+@pytest.fixture(scope="module")
+def slow_stops():
+    return {road: run(Scenario(speed_kmh=30.0, road=road, controller="abs")).summary
+            for road in mismatch.SURFACES}
+
+
+@pytest.mark.parametrize("road", [
+    pytest.param(r, marks=pytest.mark.xfail(
+        strict=True, reason=f"efficiency {SLOW_BELOW[r]:.2f} at this commit (docs/abs.md 4.4)"))
+    if r in SLOW_BELOW else r for r in mismatch.SURFACES])
+def test_from_30_kmh_efficiency_at_least_0_80(slow_stops, road):
+    s = slow_stops[road]
+    assert s["outcome"] == "stopped"
+    assert s["efficiency"] >= MIN_EFFICIENCY
