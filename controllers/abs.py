@@ -266,6 +266,16 @@ class AbsParams:
     quiet_s: float = 0.010
     """...unless that wheel has rolled steadily with the car (|a_rel| below this) for this
     long: then the reference takes its speed at once."""
+    accel_pitch_fraction: float = 0.0
+    """The accelerometer sits on the body, which pitches nose-down under braking (this car:
+    ~2.9 deg per g), so it reads ``g sin(pitch)`` more deceleration than the car has: on
+    the nominal car 5.1 % more (dry asphalt 3.2 deg, 0.54 m/s^2; the same fraction on
+    mu = 0.5 and snow). The ECU divides the reading by ``1 + this``. Off (0) by default:
+    uncorrected, the reference speed falls faster than the car and reads 0.4-0.7 m/s low
+    by 60 km/h on dry asphalt (the slip excursions of docs/abs.md 4.6), but that drift is
+    also what hides a tyre radius off its calibration (with 0.051 the -3 % tyre's
+    reference stays 1.1 m/s high for the whole stop and dry asphalt falls to 0.67): the
+    correction needs a rolling-radius estimate with it."""
     ref_decel_min_mps2: float = 0.5
     ref_decel_max_mps2: float = 1.3 * GRAVITY_MPS2
 
@@ -521,7 +531,8 @@ P_YAW_STEER_MAX = 72
 P_LOW_CREEP_A_REL = 73
 P_LOW_CREEP_BACK_OFF = 74
 P_SLIP_HOLD_MAX = 75
-N_P = 76
+P_ACCEL_SCALE = 76
+N_P = 77
 
 SIGNAL_LAYOUT = (
     ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
@@ -776,7 +787,7 @@ def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
             x = (v - F[F_VPREV + i]) / dt if started else 0.0
             F[F_VPREV + i] = v
         else:
-            x = -accel_x  # vehicle deceleration D (> 0 braking)
+            x = -accel_x * P[P_ACCEL_SCALE]  # vehicle deceleration D (> 0 braking)
         y = P[P_B0] * x + P[P_B1] * F[F_X1 + i] + P[P_B2] * F[F_X2 + i] \
             - P[P_A1] * F[F_Y1 + i] - P[P_A2] * F[F_Y2 + i]
         F[F_X2 + i] = F[F_X1 + i]
@@ -1089,6 +1100,7 @@ class AbsController(Controller):
         q[P_RESUME_A_REL] = p.resume_a_rel_mps2
         q[P_SLIP_MAX] = p.slip_max
         q[P_SLIP_HOLD_MAX] = p.slip_hold_max
+        q[P_ACCEL_SCALE] = 1.0 / (1.0 + p.accel_pitch_fraction)
         q[P_DV_MIN] = p.dv_min_mps
         q[P_DUMP_END] = p.dump_end_a_rel_mps2
         q[P_DUMP_LEAD] = p.dump_end_lead_s
