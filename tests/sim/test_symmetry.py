@@ -76,7 +76,9 @@ def test_straight_stop_stays_straight(controller, road, speed_kmh):
 def _split_run(gma: bool):
     road = Road((Patch(-math.inf, surface("dry_asphalt"), surface("mu=0.25")),))
     sc = Scenario(speed_kmh=50.0, road=road, controller="abs", max_time_s=1.5)
-    ctrl = AbsController(AbsParams(gma=gma))
+    # the heading hold (docs/abs.md 4.6: the steering is held straight here) caps the
+    # high-mu front wheel too; off, so that GMA is measured alone
+    ctrl = AbsController(AbsParams(gma=gma, yaw_control=False))
     return run(sc, RunOptions(controller=ctrl)), ctrl.params
 
 
