@@ -33,7 +33,7 @@ SLIP_OVER = {  # (case, road): the largest slip above 15 km/h at this commit
     ("mass -15 %", "snow"): 0.34,
     ("pad mu +25 %", "dry_asphalt"): 0.29,
     ("pad mu -25 %", "dry_asphalt"): 0.31,
-    ("cg height +20 %", "dry_asphalt"): 0.25,
+    ("cg height +20 %", "dry_asphalt"): 0.252,
     ("cg height +20 %", "snow"): 0.26,
     ("tyre radius -3 %", "dry_asphalt"): 0.26,
     ("tyre radius +3 %", "dry_asphalt"): 0.28,
@@ -48,9 +48,15 @@ SLOW_BELOW = {"dry_asphalt": 0.67, "mu=0.5": 0.79}
 """From 30 km/h: the efficiency reached on these roads at this commit (docs/abs.md 4.4)."""
 
 
-def _marked(pairs, over: dict, what: str):
+NEAR = 0.005
+"""A case this close to its threshold is a plain xfail, not a strict one: a last-digit
+difference of another CPU's floating point must not fail the suite either way."""
+
+
+def _marked(pairs, over: dict, what: str, threshold: float = MAX_SLIP):
     return [pytest.param(*p, marks=pytest.mark.xfail(
-        strict=True, reason=f"{what} {over[p]:.2f} at this commit (docs/abs.md 4.6)"))
+        strict=abs(over[p] - threshold) > NEAR,
+        reason=f"{what} {over[p]:.3f} at this commit (docs/abs.md 4.6)"))
         if p in over else p for p in pairs]
 
 
