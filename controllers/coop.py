@@ -93,6 +93,7 @@ from .estimators import (
     fitted_peak,
     observer_step,
     pi_observer_design,
+    pitch_gain,
     select_shape,
     shape_mu,
     shape_table,
@@ -965,22 +966,6 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     sig[G_A] = a
     sig[G_RK] = rad[RS_K]
     return p_cmd
-
-
-def pitch_gain(vehicle) -> float:
-    """``g k_p``: the accelerometer reads ``a (1 + g k_p)`` in steady braking, with
-    ``k_p = theta / a = m h_g / (k' L^2)`` the pitch per deceleration of the suspension
-    springs in series with the tyres (``k'`` per corner, same front and rear) — the
-    load transfer ``m a h_g / L`` compresses the front and extends the rear."""
-    c, s, t = vehicle.chassis, vehicle.suspension, vehicle.tire
-    kt = t.vertical_stiffness_npm
-    kf = s.front_stiffness_npm * kt / (s.front_stiffness_npm + kt)
-    kr = s.rear_stiffness_npm * kt / (s.rear_stiffness_npm + kt)
-    L = c.wheelbase_m
-    # load transfer dF per axle: front deflects dF / (2 kf), rear rises dF / (2 kr)
-    per_force = (1.0 / (2.0 * kf) + 1.0 / (2.0 * kr)) / L
-    k_p = c.mass_kg * c.cg_height_m / L * per_force
-    return GRAVITY_MPS2 * k_p
 
 
 class CoopController(Controller):

@@ -54,6 +54,7 @@ from .estimators import (
     SHAPE_NAMES,
     observer_step,
     pi_observer_design,
+    pitch_gain,
     shape_table,
     speed_step,
 )
@@ -192,7 +193,7 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
     kbf = q[Q_KBF]
     kbr = q[Q_KBR]
     wmin = q[Q_WMIN]
-    # the accelerometer reads the pitch's g sin(theta) on top (coop.pitch_gain)
+    # the accelerometer reads the pitch's g sin(theta) on top (estimators.pitch_gain)
     f_aero0 = q[Q_AERO] * st[T_V] * st[T_V]
     a = (a_meas - q[Q_PITCH] * f_aero0 / m) / (1.0 + q[Q_PITCH])
     if st[T_INIT] == 0.0:
@@ -356,20 +357,6 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
     sig[G_MODE] = mode
     sig[G_A] = a
     return p_cmd
-
-
-def pitch_gain(vehicle) -> float:
-    """``g k_p``: the accelerometer reads ``a (1 + g k_p)`` in steady braking, ``k_p = m
-    h_g / (k' L^2)`` the pitch per deceleration of the suspension springs in series with
-    the tyres (``k'`` per corner); the formula of :func:`controllers.coop.pitch_gain`
-    (docs/coop.md section 3), here because controllers.coop imports this module."""
-    c, s, t = vehicle.chassis, vehicle.suspension, vehicle.tire
-    kt = t.vertical_stiffness_npm
-    kf = s.front_stiffness_npm * kt / (s.front_stiffness_npm + kt)
-    kr = s.rear_stiffness_npm * kt / (s.rear_stiffness_npm + kt)
-    L = c.wheelbase_m
-    per_force = (1.0 / (2.0 * kf) + 1.0 / (2.0 * kr)) / L
-    return GRAVITY_MPS2 * c.mass_kg * c.cg_height_m / L * per_force
 
 
 def paper_pressure_pa(f_opt_xf_n: float, t_m_max_f_nm: float, radius_m: float,

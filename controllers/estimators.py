@@ -29,6 +29,7 @@ import math
 import numba
 import numpy as np
 
+from mjcoop.inputs.params import GRAVITY_MPS2
 from mjcoop.inputs.road import BURCKHARDT
 from mjcoop.plant.native import compiled_only
 from mjcoop.plant.zoh import zoh
@@ -215,3 +216,19 @@ def fitted_peak(i, k, ida, idb):  # pragma: no cover
     if ida[i, k] <= 1e-12:
         return 0.0
     return idb[i, k] / ida[i, k]
+
+
+def pitch_gain(vehicle) -> float:
+    """``g k_p``: the accelerometer reads ``a (1 + g k_p)`` in steady braking, with
+    ``k_p = theta / a = m h_g / (k' L^2)`` the pitch per deceleration of the suspension
+    springs in series with the tyres (``k'`` per corner, same front and rear) — the
+    load transfer ``m a h_g / L`` compresses the front and extends the rear."""
+    c, s, t = vehicle.chassis, vehicle.suspension, vehicle.tire
+    kt = t.vertical_stiffness_npm
+    kf = s.front_stiffness_npm * kt / (s.front_stiffness_npm + kt)
+    kr = s.rear_stiffness_npm * kt / (s.rear_stiffness_npm + kt)
+    L = c.wheelbase_m
+    # load transfer dF per axle: front deflects dF / (2 kf), rear rises dF / (2 kr)
+    per_force = (1.0 / (2.0 * kf) + 1.0 / (2.0 * kr)) / L
+    k_p = c.mass_kg * c.cg_height_m / L * per_force
+    return GRAVITY_MPS2 * k_p
