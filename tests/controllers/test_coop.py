@@ -6,12 +6,12 @@ observer and of eq 20 and 22. Never the controller's own earlier output."""
 from __future__ import annotations
 
 import ast
-import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+from replay_helpers import recording
 
 from controllers.coop import SIGNAL_LAYOUT, CoopController, ideal_rear_force, pressure_command_pa
 from controllers.estimators import SH_SLIP99, observer_step, pi_observer_design, shape_table
@@ -96,21 +96,8 @@ def test_demand_below_the_limit_is_met_mostly_by_regeneration():
     assert max(s["max_slip"].values()) < 0.05
 
 
-class Recorder(CoopController):
-    """Copies every Sensors snapshot and the commands the controller gave."""
-
-    def __init__(self):
-        super().__init__()
-        self.log = []
-
-    def step(self, t_s, sensors, cmd):
-        super().step(t_s, sensors, cmd)
-        # every field (the regenerative limit included), the arrays copied
-        self.log.append((t_s, dataclasses.replace(
-                             sensors, wheel_speed_rad_s=sensors.wheel_speed_rad_s.copy(),
-                             motor_torque_nm=sensors.motor_torque_nm.copy()),
-                         cmd.booster_pressure_cmd_pa, cmd.motor_torque_cmd_nm.copy(),
-                         self.signals.copy()))
+Recorder = recording(CoopController)
+"""Copies every Sensors snapshot and the commands the controller gave."""
 
 
 def test_replayed_sensors_give_identical_commands_outside_the_simulator():

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from replay_helpers import recording
 
 from controllers.coop import CoopController, pitch_gain
 from controllers.coop_paper import PaperCoopController, PaperTuning, k_road_to_peak
@@ -237,18 +238,7 @@ def test_bad_variant_or_option_is_one_line_exit_2(capsys, option, field):
 # ---------------------------------------------------------------- no simulator truth
 
 
-class Recorder(PaperCoopController):
-    def __init__(self):
-        super().__init__()
-        self.log = []
-
-    def step(self, t_s, sensors, cmd):
-        super().step(t_s, sensors, cmd)
-        self.log.append((t_s, dataclasses.replace(
-                             sensors, wheel_speed_rad_s=sensors.wheel_speed_rad_s.copy(),
-                             motor_torque_nm=sensors.motor_torque_nm.copy()),
-                         cmd.booster_pressure_cmd_pa, cmd.motor_torque_cmd_nm.copy(),
-                         self.signals.copy()))
+Recorder = recording(PaperCoopController)
 
 
 def test_replayed_sensors_give_identical_commands_outside_the_simulator():
