@@ -357,9 +357,10 @@ def test_a_spawned_viewer_without_a_usable_display_is_refused_quickly(tmp_path, 
 LONG = ("max_time_s = 300\nspeed_kmh = 300\n[brake]\ndemand_g = 0.0\n"
         "[vehicle.sim]\ntimestep_s = 0.0005\n")
 """A coast from 300 km/h, 535,000 steps of 0.5 ms until drag and rolling resistance stop
-it (about 15 s of CPU here, after 1.5-5 s of start-up): long enough to be interrupted.
-(0.01 g from 1 ms steps stopped after 176,000 steps, 5 s: over before a warm-cache
-start-up had spent the 7 s of CPU the tests wait for.)"""
+it: long enough to be interrupted. Since the compiled loop its simulation takes only
+4-8 s of CPU here after ~1 s of warm start-up, and writing its 562 MB trace ~35 s more.
+(0.01 g from 1 ms steps stopped after 176,000 steps: over before a warm-cache start-up
+had spent the 7 s of CPU the tests used to wait for.)"""
 
 
 def _cpu_s(pid: int) -> float:
@@ -403,14 +404,21 @@ def test_an_interrupted_run_says_so_in_one_line_and_writes_nothing(tmp_path, sig
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_a_run_killed_mid_way_leaves_no_large_file(tmp_path):
+    """Killed inside the simulation (no handler runs), nothing large is left: no
+    recorder file, no output. The kill must land in the step loop, not in the trace's
+    writing after it (whose ``.partial`` file a SIGKILL necessarily leaves): the kernels
+    are compiled first by a short run, then the long one is killed 2.5 s of CPU in
+    (about 1 s of start-up, then 4-8 s of simulation)."""
+    warm = mjcoop_process("brake", "--speed", "30", cwd=tmp_path)
+    warm.communicate(timeout=300)
+    assert warm.returncode == 0
     f = scenario(tmp_path, LONG)
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     out.mkdir()
     tmp.mkdir()
     proc = mjcoop_process("brake", "--scenario", f, "--trace", out / "x.csv", cwd=tmp_path,
                           env={"TMPDIR": str(tmp)})
-    _wait_until_running(proc)
-    time.sleep(1.0)
+    _wait_until_running(proc, cpu_s=2.5)
     proc.kill()
     proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL
