@@ -944,6 +944,9 @@ def _drive_valves(F, I, P, MI, EF, EI):
             pm = EF[MF_PRESSURE + side]
             if pm > cap:
                 MI[MI_IN_CMD + side] = 0
+                # held at the cap as the low-speed mode holds a wheel at its target: the
+                # same hold band and dump pulse (low_mode_tol_pa, low_mode_dump_ms), one
+                # setting for the valves' way of holding a pressure, retuned together
                 if pm > cap + P[P_LOW_TOL] and I[I_COUNT] < P[P_LOW_DUMP_MS]:
                     MI[MI_OUT_CMD + side] = 1
     if nch == 3:
@@ -1022,6 +1025,37 @@ def _native_compiled():
     return _native_cfunc[0]
 
 
+_POSITIVE = ("yaw_heading_time_s", "yaw_leak_s")
+"""Options the kernel divides by."""
+_NOT_NEGATIVE = ("yaw_gain_pa_per_rad_s", "yaw_rate_weight", "yaw_deadband_rad_s",
+                 "yaw_drift_free_m", "yaw_max_pa", "yaw_steer_max_rad",
+                 "yaw_pressure_filter_s", "low_mode_confirm_s", "low_mode_tol_pa",
+                 "low_mode_slip")
+_FRACTIONS = (("low_mode_creep_back_off", 0.0, 1.0), ("slip_hold_max", 0.0, 1.0))
+"""(option, lowest (excluded), highest): what the low-speed creep rule and the slip
+ceiling can work with."""
+
+
+def _check_params(p: AbsParams) -> None:
+    """:class:`InputError` naming the option for a value the kernel cannot run with (a
+    division by zero, a negative time or gain) before the run starts."""
+    for name in _POSITIVE:
+        v = getattr(p, name)
+        if not v > 0.0:
+            raise InputError(f"controller.{name}: must be > 0, got {v:g}")
+    for name in _NOT_NEGATIVE:
+        v = getattr(p, name)
+        if not v >= 0.0:
+            raise InputError(f"controller.{name}: must be >= 0, got {v:g}")
+    for name, lo, hi in _FRACTIONS:
+        v = getattr(p, name)
+        if not lo < v <= hi:
+            raise InputError(f"controller.{name}: must be in ({lo:g}, {hi:g}], got {v:g}")
+    if not 0.0 <= p.accel_pitch_fraction <= 0.5:
+        raise InputError(f"controller.accel_pitch_fraction: must be in [0, 0.5], got "
+                         f"{p.accel_pitch_fraction:g}")
+
+
 class AbsController(Controller):
     """Four-channel ABS: ECU logic every ``ecu_period_s`` (5 ms), hydraulic modulator
     every call (``period_s`` = 1 ms). See the module docstring and ``docs/abs.md``.
@@ -1054,6 +1088,7 @@ class AbsController(Controller):
                  ecu_model: ModulatorParams | None = None):
         super().__init__()
         self.params = params or AbsParams()
+        _check_params(self.params)
         self.modulator_params = modulator or ModulatorParams()
         self.ecu_model_params = ecu_model or self.modulator_params
         self.modulator = HydraulicModulator(self.modulator_params)

@@ -107,15 +107,18 @@ class PaperTuning:
     speed_rolling_tau_s: float = 0.05
     free_torque_nm: float = 20.0
     """The speed estimate (:func:`controllers.estimators.speed_step`): a wheel with less
-    brake plus motor torque than this rolls free."""
+    brake plus motor torque than this rolls free..."""
+    free_min_s: float = 0.05
+    """...and the estimate follows it once it has rolled free this long (its tyre's
+    force relaxed and the wheel spun up: the full controller's lower bound)."""
 
 
 # -------------------------------------------------------------- parameter vector
 (Q_DT, Q_GEAR, Q_J, Q_R, Q_M, Q_L, Q_LF, Q_LR, Q_HG, Q_KZ, Q_FZSTAT, Q_AERO, Q_PITCH,
  Q_TMAX, Q_PDRIVE, Q_PREGEN, Q_KBF, Q_KBR, Q_PMAX, Q_L0, Q_AD00, Q_AD01, Q_AD10, Q_AD11,
  Q_BD00, Q_BD01, Q_BD10, Q_BD11, Q_KUP, Q_KROLL, Q_UPRATE, Q_TFREE, Q_ALP, Q_MUK, Q_MU0,
- Q_MUMAX, Q_MUMIN, Q_LAMS, Q_LAMMIN, Q_VMIN, Q_WMIN, Q_LOADED, Q_MAP, Q_SHAPE, Q_G) = range(45)
-N_Q = 45
+ Q_MUMAX, Q_MUMIN, Q_LAMS, Q_LAMMIN, Q_VMIN, Q_WMIN, Q_LOADED, Q_MAP, Q_SHAPE, Q_G, Q_FREEMIN) = range(46)
+N_Q = 46
 # scalar state
 T_INIT, T_V, T_AF = range(3)
 N_T = 3
@@ -249,7 +252,8 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
         else:
             ws[R_WH, i] = wi
     # ---- vehicle speed and slip
-    v = speed_step(v, a, ws[R_VW], ws[R_FREE], 0.05, dt, q[Q_KUP], q[Q_KROLL], q[Q_UPRATE])
+    v = speed_step(v, a, ws[R_VW], ws[R_FREE], q[Q_FREEMIN], dt, q[Q_KUP], q[Q_KROLL],
+                   q[Q_UPRATE])
     st[T_V] = v
     vd = v if v > 1.0 else 1.0
     for i in range(4):
@@ -408,7 +412,7 @@ class PaperCoopController(Controller):
             raise InputError(f"controller.mu_initial: must be within mu_min and mu_max "
                              f"({tu.mu_min:g}-{tu.mu_max:g}), got {tu.mu_initial:g}")
         for key in ("sliding_slip", "speed_min_mps", "wheel_speed_min_rad_s",
-                    "free_torque_nm", "speed_pullup_rate_mps2"):
+                    "free_torque_nm", "speed_pullup_rate_mps2", "free_min_s"):
             if getattr(tu, key) < 0.0:
                 raise InputError(f"controller.{key}: must be >= 0, got {getattr(tu, key)!r}")
         self.tuning = tu
@@ -469,6 +473,7 @@ class PaperCoopController(Controller):
         q[Q_MAP] = float(K_ROAD_MAPS.index(tu.k_road_map))
         q[Q_SHAPE] = float(SHAPE_NAMES.index(tu.shape))
         q[Q_G] = GRAVITY_MPS2
+        q[Q_FREEMIN] = tu.free_min_s
         self.st[:] = 0.0
         self.ws[:] = 0.0
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)

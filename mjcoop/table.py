@@ -11,6 +11,7 @@ installed (``controllers/abs.py`` missing) is left out.
 
 from __future__ import annotations
 
+import json
 import math
 
 from mjcoop.errors import InputError
@@ -157,7 +158,7 @@ def ablation_rows(controller: str = "coop", speed_kmh: float = 100.0,
 def _toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
-    return f'"{v}"' if isinstance(v, str) else f"{v:g}"
+    return json.dumps(v) if isinstance(v, str) else f"{v:g}"  # a TOML basic string
 
 
 def format_ablation(rows: list[dict], controller: str = "coop", speed_kmh: float = 100.0) -> str:

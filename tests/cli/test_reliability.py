@@ -368,9 +368,17 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _compile_kernels(tmp_path: Path) -> None:
+    """A short stop, so that numba's cache holds the kernels a LONG run needs and its
+    start-up is ~1 s of CPU, not a cold compilation."""
+    warm = mjcoop_process("brake", "--speed", "30", cwd=tmp_path)
+    warm.communicate(timeout=300)
+    assert warm.returncode == 0
+
+
 def _wait_until_running(proc: subprocess.Popen, cpu_s: float = 7.0, wall_s: float = 120.0):
-    """Until the child has spent ``cpu_s`` of CPU time: past its imports and the kernels'
-    compilation (about 5 s here), inside the step loop."""
+    """Until the child has spent ``cpu_s`` of CPU time: past its imports (and, with a
+    warm cache, in the step loop from ~1 s of CPU on)."""
     t0 = time.monotonic()
     while proc.poll() is None and time.monotonic() - t0 < wall_s:
         if _cpu_s(proc.pid) >= cpu_s:
@@ -391,11 +399,14 @@ def _large_files(*dirs: Path, limit: int = 1_000_000) -> list[tuple[Path, int]]:
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 @pytest.mark.parametrize("sig,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_an_interrupted_run_says_so_in_one_line_and_writes_nothing(tmp_path, sig, status):
+    """Interrupted inside the simulation (the kernels compiled first by a short run, the
+    signal 2.5 s of CPU in: see the killed run below)."""
+    _compile_kernels(tmp_path)
     f = scenario(tmp_path, LONG)
     out = tmp_path / "out"
     out.mkdir()
     proc = mjcoop_process("brake", "--scenario", f, "--trace", out / "x.csv", cwd=tmp_path)
-    _wait_until_running(proc)
+    _wait_until_running(proc, cpu_s=2.5)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
     assert_one_line(proc.returncode, stderr, status, f"interrupted ({sig.name})")
@@ -409,9 +420,7 @@ def test_a_run_killed_mid_way_leaves_no_large_file(tmp_path):
     writing after it (whose ``.partial`` file a SIGKILL necessarily leaves): the kernels
     are compiled first by a short run, then the long one is killed 2.5 s of CPU in
     (about 1 s of start-up, then 4-8 s of simulation)."""
-    warm = mjcoop_process("brake", "--speed", "30", cwd=tmp_path)
-    warm.communicate(timeout=300)
-    assert warm.returncode == 0
+    _compile_kernels(tmp_path)
     f = scenario(tmp_path, LONG)
     out, tmp = tmp_path / "out", tmp_path / "tmp"
     out.mkdir()
@@ -423,7 +432,8 @@ def test_a_run_killed_mid_way_leaves_no_large_file(tmp_path):
     proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL
     assert _large_files(out, tmp, tmp_path) == []
-    assert not (out / "x.csv").exists()
+    # nothing at all in the output folder: the kill came before the trace's writing
+    assert list(out.iterdir()) == []
 
 
 def test_a_closed_pipe_is_a_quiet_exit(tmp_path):

@@ -48,15 +48,9 @@ SLOW_BELOW = {"dry_asphalt": 0.67, "mu=0.5": 0.79}
 """From 30 km/h: the efficiency reached on these roads at this commit (docs/abs.md 4.4)."""
 
 
-NEAR = 0.005
-"""A case this close to its threshold is a plain xfail, not a strict one: a last-digit
-difference of another CPU's floating point must not fail the suite either way."""
-
-
-def _marked(pairs, over: dict, what: str, threshold: float = MAX_SLIP):
+def _marked(pairs, over: dict, what: str):
     return [pytest.param(*p, marks=pytest.mark.xfail(
-        strict=abs(over[p] - threshold) > NEAR,
-        reason=f"{what} {over[p]:.3f} at this commit (docs/abs.md 4.6)"))
+        strict=True, reason=f"{what} {over[p]:.3f} at this commit (docs/abs.md 4.6)"))
         if p in over else p for p in pairs]
 
 
@@ -101,3 +95,17 @@ def test_from_30_kmh_efficiency_at_least_0_80(slow_stops, road):
     s = slow_stops[road]
     assert s["outcome"] == "stopped"
     assert s["efficiency"] >= MIN_EFFICIENCY
+
+
+@pytest.mark.parametrize("option", ["yaw_leak_s=0", "yaw_heading_time_s=0",
+                                    "yaw_pressure_filter_s=-0.005", "low_mode_confirm_s=-1",
+                                    "accel_pitch_fraction=-1", "slip_hold_max=0",
+                                    "low_mode_creep_back_off=1.5"])
+def test_an_option_the_abs_cannot_run_with_is_one_line_and_exit_2(option, capsys):
+    """The heading hold's and the low-speed rules' options are checked before the run
+    (a zero time the kernel divides by ended in a traceback from the compiled step)."""
+    from mjcoop.cli import main
+
+    assert main(["brake", "--controller", "abs", "--controller-option", option]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"controller.{option.split('=')[0]}:" in err[0], err

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from replay_helpers import recording
 
-from controllers.coop import CoopController, pitch_gain
+from controllers.coop import CoopController
 from controllers.coop_paper import PaperCoopController, PaperTuning, k_road_to_peak
-from controllers.estimators import SHAPE_NAMES, shape_table
+from controllers.estimators import SHAPE_NAMES, pitch_gain, shape_table
 from mjcoop.cli import main
 from mjcoop.compare import compare_metrics
 from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
