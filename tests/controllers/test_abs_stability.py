@@ -134,3 +134,22 @@ def test_the_peak_mu_here_is_the_road_model_s():
     assert surface("mu=0.25").peak_mu == pytest.approx(0.25, rel=1e-3)
     assert burckhardt_peak(*WET_ASPHALT) == pytest.approx(surface("wet_asphalt").peak_mu,
                                                           rel=1e-3)
+
+
+@pytest.mark.parametrize("low,speed_kmh", [("mu=0.25", 50.0), ("ice", 50.0), ("mu=0.3", 100.0)])
+def test_split_mu_with_the_steering_held_the_heading_hold_keeps_the_lane(low, speed_kmh):
+    """No driver correction (the hand-wheel held at 0): the heading hold (docs/abs.md 4.6)
+    caps the high side's front wheel from the gyro's yaw rate and its integral, so the
+    car stops in its 3.5 m lane, within the 15 deg of yaw the lane-keeping runs above
+    are held to; with it off (GMA alone) the same stop leaves the lane, lifts a wheel or
+    spins (21 deg and 2.08 m on mu = 0.25, a wheel lift at 44 deg on ice, 195 deg from
+    100 km/h)."""
+    hi, lo = surface("dry_asphalt"), surface(low)
+    road = Road((Patch(-math.inf, hi, lo),))
+    on = run(Scenario(speed_kmh=speed_kmh, road=road, controller="abs", max_time_s=40.0)).summary
+    assert on["outcome"] == "stopped", on["verdict_reason"]
+    assert on["max_abs_yaw_deg"] <= 15.0
+    assert not any(on["wheel_locked"].values())
+    off = run(Scenario(speed_kmh=speed_kmh, road=road, controller="abs", max_time_s=40.0,
+                       controller_options={"yaw_control": False})).summary
+    assert off["outcome"] != "stopped" or off["max_abs_yaw_deg"] > 15.0, off["outcome"]
