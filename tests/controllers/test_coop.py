@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from replay_helpers import recording
+from replay_helpers import assert_replays, recording
 
 from controllers.coop import SIGNAL_LAYOUT, CoopController, ideal_rear_force, pressure_command_pa
 from controllers.estimators import SH_SLIP99, observer_step, pi_observer_design, shape_table
@@ -108,19 +108,7 @@ def test_replayed_sensors_give_identical_commands_outside_the_simulator():
     sc = Scenario(speed_kmh=100.0, road="mu=0.5", controller="coop", max_time_s=1.5)
     rec = Recorder()
     run(sc, RunOptions(controller=rec))
-    assert len(rec.log) > 500
-    fresh = CoopController()
-    fresh.reset(ControllerContext(vehicle=sc.vehicle, rolling_radius_m=rec.ctx.rolling_radius_m,
-                                  physics_timestep_s=rec.ctx.physics_timestep_s))
-    cmd = Commands()
-    braking_seen = False
-    for t_s, sensors, p_cmd, m_cmd, sig in rec.log:
-        fresh.step(t_s, sensors, cmd)
-        assert cmd.booster_pressure_cmd_pa == p_cmd
-        np.testing.assert_array_equal(cmd.motor_torque_cmd_nm, m_cmd)
-        np.testing.assert_array_equal(fresh.signals, sig)
-        braking_seen |= p_cmd > 1e5
-    assert braking_seen
+    assert_replays(rec, CoopController())
 
 
 FORBIDDEN = ("mujoco", "mjcoop.plant.tire", "mjcoop.sim.loop", "mjcoop.plant.model", "mjcoop.plant.chain",

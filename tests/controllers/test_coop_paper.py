@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from replay_helpers import recording
+from replay_helpers import assert_replays, recording
 
 from controllers.coop import CoopController
 from controllers.coop_paper import PaperCoopController, PaperTuning, k_road_to_peak
@@ -248,19 +248,7 @@ def test_replayed_sensors_give_identical_commands_outside_the_simulator():
                   controller_options={"variant": "paper"})
     rec = Recorder()
     run(sc, RunOptions(controller=rec))
-    assert len(rec.log) > 500
-    fresh = PaperCoopController()
-    fresh.reset(ControllerContext(vehicle=rec.ctx.vehicle, rolling_radius_m=rec.ctx.rolling_radius_m,
-                                  physics_timestep_s=rec.ctx.physics_timestep_s))
-    cmd = Commands()
-    braking_seen = False
-    for t_s, sensors, p_cmd, m_cmd, sig in rec.log:
-        fresh.step(t_s, sensors, cmd)
-        assert cmd.booster_pressure_cmd_pa == p_cmd
-        np.testing.assert_array_equal(cmd.motor_torque_cmd_nm, m_cmd)
-        np.testing.assert_array_equal(fresh.signals, sig)
-        braking_seen |= p_cmd > 1e5
-    assert braking_seen
+    assert_replays(rec, PaperCoopController())
 
 
 def test_the_calibration_not_the_plant_sets_the_controller():
