@@ -84,20 +84,48 @@ from mjcoop.sim.native_step import (
 from .coop_paper import PaperCoopController
 from .estimators import (
     N_SHAPES,
+    N_V,
     SH_PEAK_MU,
     SH_PEAK_SLIP,
     SH_SLIP99,
     SH_SLOPE0,
     SHAPE_NAMES,
+    V_AD00,
+    V_AD01,
+    V_AD10,
+    V_AD11,
+    V_AERO,
+    V_BD00,
+    V_BD01,
+    V_BD10,
+    V_BD11,
+    V_DT,
+    V_FZSTAT,
+    V_GEAR,
+    V_HG,
+    V_J,
+    V_KBF,
+    V_KBR,
+    V_KZ,
+    V_L,
+    V_L0,
+    V_LF,
+    V_LR,
+    V_M,
+    V_PDRIVE,
+    V_PITCH,
+    V_PMAX,
+    V_PREGEN,
+    V_R,
+    V_TMAX,
     fit_update,
     fitted_peak,
     observer_step,
-    pi_observer_design,
-    pitch_gain,
     select_shape,
     shape_mu,
     shape_table,
     speed_step,
+    vehicle_terms,
 )
 from .radius import (
     PH_RELEASE,
@@ -297,15 +325,13 @@ class CoopTuning:
 
 
 # -------------------------------------------------------------- parameter vector
-(P_DT, P_GEAR, P_J, P_RNOM, P_M, P_L, P_LF, P_LR, P_HG, P_KZ, P_FZSTAT, P_AERO, P_FR, P_SIGMA,
- P_PITCH, P_TMAX, P_PDRIVE, P_PREGEN, P_KBF, P_KBR, P_PMAX, P_L0, P_AD00, P_AD01, P_AD10,
- P_AD11, P_BD00, P_BD01, P_BD10, P_BD11, P_KUP, P_KROLL, P_ALP, P_MU0, P_PROBE, P_MUUP,
- P_MUDOWN, P_MUMAX, P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST,
- P_IDLAM, P_IDV, P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD,
- P_LEADLP, P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC,
- P_TRACK, P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0, P_PSI1, P_DUMPSLIP,
- P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON) = range(83)
-N_P = 83
+(P_FR, P_SIGMA, P_KUP, P_KROLL, P_ALP, P_MU0, P_PROBE, P_MUUP, P_MUDOWN, P_MUMAX,
+ P_MUMIN, P_LAMDEF, P_LAMMIN, P_LAMMAX, P_LAMLEARN, P_FORGET, P_HYST, P_IDLAM, P_IDV,
+ P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD, P_LEADLP,
+ P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC, P_TRACK,
+ P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0,
+ P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON) = range(N_V, N_V + 55)
+N_P = N_V + 55
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
@@ -384,35 +410,35 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     the booster line) and ``sig``; returns the booster pressure command (Pa).
     ``regen_limit``: the battery's regenerative power limit per motor now (W, the BMS's
     signal), below the calibrated motor's own limit when the battery takes less."""
-    dt = prm[P_DT]
-    gear = prm[P_GEAR]
-    m = prm[P_M]
+    dt = prm[V_DT]
+    gear = prm[V_GEAR]
+    m = prm[V_M]
     g = prm[P_G]
-    L = prm[P_L]
-    lf = prm[P_LF]
-    lr = prm[P_LR]
-    h = prm[P_HG]
-    kbf = prm[P_KBF]
-    kbr = prm[P_KBR]
+    L = prm[V_L]
+    lf = prm[V_LF]
+    lr = prm[V_LR]
+    h = prm[V_HG]
+    kbf = prm[V_KBF]
+    kbr = prm[V_KBR]
     wmin = prm[P_WMIN]
     # ---- accelerometer: the chassis pitches nose down under the tyres' braking force
     # (not under the air drag, which acts at the centre of mass) and the sensor then
     # reads g sin(pitch) on top: a_meas = a - g k_p (-a - F_aero / m), so
     # a = (a_meas - g k_p F_aero / m) / (1 + g k_p)
-    f_aero0 = prm[P_AERO] * st[S_V] * st[S_V]
-    a = (a_meas - prm[P_PITCH] * f_aero0 / prm[P_M]) / (1.0 + prm[P_PITCH])
+    f_aero0 = prm[V_AERO] * st[S_V] * st[S_V]
+    a = (a_meas - prm[V_PITCH] * f_aero0 / prm[V_M]) / (1.0 + prm[V_PITCH])
     if st[S_INIT] == 0.0:
         st[S_INIT] = 1.0
         st[S_AF] = a
         st[S_PM] = p_meas
         vs = 0.0
         for i in range(4):
-            vs += w[i] * prm[P_RNOM]
+            vs += w[i] * prm[V_R]
             wst[W_WH, i] = w[i]
             wst[W_I, i] = 0.0
             wst[W_MU, i] = prm[P_MU0]
             wst[W_SEL, i] = SHAPE_DEFAULT  # wet asphalt: the shape of the scaled family
-            wst[W_VW, i] = w[i] * prm[P_RNOM]
+            wst[W_VW, i] = w[i] * prm[V_R]
             wst[W_WACC, i] = a
         st[S_V] = 0.25 * vs
     st[S_A] = a
@@ -431,7 +457,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     yaw_x_front = yaw_rate * lf * math.sin(steer)
     # ---- normal loads, eq 14-15 (a_x in g = dec / g), road load = air drag
     dec = -af
-    f_aero = prm[P_AERO] * v * v
+    f_aero = prm[V_AERO] * v * v
     fzf = (m * g * lr + h * (m * dec - f_aero)) / L
     lo = 0.05 * m * g
     if fzf < lo:
@@ -442,7 +468,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     for i in range(4):
         fz = 0.5 * (fzf if i < 2 else fzr)
         wst[W_FZ, i] = fz
-        rr = (prm[P_RNOM] + (prm[P_FZSTAT] - fz) / prm[P_KZ]) * rad[RS_K]  # k: drift estimate
+        rr = (prm[V_R] + (prm[V_FZSTAT] - fz) / prm[V_KZ]) * rad[RS_K]  # k: drift estimate
         wst[W_RR, i] = rr
         vw_new = rr * w[i]
         if i < 2:
@@ -466,12 +492,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if wi > wmin:
             kb = kbf if i < 2 else kbr
             u = gear * tm[i] - kb * p_meas
-            f_hat, wh, ig = observer_step(wi, u, wst[W_WH, i], wst[W_I, i], prm[P_AD00],
-                                          prm[P_AD01], prm[P_AD10], prm[P_AD11], prm[P_BD00],
-                                          prm[P_BD01], prm[P_BD10], prm[P_BD11], prm[P_L0])
+            f_hat, wh, ig = observer_step(wi, u, wst[W_WH, i], wst[W_I, i], prm[V_AD00],
+                                          prm[V_AD01], prm[V_AD10], prm[V_AD11], prm[V_BD00],
+                                          prm[V_BD01], prm[V_BD10], prm[V_BD11], prm[V_L0])
             wst[W_WH, i] = wh
             wst[W_I, i] = ig
-            wst[W_FX, i] = f_hat * prm[P_RNOM] / wst[W_RR, i]
+            wst[W_FX, i] = f_hat * prm[V_R] / wst[W_RR, i]
         else:
             wst[W_WH, i] = wi
         # braking traction coefficient rho = -F_x / F_z. The observer lumps the rolling
@@ -489,7 +515,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     kr = int(wst[W_SEL, REF_WHEEL])
     lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
     v = radius_step_compiled(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
-                    kbr * p_meas, gear, w[REF_WHEEL], prm[P_TMAX], prm[P_PDRIVE],
+                    kbr * p_meas, gear, w[REF_WHEEL], prm[V_TMAX], prm[V_PDRIVE],
                     0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
     rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
     st[S_V] = v
@@ -624,10 +650,10 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if mu_dem >= wst[W_MU, i]:
             road_limited = True
     # ---- per-wheel torque targets: T_limit or the demand's share, with the slip trim
-    tmax = prm[P_TMAX]
+    tmax = prm[V_TMAX]
     # what the battery takes now: the motors' regenerative torque shrinks with it, and the
     # booster is asked for the rest (eq 21-22 below)
-    pregen = regen_limit if regen_limit < prm[P_PREGEN] else prm[P_PREGEN]
+    pregen = regen_limit if regen_limit < prm[V_PREGEN] else prm[V_PREGEN]
     if pregen < 0.0:
         pregen = 0.0
     res = 1.0 - prm[P_RESERVE]
@@ -639,8 +665,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if wr > 1e-6:
             if pregen / wr < trg:
                 trg = pregen / wr
-            if prm[P_PDRIVE] / wr < tdr:
-                tdr = prm[P_PDRIVE] / wr
+            if prm[V_PDRIVE] / wr < tdr:
+                tdr = prm[V_PDRIVE] / wr
         # a motor brakes a wheel that turns forward; at a standstill its braking torque
         # would turn the wheel backwards (snow: -8 m/s, 0.2 s after the stop), so it
         # fades out below wheel_speed_min_rad_s, where the friction brake holds the car
@@ -654,7 +680,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         fz = wst[W_FZ, i]
         # brake torque for the ground force mu_u F_z: less the rolling resistance moment
         # (it brakes too), plus what decelerating the wheel's own inertia takes
-        t_tgt = rr * (mu_u - prm[P_FR]) * fz + prm[P_J] * dec_pos / rr
+        t_tgt = rr * (mu_u - prm[P_FR]) * fz + prm[V_J] * dec_pos / rr
         if t_tgt < 0.0:
             t_tgt = 0.0
         wst[W_TTGT, i] = t_tgt
@@ -662,7 +688,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         pint0 = wst[W_PINT, i]
         if braking:
             if not low and prm[P_SLIPPI] > 0.0:
-                kp = prm[P_SLIPBW] * prm[P_J] * vd / rr
+                kp = prm[P_SLIPBW] * prm[V_J] * vd / rr
                 e = wst[W_LAM, i] - wst[W_LAMT, i]
                 pint = wst[W_PINT, i]
                 # conditional integration: not further into a saturated motor
@@ -851,7 +877,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         fzf_s = (m * g * lr + h * (m * a_star - f_aero)) / L  # eq 14 at a_x = a* / g
         fzr_s = m * g - fzf_s
         lo_p = 0.0
-        hi_p = prm[P_PMAX]
+        hi_p = prm[V_PMAX]
         # (with the yaw control only: without it the high side's extra braking is a yaw
         # moment nothing limits)
         split = prm[P_DYC] > 0.0 and _split(wst, prm[P_SPLIT])
@@ -862,7 +888,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             else:
                 t_opt = wst[W_RR, i] * (mu_r - prm[P_FR]) * 0.5 * fzr_s
                 kb = kbr
-            t_opt += prm[P_J] * a_star / wst[W_RR, i]
+            t_opt += prm[V_J] * a_star / wst[W_RR, i]
             if split:
                 # on a split road the one pressure is set wheel by wheel: every wheel's
                 # own target (its limit, or its share of a lower demand), the high
@@ -880,7 +906,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
                     and wst[W_LAM, i] > (prm[P_OVERSLIP] if i < 2 else prm[P_OVERREAR]))
             cap = ((t_opt - wst[W_TRIM, i] if over else t_opt) + res * motor_cmd[i]) / kb
             if prm[P_CAPON] == 0.0:
-                cap = prm[P_PMAX]
+                cap = prm[V_PMAX]
             if wst[W_LAM, i] > prm[P_DUMPSLIP] and (not low or pregen > 0.0):
                 # a wheel all but stopped (a road that turned slippery under it): its
                 # force estimate is frozen and says nothing; release the line until it
@@ -902,8 +928,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         p_cmd = p_t + prm[P_LEAD] * st[S_DPT]
         if p_cmd < 0.0:
             p_cmd = 0.0
-        elif p_cmd > prm[P_PMAX]:
-            p_cmd = prm[P_PMAX]
+        elif p_cmd > prm[V_PMAX]:
+            p_cmd = prm[V_PMAX]
     else:
         st[S_PT] = 0.0
         st[S_DPT] = 0.0
@@ -1032,38 +1058,13 @@ class CoopController(Controller):
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
         p, tu = ctx.vehicle, self.tuning
-        c, t, b, mo = p.chassis, p.tire, p.brake, p.motor
+        c, t = p.chassis, p.tire
         dt = self.period_s
-        j = t.wheel_inertia_kgm2 + mo.gear_ratio**2 * mo.rotor_inertia_kgm2
-        r = ctx.rolling_radius_m
-        l0, l1, ad, bd = pi_observer_design(j, r, tu.observer_bandwidth_rad_s,
-                                            tu.observer_damping, dt)
-        self.observer_gains = (l0, l1)
         q = self.prm
-        q[P_DT] = dt
-        q[P_GEAR] = mo.gear_ratio
-        q[P_J] = j
-        q[P_RNOM] = r
-        q[P_M] = c.mass_kg
-        q[P_L] = c.wheelbase_m
-        q[P_LF] = c.cg_to_front_m
-        q[P_LR] = c.cg_to_rear_m
-        q[P_HG] = c.cg_height_m
-        q[P_KZ] = t.vertical_stiffness_npm
-        q[P_FZSTAT] = c.mass_kg * GRAVITY_MPS2 / 4.0
-        q[P_AERO] = 0.5 * c.air_density_kgm3 * c.drag_coefficient * c.frontal_area_m2
+        self.observer_gains = vehicle_terms(q, p, ctx.rolling_radius_m, dt,
+                                            tu.observer_bandwidth_rad_s, tu.observer_damping)
         q[P_FR] = t.rolling_resistance
         q[P_SIGMA] = t.relaxation_length_m
-        q[P_PITCH] = pitch_gain(p)
-        q[P_TMAX] = mo.max_torque_nm
-        q[P_PDRIVE] = mo.max_power_w
-        q[P_PREGEN] = min(mo.max_power_w, mo.max_regen_power_w)
-        q[P_KBF] = b.front.torque_per_pa
-        q[P_KBR] = b.rear.torque_per_pa * b.rear_pressure_ratio
-        q[P_PMAX] = p.booster.max_pressure_pa
-        q[P_L0] = l0
-        q[P_AD00], q[P_AD01], q[P_AD10], q[P_AD11] = ad.ravel()
-        q[P_BD00], q[P_BD01], q[P_BD10], q[P_BD11] = bd.ravel()
         q[P_KUP] = 1.0 - math.exp(-dt / tu.speed_pullup_tau_s)
         q[P_KROLL] = 1.0 - math.exp(-dt / tu.speed_rolling_tau_s)
         q[P_VUPRATE] = tu.speed_pullup_rate_mps2

@@ -46,17 +46,43 @@ from mjcoop.sim.controller import (
 )
 
 from .estimators import (
+    N_V,
     SH_C1,
     SH_C2,
     SH_C3,
     SH_PEAK_MU,
     SH_PEAK_SLIP,
     SHAPE_NAMES,
+    V_AD00,
+    V_AD01,
+    V_AD10,
+    V_AD11,
+    V_AERO,
+    V_BD00,
+    V_BD01,
+    V_BD10,
+    V_BD11,
+    V_DT,
+    V_FZSTAT,
+    V_GEAR,
+    V_HG,
+    V_KBF,
+    V_KBR,
+    V_KZ,
+    V_L,
+    V_L0,
+    V_LR,
+    V_M,
+    V_PDRIVE,
+    V_PITCH,
+    V_PMAX,
+    V_PREGEN,
+    V_R,
+    V_TMAX,
     observer_step,
-    pi_observer_design,
-    pitch_gain,
     shape_table,
     speed_step,
+    vehicle_terms,
 )
 
 K_ROAD_MAPS = ("scaled", "discrete")
@@ -114,11 +140,9 @@ class PaperTuning:
 
 
 # -------------------------------------------------------------- parameter vector
-(Q_DT, Q_GEAR, Q_J, Q_R, Q_M, Q_L, Q_LF, Q_LR, Q_HG, Q_KZ, Q_FZSTAT, Q_AERO, Q_PITCH,
- Q_TMAX, Q_PDRIVE, Q_PREGEN, Q_KBF, Q_KBR, Q_PMAX, Q_L0, Q_AD00, Q_AD01, Q_AD10, Q_AD11,
- Q_BD00, Q_BD01, Q_BD10, Q_BD11, Q_KUP, Q_KROLL, Q_UPRATE, Q_TFREE, Q_ALP, Q_MUK, Q_MU0,
- Q_MUMAX, Q_MUMIN, Q_LAMS, Q_LAMMIN, Q_VMIN, Q_WMIN, Q_LOADED, Q_MAP, Q_SHAPE, Q_G, Q_FREEMIN) = range(46)
-N_Q = 46
+(Q_KUP, Q_KROLL, Q_UPRATE, Q_TFREE, Q_ALP, Q_MUK, Q_MU0, Q_MUMAX, Q_MUMIN, Q_LAMS,
+ Q_LAMMIN, Q_VMIN, Q_WMIN, Q_LOADED, Q_MAP, Q_SHAPE, Q_G, Q_FREEMIN) = range(N_V, N_V + 18)
+N_Q = N_V + 18
 # scalar state
 T_INIT, T_V, T_AF = range(3)
 N_T = 3
@@ -185,20 +209,20 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
     """One controller period of the paper's section 3; writes ``motor_cmd`` (rotor N m,
     < 0 brakes), ``caliper_cmd`` (NaN: the booster line) and ``sig``; returns the booster
     pressure command (Pa)."""
-    dt = q[Q_DT]
-    gear = q[Q_GEAR]
-    m = q[Q_M]
+    dt = q[V_DT]
+    gear = q[V_GEAR]
+    m = q[V_M]
     g = q[Q_G]
-    L = q[Q_L]
-    lr = q[Q_LR]
-    h = q[Q_HG]
-    r = q[Q_R]
-    kbf = q[Q_KBF]
-    kbr = q[Q_KBR]
+    L = q[V_L]
+    lr = q[V_LR]
+    h = q[V_HG]
+    r = q[V_R]
+    kbf = q[V_KBF]
+    kbr = q[V_KBR]
     wmin = q[Q_WMIN]
     # the accelerometer reads the pitch's g sin(theta) on top (estimators.pitch_gain)
-    f_aero0 = q[Q_AERO] * st[T_V] * st[T_V]
-    a = (a_meas - q[Q_PITCH] * f_aero0 / m) / (1.0 + q[Q_PITCH])
+    f_aero0 = q[V_AERO] * st[T_V] * st[T_V]
+    a = (a_meas - q[V_PITCH] * f_aero0 / m) / (1.0 + q[V_PITCH])
     if st[T_INIT] == 0.0:
         st[T_INIT] = 1.0
         st[T_AF] = a
@@ -216,7 +240,7 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
     braking = demand > 0.0
     # ---- eq 14-15: normal loads, a_x = dec / g, F_load = the air drag
     dec = -af
-    f_load = q[Q_AERO] * v * v
+    f_load = q[V_AERO] * v * v
     fzf = (m * g * lr + h * (m * dec - f_load)) / L
     lo = 0.05 * m * g
     if fzf < lo:
@@ -229,7 +253,7 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
         ws[R_FZ, i] = fz
         rr = r
         if q[Q_LOADED] > 0.0:
-            rr = r + (q[Q_FZSTAT] - fz) / q[Q_KZ]
+            rr = r + (q[V_FZSTAT] - fz) / q[V_KZ]
         ws[R_RR, i] = rr
         ws[R_VW, i] = rr * w[i]
         kb = kbf if i < 2 else kbr
@@ -243,9 +267,9 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
         if wi > wmin:
             kb = kbf if i < 2 else kbr
             u = gear * tm[i] - kb * p_meas  # N T_m - T_b, T_b from eq 6
-            f_hat, wh, ig = observer_step(wi, u, ws[R_WH, i], ws[R_I, i], q[Q_AD00], q[Q_AD01],
-                                          q[Q_AD10], q[Q_AD11], q[Q_BD00], q[Q_BD01],
-                                          q[Q_BD10], q[Q_BD11], q[Q_L0])
+            f_hat, wh, ig = observer_step(wi, u, ws[R_WH, i], ws[R_I, i], q[V_AD00], q[V_AD01],
+                                          q[V_AD10], q[V_AD11], q[V_BD00], q[V_BD01],
+                                          q[V_BD10], q[V_BD11], q[V_L0])
             ws[R_WH, i] = wh
             ws[R_I, i] = ig
             ws[R_FX, i] = f_hat
@@ -294,8 +318,8 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
         if mu_dem >= ws[R_MU, i]:
             road_limited = True
     # ---- motor envelope at each wheel's speed (regeneration as the BMS allows now)
-    tmax = q[Q_TMAX]
-    pregen = regen_limit if regen_limit < q[Q_PREGEN] else q[Q_PREGEN]
+    tmax = q[V_TMAX]
+    pregen = regen_limit if regen_limit < q[V_PREGEN] else q[V_PREGEN]
     if pregen < 0.0:
         pregen = 0.0
     for i in range(4):
@@ -317,8 +341,8 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
         p_cmd = (f_opt_xf * r / 2.0 - t_m_max_f) / kbf  # eq 21-22 with r / r_eff
         if p_cmd < 0.0:
             p_cmd = 0.0
-        elif p_cmd > q[Q_PMAX]:
-            p_cmd = q[Q_PMAX]
+        elif p_cmd > q[V_PMAX]:
+            p_cmd = q[V_PMAX]
     # ---- eq 23: T_m_c = T_limit - T_fb (measured), per wheel
     for i in range(4):
         kb = kbf if i < 2 else kbr
@@ -327,8 +351,8 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
         tq = -t_c / gear
         wr = abs(gear * w[i])
         tdr = tmax
-        if wr > 1e-6 and q[Q_PDRIVE] / wr < tdr:
-            tdr = q[Q_PDRIVE] / wr
+        if wr > 1e-6 and q[V_PDRIVE] / wr < tdr:
+            tdr = q[V_PDRIVE] / wr
         lo_m = -ws[R_RGW, i] / gear
         if not braking:
             tq = 0.0
@@ -425,37 +449,11 @@ class PaperCoopController(Controller):
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
         p, tu = ctx.vehicle, self.tuning
-        c, t, b, mo = p.chassis, p.tire, p.brake, p.motor
         dt = self.period_s
-        j = t.wheel_inertia_kgm2 + mo.gear_ratio**2 * mo.rotor_inertia_kgm2
-        r = ctx.rolling_radius_m
-        l0, l1, ad, bd = pi_observer_design(j, r, tu.observer_bandwidth_rad_s,
-                                            tu.observer_damping, dt)
-        self.observer_gains = (l0, l1)
         q = self.q
         q[:] = 0.0
-        q[Q_DT] = dt
-        q[Q_GEAR] = mo.gear_ratio
-        q[Q_J] = j
-        q[Q_R] = r
-        q[Q_M] = c.mass_kg
-        q[Q_L] = c.wheelbase_m
-        q[Q_LF] = c.cg_to_front_m
-        q[Q_LR] = c.cg_to_rear_m
-        q[Q_HG] = c.cg_height_m
-        q[Q_KZ] = t.vertical_stiffness_npm
-        q[Q_FZSTAT] = c.mass_kg * GRAVITY_MPS2 / 4.0
-        q[Q_AERO] = 0.5 * c.air_density_kgm3 * c.drag_coefficient * c.frontal_area_m2
-        q[Q_PITCH] = pitch_gain(p)
-        q[Q_TMAX] = mo.max_torque_nm
-        q[Q_PDRIVE] = mo.max_power_w
-        q[Q_PREGEN] = min(mo.max_power_w, mo.max_regen_power_w)
-        q[Q_KBF] = b.front.torque_per_pa
-        q[Q_KBR] = b.rear.torque_per_pa * b.rear_pressure_ratio
-        q[Q_PMAX] = p.booster.max_pressure_pa
-        q[Q_L0] = l0
-        q[Q_AD00], q[Q_AD01], q[Q_AD10], q[Q_AD11] = ad.ravel()
-        q[Q_BD00], q[Q_BD01], q[Q_BD10], q[Q_BD11] = bd.ravel()
+        self.observer_gains = vehicle_terms(q, p, ctx.rolling_radius_m, dt,
+                                            tu.observer_bandwidth_rad_s, tu.observer_damping)
         q[Q_KUP] = 1.0 - math.exp(-dt / tu.speed_pullup_tau_s)
         q[Q_KROLL] = 1.0 - math.exp(-dt / tu.speed_rolling_tau_s)
         q[Q_UPRATE] = tu.speed_pullup_rate_mps2

@@ -232,3 +232,47 @@ def pitch_gain(vehicle) -> float:
     per_force = (1.0 / (2.0 * kf) + 1.0 / (2.0 * kr)) / L
     k_p = c.mass_kg * c.cg_height_m / L * per_force
     return GRAVITY_MPS2 * k_p
+
+
+# ------------------------------------------- the calibration's terms of both coop kernels
+(V_DT, V_GEAR, V_J, V_R, V_M, V_L, V_LF, V_LR, V_HG, V_KZ,
+ V_FZSTAT, V_AERO, V_PITCH, V_TMAX, V_PDRIVE, V_PREGEN, V_KBF, V_KBR, V_PMAX, V_L0,
+ V_AD00, V_AD01, V_AD10, V_AD11, V_BD00, V_BD01, V_BD10, V_BD11) = range(28)
+N_V = 28
+"""The first slots of coop's and the paper variant's parameter vectors: the car (the
+controller's calibration) as their estimators see it, filled by :func:`vehicle_terms`."""
+
+
+def vehicle_terms(q, vehicle, radius_m: float, dt: float, bandwidth_rad_s: float,
+                  damping: float) -> tuple[float, float]:
+    """Fill ``q[:N_V]`` from ``vehicle`` (the calibration), the rolling radius and the
+    controller period: gear, the wheel's inertia with the rotor's through the gear, the
+    chassis, static load, air drag, the accelerometer's pitch gain, the motor's and
+    brakes' limits and gains, and the PI force observer (eq 8) designed at
+    ``bandwidth_rad_s`` / ``damping``. Returns its gains ``(l0, l1)``."""
+    c, t, b, mo = vehicle.chassis, vehicle.tire, vehicle.brake, vehicle.motor
+    j = t.wheel_inertia_kgm2 + mo.gear_ratio**2 * mo.rotor_inertia_kgm2
+    l0, l1, ad, bd = pi_observer_design(j, radius_m, bandwidth_rad_s, damping, dt)
+    q[V_DT] = dt
+    q[V_GEAR] = mo.gear_ratio
+    q[V_J] = j
+    q[V_R] = radius_m
+    q[V_M] = c.mass_kg
+    q[V_L] = c.wheelbase_m
+    q[V_LF] = c.cg_to_front_m
+    q[V_LR] = c.cg_to_rear_m
+    q[V_HG] = c.cg_height_m
+    q[V_KZ] = t.vertical_stiffness_npm
+    q[V_FZSTAT] = c.mass_kg * GRAVITY_MPS2 / 4.0
+    q[V_AERO] = 0.5 * c.air_density_kgm3 * c.drag_coefficient * c.frontal_area_m2
+    q[V_PITCH] = pitch_gain(vehicle)
+    q[V_TMAX] = mo.max_torque_nm
+    q[V_PDRIVE] = mo.max_power_w
+    q[V_PREGEN] = min(mo.max_power_w, mo.max_regen_power_w)
+    q[V_KBF] = b.front.torque_per_pa
+    q[V_KBR] = b.rear.torque_per_pa * b.rear_pressure_ratio
+    q[V_PMAX] = vehicle.booster.max_pressure_pa
+    q[V_L0] = l0
+    q[V_AD00], q[V_AD01], q[V_AD10], q[V_AD11] = ad.ravel()
+    q[V_BD00], q[V_BD01], q[V_BD10], q[V_BD11] = bd.ravel()
+    return l0, l1
