@@ -118,6 +118,7 @@ from .estimators import (
     V_PREGEN,
     V_R,
     V_TMAX,
+    axle_loads,
     fit_update,
     fitted_peak,
     observer_step,
@@ -458,13 +459,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     # ---- normal loads, eq 14-15 (a_x in g = dec / g), road load = air drag
     dec = -af
     f_aero = prm[V_AERO] * v * v
-    fzf = (m * g * lr + h * (m * dec - f_aero)) / L
-    lo = 0.05 * m * g
-    if fzf < lo:
-        fzf = lo
-    elif fzf > m * g - lo:
-        fzf = m * g - lo
-    fzr = m * g - fzf
+    fzf, fzr = axle_loads(m, g, lr, h, L, dec, f_aero)
     for i in range(4):
         fz = 0.5 * (fzf if i < 2 else fzr)
         wst[W_FZ, i] = fz

@@ -79,6 +79,7 @@ from .estimators import (
     V_PREGEN,
     V_R,
     V_TMAX,
+    axle_loads,
     observer_step,
     shape_table,
     speed_step,
@@ -241,13 +242,7 @@ def paper_kernel(q, tab, st, ws, w, tm, p_meas, a_meas, demand, regen_limit, mot
     # ---- eq 14-15: normal loads, a_x = dec / g, F_load = the air drag
     dec = -af
     f_load = q[V_AERO] * v * v
-    fzf = (m * g * lr + h * (m * dec - f_load)) / L
-    lo = 0.05 * m * g
-    if fzf < lo:
-        fzf = lo
-    elif fzf > m * g - lo:
-        fzf = m * g - lo
-    fzr = m * g - fzf
+    fzf, fzr = axle_loads(m, g, lr, h, L, dec, f_load)
     for i in range(4):
         fz = 0.5 * (fzf if i < 2 else fzr)
         ws[R_FZ, i] = fz

@@ -276,3 +276,17 @@ def vehicle_terms(q, vehicle, radius_m: float, dt: float, bandwidth_rad_s: float
     q[V_AD00], q[V_AD01], q[V_AD10], q[V_AD11] = ad.ravel()
     q[V_BD00], q[V_BD01], q[V_BD10], q[V_BD11] = bd.ravel()
     return l0, l1
+
+
+@compiled_only
+def axle_loads(m, g, lr, h, L, dec, f_load):  # pragma: no cover - compiled
+    """Eq 14-15: the front and rear axles' normal loads (N) of a car of mass ``m``
+    braking at ``dec`` (m/s^2, > 0) against the road load ``f_load`` (the air drag, at
+    the centre of mass), each kept to at least 5 % of the weight."""
+    fzf = (m * g * lr + h * (m * dec - f_load)) / L
+    lo = 0.05 * m * g
+    if fzf < lo:
+        fzf = lo
+    elif fzf > m * g - lo:
+        fzf = m * g - lo
+    return fzf, m * g - fzf
