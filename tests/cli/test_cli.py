@@ -172,7 +172,7 @@ def test_no_half_written_trace_on_error(capsys, tmp_path):
 def test_failed_writes_leave_no_file(capsys, tmp_path, monkeypatch):
     """The write itself fails: neither the CSV nor the .rrd is left half-written."""
     import mjcoop.outputs.export
-    import mjcoop.outputs.rerun
+    import mjcoop.outputs.rerun.record
 
     def boom(*a, **k):
         raise OSError(28, "No space left on device")
@@ -184,7 +184,7 @@ def test_failed_writes_leave_no_file(capsys, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
     monkeypatch.undo()
     # the .rrd
-    monkeypatch.setattr(mjcoop.outputs.rerun, "_log_all", boom)
+    monkeypatch.setattr(mjcoop.outputs.rerun.record, "_log_all", boom)
     code, _, err = run_cli(capsys, "brake", "--speed", "30", "--road", "snow",
                            "--rrd", str(tmp_path / "run.rrd"))
     assert code == 2 and "No space left on device" in err

@@ -20,6 +20,8 @@ import pyarrow as pa
 import pytest
 
 from mjcoop.outputs import rerun as rerun_log
+from mjcoop.outputs.rerun.record import _new_recording
+from mjcoop.outputs.rerun.series import SeriesWriter, _result_channels
 from mjcoop.sim.result import PLANT_CHANNELS, WHEELS, Result
 
 rr = pytest.importorskip("rerun")
@@ -477,11 +479,11 @@ def test_pieces_give_the_same_file_content_as_one_push(tmp_path, result):
     cuts = np.unique(np.concatenate([[1, 2, 3], rng.integers(1, n, 40)]))
     paths = {}
     for kind, pieces in (("whole", [n]), ("pieces", [*cuts.tolist(), n])):
-        rec = rerun_log._new_recording([("", result)])
+        rec = _new_recording([("", result)])
         paths[kind] = tmp_path / f"{kind}.rrd"
         rec.save(paths[kind])
-        w = rerun_log.SeriesWriter(rec, "", 0, [(result.traces["time_s"],
-                                               rerun_log._result_channels(result, n))])
+        w = SeriesWriter(rec, "", 0, [(result.traces["time_s"],
+                                               _result_channels(result, n))])
         w.statics()
         for rows in pieces[:-1]:
             w.push(0, int(rows))
