@@ -1,6 +1,8 @@
 """Sweep throughput (issue 15): stops from 100 km/h on mu = 0.5 per minute, per controller,
-through the sweep engine (mjcoop.sweep.run_scenarios) in this process, on warm process
-pools of 1 and 2 workers, and on a Dask LocalCluster of 2 worker processes on loopback.
+in this process, on process pools of 1 and 2 workers and on a Dask LocalCluster.
+
+Through the sweep engine (mjcoop.sweep.run_scenarios), on warm process pools and a Dask
+LocalCluster of 2 worker processes on loopback.
 
 Pools and cluster are started and warmed once, before the timing: the figures are the
 steady rate of a long sweep; the start-up is timed on its own.

@@ -1,9 +1,11 @@
 """The ABS hydraulic unit (the valve block between the master cylinder and the calipers):
-plant, not controller. Per wheel a normally open inlet valve and a normally closed outlet
-valve; flow through each is an orifice, ``dP/dt = k sqrt(|dP|)``; the outlet dumps into the
-low-pressure accumulator, which the return pump keeps near empty; each solenoid switches a
-few ms after its command; a check valve across the inlet lets the caliper follow the master
-down, so a caliper never holds more than the master.
+plant, not controller.
+
+Per wheel a normally open inlet valve and a normally closed outlet valve; flow through each
+is an orifice, ``dP/dt = k sqrt(|dP|)``; the outlet dumps into the low-pressure accumulator,
+which the return pump keeps near empty; each solenoid switches a few ms after its command;
+a check valve across the inlet lets the caliper follow the master down, so a caliper never
+holds more than the master.
 
 The ABS ECU (:mod:`controllers.abs`) drives one, and runs a second copy on its own commands
 as its pressure estimate. It sits beside the controllers rather than in the plant because

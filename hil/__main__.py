@@ -1,6 +1,7 @@
-"""``python -m hil booster-node ...`` / ``python -m hil hub ...`` (until the mjcoop CLI
-carries ``mjcoop hil``) / ``python -m hil attack ...`` (a spoofer, duplicator or flooder
-on a shared bus, for trying the receiver)."""
+"""The ``python -m hil`` commands: ``booster-node``, ``hub`` (until the mjcoop CLI carries
+``mjcoop hil``) and ``attack``.
+
+``attack`` runs a spoofer, duplicator or flooder on a shared bus, for trying the receiver."""
 
 import sys
 

@@ -1,6 +1,8 @@
-"""A loopback CAN hub that speaks the socketcand protocol, so that processes on this
-machine share a CAN bus through a ``socketcand`` client (:mod:`hil.socketcand`, or
-python-can's stock one).
+"""A loopback CAN hub that speaks the socketcand protocol, so that processes on this machine
+share a CAN bus.
+
+Clients connect through a ``socketcand`` client (:mod:`hil.socketcand`, or python-can's
+stock one).
 
 Why: python-can's ``virtual`` bus lives inside one process. Across processes, the
 candidates on this machine were ``udp_multicast`` (needs ``msgpack``, not installed

@@ -1,6 +1,8 @@
 """Plain functions to run the loop over CAN: configuration, node set-up, HIL runs and the
-realtime benchmark (for ``mjcoop brake/compare --hil``, ``mjcoop bench --hil realtime``
-and scenario files).
+realtime benchmark.
+
+They serve ``mjcoop brake/compare --hil``, ``mjcoop bench --hil realtime`` and scenario
+files.
 
 ``HilConfig.node`` says where the booster ECU is:
 

@@ -1,6 +1,7 @@
-"""The mismatch set of issue 16: the plant differs from the car the controller is
-calibrated for (the nominal one), as production cars differ from the one an ECU was tuned
-on. Each case is a scenario whose ``[vehicle.*]`` is changed and whose
+"""The mismatch set of issue 16: cases whose plant differs from the car the controller is
+calibrated for (the nominal one), as production cars differ from the one an ECU was tuned on.
+
+Each case is a scenario whose ``[vehicle.*]`` is changed and whose
 ``[controller.calibration]`` stays nominal.
 
 ``python -m mjcoop.mismatch [--speed KMH] [--json]`` prints the efficiency, wheel locks and

@@ -1,7 +1,8 @@
-"""What the commands share: the scenario from the command line, the progress bar, the
-checks of output files and of the viewer made before a run, and the rerun outputs made
-after it. Used by :mod:`mjcoop.cli` and its command modules (``compare``, ``sweep``,
-``procedure``); imports nothing of them."""
+"""What the commands share: the scenario from the command line, the progress bar, the output
+and viewer checks made before a run, and the rerun outputs made after it.
+
+Used by :mod:`mjcoop.cli` and its command modules (``compare``, ``sweep``, ``procedure``);
+imports nothing of them."""
 
 from __future__ import annotations
 

@@ -1,7 +1,9 @@
 """Standard brake test procedures (``mjcoop procedure``): UN R13-H Annex 6, ISO 21994,
-ISO 14512, ISO 7975. Each is a :class:`~mjcoop.procedures.base.Procedure` (data: its
-manoeuvres, the quantities measured, thresholds and clauses); :func:`run_procedure`
-runs its manoeuvres in parallel and scores them. docs/procedures.md describes them."""
+ISO 14512, ISO 7975.
+
+Each is a :class:`~mjcoop.procedures.base.Procedure` (data: its manoeuvres, the quantities
+measured, thresholds and clauses); :func:`run_procedure` runs its manoeuvres in parallel and
+scores them. docs/procedures.md describes them."""
 
 from __future__ import annotations
 

@@ -1,9 +1,9 @@
-"""ISO 14512, straight-ahead braking on a split-mu surface (open loop): the steering
-held straight (no driver correction), braking levels from moderate up to full ABS, and
-the car's reaction read at time points after the brake application: yaw angle, yaw rate,
-lateral deviation and the mean deceleration. The standard measures and reports; it sets
-no limits, so every row is INFO, except that the full-pedal run must be a valid ABS stop
-(no wheel locked, the car did not spin).
+"""ISO 14512, straight-ahead braking on a split-mu surface (open loop): the car's yaw, yaw
+rate, lateral deviation and deceleration at time points after the brake application.
+
+The steering is held straight (no driver correction), at braking levels from moderate up to
+full ABS. The standard measures and reports; it sets no limits, so every row is INFO, except
+that the full-pedal run must be a valid ABS stop (no wheel locked, the car did not spin).
 """
 
 from __future__ import annotations

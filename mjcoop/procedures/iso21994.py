@@ -1,6 +1,7 @@
-"""ISO 21994, stopping distance at straight-line braking with the ABS fully engaged
-(open loop): full pedal from 100 km/h to standstill on a dry high-mu road, the distance
-corrected to the nominal initial speed, mean and spread over the runs.
+"""ISO 21994, stopping distance at straight-line braking with the ABS fully engaged (open
+loop): 100 km/h to standstill on a dry high-mu road, mean and spread over the runs.
+
+Full pedal; the distance is corrected to the nominal initial speed.
 
 What varies between runs is what varies on a test track: the instant the pedal is hit
 (spread over a stated window, so the initial speed differs a little and the correction

@@ -1,12 +1,13 @@
-"""ISO 7975, braking in a turn (open loop): the car on a steady circle (100 m radius,
-5 m/s^2 lateral acceleration, dry road), then the brakes applied at several deceleration
-levels with the steering wheel held where it was, and the change of the steady-state
-response read one second after the brake application: yaw rate and lateral acceleration
-against their values at the brake application, the yaw angle's departure from the
-circle's, the path deviation from the circle and the mean deceleration. The standard
-measures and reports; it sets no limits: those rows are INFO. Rows that check the test's
-own conditions (radius and lateral acceleration at t0) and the full-pedal run's validity
-carry mjcoop's tolerances.
+"""ISO 7975, braking in a turn (open loop): the change of a steady circle's response when the
+brakes are applied with the steering wheel held.
+
+The car runs on a steady circle (100 m radius, 5 m/s^2 lateral acceleration, dry road);
+the brakes are applied at several deceleration levels, and one second after the brake
+application the procedure reads the yaw rate and lateral acceleration against their values
+at the application, the yaw angle's departure from the circle's, the path deviation from
+the circle and the mean deceleration. The standard measures and reports; it sets no limits:
+those rows are INFO. Rows that check the test's own conditions (radius and lateral
+acceleration at t0) and the full-pedal run's validity carry mjcoop's tolerances.
 
 The steering angle and the initial speed are found by one calibration run (stage 1,
 coasting on the circle): mjcoop's car has no throttle to hold the speed, so it coasts

@@ -1,7 +1,9 @@
-"""Running a procedure's independent manoeuvres in parallel: :func:`run_many`, through
-the sweep engine (:func:`mjcoop.sweep.run_results`: its pool machinery, with jobs that
-return whole Results), and the :func:`worker_pool` a procedure keeps for all its stages
-(forked when the process has one thread, so that the workers start at once).
+"""A procedure's independent manoeuvres run in parallel: :func:`run_many`, through the
+sweep engine, and the :func:`worker_pool` a procedure keeps for all its stages.
+
+:func:`run_many` uses :func:`mjcoop.sweep.run_results` (its pool machinery, with jobs that
+return whole Results); the pool is forked when the process has one thread, so that the
+workers start at once.
 
 Each run is a deterministic function of its scenario (the sensor noise has its own
 seed), so the results do not depend on the number of workers or on which worker ran

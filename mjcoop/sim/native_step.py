@@ -1,6 +1,8 @@
-"""The compiled controller interface: a controller's step as a C function the loop's
-compiled tick calls, so that a run with a compiled controller and the model's actuator
-blocks spends no Python between two physics calls.
+"""The compiled controller interface: a controller's step as a C function that the loop's
+compiled tick calls.
+
+A run with a compiled controller and the model's actuator blocks so spends no Python
+between two physics calls.
 
 A controller that offers one returns ``(address, context)`` from
 :meth:`mjcoop.sim.controller.Controller.native_step`: ``address`` is a numba ``@cfunc``

@@ -1,6 +1,7 @@
-"""The step loop's compiled tick: everything the loop does at an instant where something
-beyond the physics runs (the controller's period, the actuator blocks' period), in one
-compiled call, for runs whose every part has a compiled form.
+"""The step loop's compiled tick: everything the loop does at an instant where more than the
+physics runs (the controller's period, the actuator blocks' period), in one compiled call.
+
+Used for runs whose every part has a compiled form.
 
 At tick ``k`` (time ``t``), in the order of the Python loop (mjcoop.sim.loop):
 

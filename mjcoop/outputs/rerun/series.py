@@ -1,6 +1,8 @@
-"""The time series of a run sent to rerun by columns: the channels of a Result, the
-Arrow columns built from numpy, and the change-point writer (held values stored at their
-changes only, lossless under rerun's latest-at semantics)."""
+"""A run's time series sent to rerun by columns: the channels of a Result, their Arrow
+columns, and the change-point writer.
+
+Held values are stored at their changes only, which is lossless under rerun's latest-at
+semantics."""
 
 from __future__ import annotations
 
