@@ -524,30 +524,62 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
             workers = getattr(executor, "_max_workers", 2)
         workers = default_workers() if workers is None else workers
         label = f"sweep, {min(workers, max(n, 1))} worker{'s' if workers > 1 else ''}"
-    if progress is not None:
-        progress(0, n, label)
-    if n == 0:
-        return rows
-    if client is not None:
-        _run_dask(client, jobs, controllers, done)
-    elif (executor is None and (workers <= 1 or n == 1)) or raise_errors:
-        with _mujoco_quiet():
-            for job in jobs:
-                done(run_row(*job))
-    else:
-        _run_pool(min(workers, n), jobs, controllers, done, executor)
+    serial = client is None and ((executor is None and (workers <= 1 or n <= 1)) or raise_errors)
+    own = None
+    if client is None and not serial and executor is None:
+        # before the progress bar's first call: its thread would rule out the fork
+        executor = own = make_pool(min(workers, n), controllers)
+    try:
+        if progress is not None:
+            progress(0, n, label)
+        if n == 0:
+            return rows
+        if client is not None:
+            _run_dask(client, jobs, controllers, done)
+        elif serial:
+            with _mujoco_quiet():
+                for job in jobs:
+                    done(run_row(*job))
+        else:
+            _run_pool(min(workers, n), jobs, controllers, done, executor)
+    finally:
+        if own is not None:
+            own.shutdown(wait=True)
     return sorted(rows, key=lambda r: r["index"])
 
 
+def start_method() -> str:
+    """``fork`` where it is safe: a POSIX process with one thread (its workers start at
+    once, with everything imported and the kernels loaded, and a caller's script needs no
+    ``__main__`` guard); ``spawn`` otherwise (a fresh interpreter per worker, as on a Dask
+    worker: a fork would copy a thread's locks, such as a progress bar's, held or not)."""
+    import multiprocessing
+    import threading
+
+    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def _noop(i: int) -> int:
+    return i
+
+
 def make_pool(workers: int, controllers: Iterable[str] = ("none", "abs", "coop")):
-    """A process pool of ``workers`` warm workers (:func:`warm_worker`)."""
+    """A process pool of ``workers`` warm workers (:func:`warm_worker`), forked where
+    :func:`start_method` says it is safe (0.5 s against 4-5 s to spawn two warm workers
+    on the 2-core machine), all of them started before this returns."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    # spawn: a fresh interpreter per worker, as on a Dask worker; forking this process
-    # would copy its threads' locks (the progress bar's, OpenBLAS')
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=warm_worker, initargs=(tuple(controllers), True))
+    method = start_method()
+    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method),
+                             initializer=warm_worker, initargs=(tuple(controllers), True))
+    if method == "fork":
+        # the first submit forks every worker before the pool's manager thread starts;
+        # a later submit from a process with more threads (a progress bar's) forks none
+        ex.submit(_noop, 0).result()
+    return ex
 
 
 def _run_pool(workers: int, jobs, controllers, done, executor=None, job_fn=None) -> None:

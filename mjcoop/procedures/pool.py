@@ -18,7 +18,7 @@ import os
 from collections.abc import Callable, Sequence
 
 from mjcoop.sim.result import Result
-from mjcoop.sweep import default_workers, run_results
+from mjcoop.sweep import default_workers, run_results, start_method
 
 
 def _init_worker() -> None:
@@ -29,17 +29,6 @@ def _init_worker() -> None:
 
     # Ctrl-C goes to the whole process group: the parent cancels the pool and reports
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _start_method() -> str:
-    """fork where it is safe (a POSIX parent with one thread: the workers start at once,
-    with everything imported, and a caller's script needs no ``__main__`` guard); spawn
-    otherwise (a thread, such as the progress bar's, may hold a lock at the fork)."""
-    import threading
-
-    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
-        return "fork"
-    return "spawn"
 
 
 def _noop(i: int) -> int:
@@ -58,7 +47,7 @@ def worker_pool(workers: int | None = None):
         return
     from concurrent.futures import ProcessPoolExecutor
 
-    ctx = multiprocessing.get_context(_start_method())
+    ctx = multiprocessing.get_context(start_method())
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                              initializer=_init_worker) as pool:
         # the first submit forks every worker (the fork start method launches them all

@@ -184,6 +184,41 @@ def test_rows_are_the_direct_runs_and_every_backend_gives_the_same_rows(tmp_path
                           equal_nan=True)  # the CSV holds the same doubles
 
 
+
+def test_a_forked_pool_gives_the_serial_rows_and_forks_only_a_one_thread_process():
+    """make_pool forks its workers where the process has one thread (they start at once)
+    and spawns them otherwise (a fork would copy a held lock of another thread); the
+    forked pool's rows are the serial rows, bit for bit but the wall-clock columns."""
+    import multiprocessing
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    from mjcoop.sweep import run_scenarios, start_method, warm_worker
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        assert start_method() == "spawn"
+    finally:
+        stop.set()
+        t.join()
+    probe = subprocess.run([sys.executable, "-c", "from mjcoop.sweep import start_method; "
+                            "print(start_method())"], capture_output=True, text=True,
+                           cwd=ROOT, timeout=120)
+    assert probe.stdout.strip() == "fork", probe.stderr[-2000:]
+    scenarios = [Scenario(speed_kmh=v, controller=c, road="mu=0.5", max_time_s=1.5)
+                 for v, c in ((20, "abs"), (30, "coop"), (25, "none"))]
+    serial = run_scenarios(scenarios, workers=1)
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"),
+                             initializer=warm_worker, initargs=(("abs", "coop"), True)) as ex:
+        forked = run_scenarios(scenarios, executor=ex)
+    for a, b in zip(serial, forked):
+        assert a.keys() == b.keys()
+        for k in a.keys() - set(TIMING_COLUMNS):
+            assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
+
+
 DIVERGES = """\
 combine = "zip"
 [base]
