@@ -549,14 +549,17 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
 
 
 def start_method() -> str:
-    """``fork`` where it is safe: a POSIX process with one thread (its workers start at
+    """``fork`` where it is safe: a Linux process with one thread (its workers start at
     once, with everything imported and the kernels loaded, and a caller's script needs no
     ``__main__`` guard); ``spawn`` otherwise (a fresh interpreter per worker, as on a Dask
-    worker: a fork would copy a thread's locks, such as a progress bar's, held or not)."""
+    worker: a fork would copy a thread's locks, such as a progress bar's, held or not;
+    macOS's system libraries are not fork-safe, which is why Python spawns there)."""
     import multiprocessing
+    import sys
     import threading
 
-    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+    if (sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+            and threading.active_count() == 1):
         return "fork"
     return "spawn"
 
