@@ -158,11 +158,16 @@ class Progress:
                 return
             from tqdm import tqdm  # lazy: start-up time
 
+            class _Bar(tqdm):
+                # no monitor thread (this bar has its own ticker, joined at close): a
+                # process left with one thread forks its next workers (mjcoop.sweep)
+                monitor_interval = 0
+
             try:  # a terminal that reports no size (0 columns) would get an empty bar
                 width = os.get_terminal_size(sys.stderr.fileno()).columns
             except (OSError, ValueError, AttributeError):
                 width = 0
-            self.bar = tqdm(total=self._state[1], desc=self._state[2], file=sys.stderr,
+            self.bar = _Bar(total=self._state[1], desc=self._state[2], file=sys.stderr,
                             leave=False, unit="run", ncols=width if width > 0 else 80,
                             mininterval=0.1)
             self.bar.start_t -= time.monotonic() - self._t0  # the clock counts the delay too
