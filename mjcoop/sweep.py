@@ -549,17 +549,20 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
 
 
 def start_method() -> str:
-    """``fork`` where it is safe: a Linux process with one thread (its workers start at
-    once, with everything imported and the kernels loaded, and a caller's script needs no
-    ``__main__`` guard); ``spawn`` otherwise (a fresh interpreter per worker, as on a Dask
-    worker: a fork would copy a thread's locks, such as a progress bar's, held or not;
-    macOS's system libraries are not fork-safe, which is why Python spawns there)."""
+    """``fork`` where it is safe: a Linux process with one Python thread that has not
+    loaded rerun (its workers start at once, with everything imported and the kernels
+    loaded, and a caller's script needs no ``__main__`` guard); ``spawn`` otherwise (a
+    fresh interpreter per worker, as on a Dask worker). A fork copies another thread's
+    locks, held or not (a progress bar's); rerun's native side runs threads Python does
+    not count, whose state a forked worker writing a recording would inherit; macOS's
+    system libraries are not fork-safe, which is why Python spawns there."""
     import multiprocessing
     import sys
     import threading
 
     if (sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
-            and threading.active_count() == 1):
+            and threading.active_count() == 1
+            and not any(m in sys.modules for m in ("rerun", "rerun_bindings"))):
         return "fork"
     return "spawn"
 

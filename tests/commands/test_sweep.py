@@ -186,9 +186,10 @@ def test_rows_are_the_direct_runs_and_every_backend_gives_the_same_rows(tmp_path
 
 
 def test_a_forked_pool_gives_the_serial_rows_and_forks_only_a_one_thread_process():
-    """make_pool forks its workers where the process has one thread (they start at once)
-    and spawns them otherwise (a fork would copy a held lock of another thread); the
-    forked pool's rows are the serial rows, bit for bit but the wall-clock columns."""
+    """make_pool forks its workers where the process has one thread and has not loaded
+    rerun (they start at once) and spawns them otherwise (a fork would copy another
+    thread's locks); the forked pool's rows are the serial rows, bit for bit but the
+    wall-clock columns."""
     import multiprocessing
     import threading
     from concurrent.futures import ProcessPoolExecutor
@@ -203,10 +204,12 @@ def test_a_forked_pool_gives_the_serial_rows_and_forks_only_a_one_thread_process
     finally:
         stop.set()
         t.join()
+    # a fresh process forks; once rerun (whose native side runs threads of its own) is
+    # loaded, it spawns
     probe = subprocess.run([sys.executable, "-c", "from mjcoop.sweep import start_method; "
-                            "print(start_method())"], capture_output=True, text=True,
-                           cwd=ROOT, timeout=120)
-    assert probe.stdout.strip() == "fork", probe.stderr[-2000:]
+                            "print(start_method()); import rerun; print(start_method())"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert probe.stdout.split() == ["fork", "spawn"], probe.stderr[-2000:]
     scenarios = [Scenario(speed_kmh=v, controller=c, road="mu=0.5", max_time_s=1.5)
                  for v, c in ((20, "abs"), (30, "coop"), (25, "none"))]
     serial = run_scenarios(scenarios, workers=1)
