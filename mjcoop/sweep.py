@@ -441,10 +441,14 @@ def warm_worker(controllers: Iterable[str] = ("none",), ignore_sigint: bool = Fa
     half-way through a run."""
     os.environ.setdefault("MUJOCO_GL", "disable")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    if ignore_sigint:
+    if ignore_sigint:  # a pool's worker (a Dask worker's plugin runs off the main thread)
         import signal
 
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # a forked worker has the command's handlers (SIGTERM raising Interrupted): the
+        # parent ends its workers with SIGTERM, which must end them quietly, as it ends a
+        # spawned one
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
     import mujoco
 
 

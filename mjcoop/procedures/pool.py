@@ -29,6 +29,8 @@ def _init_worker() -> None:
 
     # Ctrl-C goes to the whole process group: the parent cancels the pool and reports
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker has the command's SIGTERM handler: a SIGTERM ends it quietly
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _noop(i: int) -> int:
