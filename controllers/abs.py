@@ -255,6 +255,50 @@ class AbsParams:
     ``hold_wait_s``, as a sign of instability): gentler than ``low_mode_back_off``, so that
     the wheel comes back without its carcass swinging it past the car."""
 
+    # --- slow start: a stop that begins in the low-speed mode (docs/abs.md 4.7)
+    slow_start_mps: float = 10.0
+    """A stop whose reference speed is below this when braking begins is in the low-speed
+    mode from its first build, under the rules below (``slow_*``): the mode's hold below
+    the last instability pressure has nothing to start from there, and a stop from
+    30 km/h, 1 s long, cannot spend 0.3 s finding the road's limit again. The first build
+    keeps the inlet open (the plant's build rate) until the first confirmed instability,
+    the target following the master."""
+    slow_sign_slip: float = 0.12
+    """In the first build the -a relative sign counts only past this slip: a fast build
+    slows the wheel faster than its lagging tyre (sigma / V, 30-40 ms at 25 km/h) takes up
+    the force, a_rel falls below -0.4 g at 2-5 % slip, and each hold costs build time.
+    (The reference is good in the first build: no wheel has slipped yet.)"""
+    slow_growth: float = 0.02
+    slow_growth_min_mps: float = 0.2
+    """After a slow start a sign of instability (a_rel below -a relative for
+    ``low_mode_confirm_s``) holds the pressure, and only a growth of the speed deficit by
+    this fraction of the reference speed (or this much, whichever is more) over the hold
+    confirms it: then the target drops to ``low_mode_back_off`` of the pressure at the
+    full dump rate, and each further growth by as much cuts again. A sign that ends with
+    a_rel back above 0 was a build step's transient: the hold ends, the target stays.
+    (Each unconfirmed sign cost 10 % of the pressure before: the fronts sat at 40-60 bar
+    from 30 km/h on dry asphalt, where the road takes ~80.)"""
+    slow_dv_min_mps: float = 0.1
+    """The deficit the creep rules need after a slow start (``dv_min_mps``, 0.5 m/s, is
+    6 % slip at 8 m/s and 50 % at 1 m/s: a front wheel crept into lock at 1 m/s)."""
+    slow_creep_slip: float = 0.1
+    """``low_mode_slip`` after a slow start..."""
+    slow_slip_high: float = 0.25
+    """...and past this slip a wheel backs off as a creeping one even when its slip no
+    longer grows (a rear wheel held on the falling side of the dry-asphalt curve sat at
+    0.35-0.4 slip for 0.2 s)."""
+    slow_deep_back_off: float = 0.85
+    """``low_mode_deep_back_off`` after a slow start, one step at a time (each once the
+    pressure has reached the last): at 2 m/s a wheel takes ~0.1 s to spin up again, and
+    a cut every tick took a front wheel from 82 to 22 bar."""
+    slow_rise_fraction: float = 0.1
+    slow_rise_s: float = 0.03
+    """``low_mode_rise_fraction`` and ``low_mode_rise_s`` after a slow start..."""
+    slow_tail_mps: float = 3.0
+    slow_tail_rise: float = 0.02
+    """...and the rise below this reference speed: at 2-3 m/s the tyre's lag is 0.1 s
+    and a 10 % rise past the road's limit ran a front wheel into lock before any sign."""
+
     # --- reference speed
     ref_decel_margin_mps2: float = 0.15
     """The reference speed follows the fastest wheel, but falls at no more than the
@@ -280,8 +324,13 @@ class AbsParams:
     ref_decel_max_mps2: float = 1.3 * GRAVITY_MPS2
 
     # --- scope
-    off_speed_mps: float = 1.5
-    """Below this reference speed the ABS stops controlling (the car is nearly stopped)."""
+    off_speed_mps: float = 0.5
+    """Below this reference speed the ABS stops controlling (the car is nearly stopped).
+    Not higher: the wheels then lock, and a locked tyre on dry asphalt gives 0.76 of the
+    peak (7.9 m/s^2 against 11.5): with 1.5 m/s the last 1.5 m/s of a stop took 0.19 s
+    where the road allows 0.13 (from 30 km/h: dry asphalt 0.671 -> 0.685, mu = 0.5
+    0.787 -> 0.820). Locks are scored above 15 km/h, wheels running past the car above
+    2 m/s."""
     rear_select_low: bool = True
     """Both rear channels follow the rear wheel with the lower speed (stability)."""
 
@@ -423,7 +472,8 @@ F_YAW_U = 70  # the yaw controller's error, rad/s (> 0: turning left of the stee
 F_PFRONT = 71  # 2: the front wheels' modelled pressures, low-passed, Pa
 F_YAW_DB = 73  # the yaw controller's deadband now, rad/s
 F_V0 = 74  # reference speed when braking began, m/s
-F_MOD = 75  # N_MF: the plant's valve unit (controllers.modulator's MF_* slots)
+F_LOW_DV0 = 75  # 4: deficit when the low-speed mode's sign hold began, m/s
+F_MOD = 79  # N_MF: the plant's valve unit (controllers.modulator's MF_* slots)
 F_MODEL = F_MOD + N_MF  # N_MF: the ECU's model of it
 N_F = F_MODEL + N_MF
 # int64 state (per control channel; booleans as 0 / 1), then the tick counts of the calibration
@@ -457,7 +507,10 @@ I_YAW_ON = 65
 I_LOW_SIGN = 66  # 4: consecutive ticks with a_rel below -a relative (low-speed mode)
 I_LOW_CONFIRM = 70
 I_YAW_STEERED = 71  # the driver has steered during this stop (no heading hold)
-N_I = 72
+I_LOW_HOLDING = 72  # 4: low-speed mode: a sign of instability holds the pressure, unconfirmed
+I_LOW_FIRST = 76  # 4: low-speed mode: no instability yet in this stop (the first build)
+I_SLOW_RISE_TICKS = 80
+N_I = 81
 # float64 calibration, built at reset (AbsParams fields, and what follows from them)
 P_RADIUS = 0
 P_PERIOD = 1
@@ -532,7 +585,18 @@ P_LOW_CREEP_A_REL = 73
 P_LOW_CREEP_BACK_OFF = 74
 P_SLIP_HOLD_MAX = 75
 P_ACCEL_SCALE = 76
-N_P = 77
+P_SLOW_START = 77
+P_SLOW_SIGN_SLIP = 78
+P_SLOW_GROWTH = 79
+P_SLOW_GROWTH_MIN = 80
+P_SLOW_DV_MIN = 81
+P_SLOW_CREEP_SLIP = 82
+P_SLOW_SLIP_HIGH = 83
+P_SLOW_DEEP_BACK_OFF = 84
+P_SLOW_RISE_FRACTION = 85
+P_SLOW_TAIL = 86
+P_SLOW_TAIL_RISE = 87
+N_P = 88
 
 SIGNAL_LAYOUT = (
     ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
@@ -624,31 +688,77 @@ def _enter(c, state, F, I, P, EF):
 @native.compiled_only
 def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
     """One ECU tick of channel ``c`` in the low-speed mode: the pressure is held at a
-    target below the last instability pressure, and the target only steps down."""
+    target below the last instability pressure, and the target only steps down. A stop
+    that began below ``slow_start_mps`` is in this mode from its first build and follows
+    the slow-start rules (``slow_*``, docs/abs.md 4.7)."""
     pm = EF[MF_PRESSURE + c]
+    slow = F[F_V0] < P[P_SLOW_START]
     if I[I_IN_LOW + c] == 0:
         I[I_IN_LOW + c] = 1
         I[I_LOW_WAIT + c] = 0
         I[I_LOW_FAST + c] = 0
         I[I_LOW_QUIET + c] = 0
+        I[I_LOW_HOLDING + c] = 0
         pu = F[F_PUNSTABLE + c]
         if I[I_STATE + c] == S_NORMAL or pu <= 0.0:
             F[F_PTARGET + c] = F[F_MASTER] * EF[MF_SOURCE + c]
+            I[I_LOW_FIRST + c] = 1
         else:
             F[F_PTARGET + c] = P[P_LOW_HOLD_FRACTION] * pu
+            I[I_LOW_FIRST + c] = 0
+    first = slow and I[I_LOW_FIRST + c] != 0
+    if first:
+        # no instability yet: the master is the limit (it may still be building)
+        F[F_PTARGET + c] = _max(F[F_PTARGET + c], F[F_MASTER] * EF[MF_SOURCE + c])
     v = F[F_REF] - dv
     stalled = dv > P[P_DV_MIN] and slip > P[P_STALLED_SLIP] \
         and v - F[F_VTICK + c] < P[P_STALLED_SPIN_UP] * P[P_ECU_DT]
     F[F_VTICK + c] = v
     deep = stalled or (dv > P[P_DV_MIN] and slip > P[P_SLIP_MAX])
-    creeping = dv > P[P_DV_MIN] and slip > P[P_LOW_SLIP] and a_rel < P[P_LOW_CREEP_A_REL]
+    if slow:
+        # at the speeds of a slow start the 0.5 m/s deficit of dv_min_mps is 6-50 % slip
+        creeping = dv > P[P_SLOW_DV_MIN] and slip > P[P_SLOW_CREEP_SLIP] \
+            and (a_rel < P[P_LOW_CREEP_A_REL] or slip > P[P_SLOW_SLIP_HIGH])
+    else:
+        creeping = dv > P[P_DV_MIN] and slip > P[P_LOW_SLIP] and a_rel < P[P_LOW_CREEP_A_REL]
     I[I_LOW_SIGN + c] = I[I_LOW_SIGN + c] + 1 if a_rel < P[P_MINUS_A_REL] else 0
     falling = I[I_LOW_SIGN + c] >= I[I_LOW_CONFIRM]
-    unstable = deep or creeping or falling
+    holding = False
+    confirmed = False
+    if slow:
+        # the sign only holds the pressure, and the deficit's growth over the hold
+        # confirms it: a build's transient on the lagging tyre ends with a_rel back above
+        # 0 (in the first build, the sign counts only past slow_sign_slip)
+        if I[I_LOW_HOLDING + c] == 0:
+            if falling and (not first or slip > P[P_SLOW_SIGN_SLIP]):
+                I[I_LOW_HOLDING + c] = 1
+                F[F_LOW_DV0 + c] = dv
+        elif a_rel > P[P_RESUME_A_REL]:
+            I[I_LOW_HOLDING + c] = 0
+        if I[I_LOW_HOLDING + c] != 0:
+            holding = True
+            grow = _max(P[P_SLOW_GROWTH] * F[F_REF], P[P_SLOW_GROWTH_MIN])
+            if dv > F[F_LOW_DV0 + c] + grow:
+                confirmed = True
+                F[F_LOW_DV0 + c] = dv  # each further growth by as much cuts again
+        falling = False
+    unstable = deep or creeping or falling or confirmed
+    if unstable:
+        I[I_LOW_FIRST + c] = 0
     if deep:
-        # a wheel near lock: release it at the full dump rate
-        F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_LOW_DEEP_BACK_OFF] * pm)
+        # a wheel near lock: release it at the full dump rate (after a slow start one
+        # step at a time: at 2 m/s the wheel takes ~0.1 s to spin up, sigma / V)
+        if not slow:
+            F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_LOW_DEEP_BACK_OFF] * pm)
+        elif pm <= F[F_PTARGET + c] + _min(P[P_LOW_TOL], 0.1 * F[F_PTARGET + c]):
+            F[F_PTARGET + c] = _min(F[F_PTARGET + c], P[P_SLOW_DEEP_BACK_OFF] * pm)
         I[I_LOW_FAST + c] = 1
+    elif confirmed:
+        # a confirmed runaway: released at the full rate, whatever the last back-off
+        F[F_PTARGET + c] = P[P_LOW_BACK_OFF] * _min(F[F_PTARGET + c], pm)
+        I[I_LOW_WAIT + c] = I[I_HOLD_WAIT]
+        I[I_LOW_FAST + c] = 1
+        I[I_LOW_QUIET + c] = 0
     elif I[I_LOW_WAIT + c] > 0:
         I[I_LOW_WAIT + c] -= 1
     elif unstable:
@@ -659,17 +769,33 @@ def _low_logic(c, a_rel, slip, dv, F, I, P, EF):
         I[I_LOW_WAIT + c] = I[I_HOLD_WAIT]
         I[I_LOW_FAST + c] = 0
         I[I_LOW_QUIET + c] = 0
+    elif holding:
+        I[I_LOW_QUIET + c] = 0
     else:
         # stable for a while at the target: the road may take more, try a step up
         I[I_LOW_QUIET + c] += 1
-        if I[I_LOW_QUIET + c] >= I[I_LOW_RISE_TICKS] and pm >= F[F_PTARGET + c] - P[P_LOW_TOL]:
+        if slow:
+            every = I[I_SLOW_RISE_TICKS]
+            rise = P[P_SLOW_RISE_FRACTION] if F[F_REF] > P[P_SLOW_TAIL] else P[P_SLOW_TAIL_RISE]
+        else:
+            every = I[I_LOW_RISE_TICKS]
+            rise = P[P_LOW_RISE_FRACTION]
+        if I[I_LOW_QUIET + c] >= every and pm >= F[F_PTARGET + c] - P[P_LOW_TOL]:
             I[I_LOW_QUIET + c] = 0
-            F[F_PTARGET + c] += _max(P[P_LOW_RISE_FRACTION] * F[F_PTARGET + c], P[P_STEP_MIN])
+            F[F_PTARGET + c] += _max(rise * F[F_PTARGET + c], P[P_STEP_MIN])
     target = F[F_PTARGET + c]
     # the band, at most a tenth of the target (on ice the target is 2 bar)
     tol = _min(P[P_LOW_TOL], 0.1 * target)
     if pm > target + tol:
         I[I_STATE + c] = S_DUMP
+        I[I_PULSE_MS + c] = 0
+    elif holding:
+        I[I_STATE + c] = S_HOLD_1
+        I[I_PULSE_MS + c] = 0
+    elif pm < target - tol and not unstable and first:
+        # the first build of a slow start: the inlet open (the plant's build rate, as the
+        # normal cycle builds) until the first instability
+        I[I_STATE + c] = S_NORMAL
         I[I_PULSE_MS + c] = 0
     elif pm < target - tol and not unstable:
         if I[I_STATE + c] != S_PULSE:
@@ -881,7 +1007,8 @@ def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
                                                          P[P_REAR_EXCESS_MIN]) else 0
             I[I_TOO_DEEP + c] = 1 if low_mu and ex > _max(P[P_REAR_EXCESS_DUMP] * ref,
                                                            P[P_REAR_EXCESS_DUMP_MIN]) else 0
-        if active and (I[I_IN_LOW + c] != 0 or ref < P[P_LOW_MODE_SPEED]):
+        if active and (I[I_IN_LOW + c] != 0 or ref < P[P_LOW_MODE_SPEED]
+                       or F[F_V0] < P[P_SLOW_START]):
             _low_logic(c, F[F_ACC + j] + decel, F[F_SLIP + j], F[F_DV + j], F, I, P, EF)
         elif active:
             _logic(c, F[F_ACC + j], F[F_ACC + j] + decel, F[F_SLIP + j], F[F_DV + j],
@@ -1160,6 +1287,17 @@ class AbsController(Controller):
         q[P_LOW_RISE_FRACTION] = p.low_mode_rise_fraction
         q[P_LOW_TOL] = p.low_mode_tol_pa
         q[P_LOW_SLIP] = p.low_mode_slip
+        q[P_SLOW_START] = p.slow_start_mps
+        q[P_SLOW_SIGN_SLIP] = p.slow_sign_slip
+        q[P_SLOW_GROWTH] = p.slow_growth
+        q[P_SLOW_GROWTH_MIN] = p.slow_growth_min_mps
+        q[P_SLOW_DV_MIN] = p.slow_dv_min_mps
+        q[P_SLOW_CREEP_SLIP] = p.slow_creep_slip
+        q[P_SLOW_SLIP_HIGH] = p.slow_slip_high
+        q[P_SLOW_DEEP_BACK_OFF] = p.slow_deep_back_off
+        q[P_SLOW_RISE_FRACTION] = p.slow_rise_fraction
+        q[P_SLOW_TAIL] = p.slow_tail_mps
+        q[P_SLOW_TAIL_RISE] = p.slow_tail_rise
         q[P_YAW] = 1.0 if p.yaw_control else 0.0
         q[P_YAW_GAIN] = p.yaw_gain_pa_per_rad_s
         q[P_YAW_HEADING] = p.yaw_heading_time_s
@@ -1213,6 +1351,7 @@ class AbsController(Controller):
         m[I_HOLD1_MAX] = max(1, round(p.hold_confirm_max_s / p.ecu_period_s))
         m[I_QUIET_TICKS] = max(1, round(p.quiet_s / p.ecu_period_s))
         m[I_LOW_RISE_TICKS] = max(1, round(p.low_mode_rise_s / p.ecu_period_s))
+        m[I_SLOW_RISE_TICKS] = max(1, round(p.slow_rise_s / p.ecu_period_s))
         m[I_LOW_CONFIRM] = max(1, round(p.low_mode_confirm_s / p.ecu_period_s))
         m[I_CHANNELS] = 3 if p.rear_select_low else 4
         self._native_ctx = None
