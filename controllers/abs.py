@@ -294,6 +294,13 @@ class AbsParams:
     slow_rise_fraction: float = 0.1
     slow_rise_s: float = 0.03
     """``low_mode_rise_fraction`` and ``low_mode_rise_s`` after a slow start..."""
+    slow_off_speed_mps: float = 0.5
+    """``off_speed_mps`` after a slow start: below it the wheels lock, and a locked tyre on
+    dry asphalt gives 0.76 of the peak (7.9 m/s^2 against 11.5): with 1.5 m/s the last
+    1.5 m/s of the stop from 30 km/h took 0.19 s where the road allows 0.13 (dry asphalt
+    0.671 -> 0.685, mu = 0.5 0.787 -> 0.820 with this alone, before the other rules).
+    Not for the stops from higher speeds: from 100 km/h on snow, where the reference reads
+    low at the end, a rear wheel then ran 3 % past the car at 2 m/s (issue 10's 1 %)."""
     slow_tail_mps: float = 3.0
     slow_tail_rise: float = 0.02
     """...and the rise below this reference speed: at 2-3 m/s the tyre's lag is 0.1 s
@@ -324,13 +331,9 @@ class AbsParams:
     ref_decel_max_mps2: float = 1.3 * GRAVITY_MPS2
 
     # --- scope
-    off_speed_mps: float = 0.5
+    off_speed_mps: float = 1.5
     """Below this reference speed the ABS stops controlling (the car is nearly stopped).
-    Not higher: the wheels then lock, and a locked tyre on dry asphalt gives 0.76 of the
-    peak (7.9 m/s^2 against 11.5): with 1.5 m/s the last 1.5 m/s of a stop took 0.19 s
-    where the road allows 0.13 (from 30 km/h: dry asphalt 0.671 -> 0.685, mu = 0.5
-    0.787 -> 0.820). Locks are scored above 15 km/h, wheels running past the car above
-    2 m/s."""
+    After a slow start: ``slow_off_speed_mps``."""
     rear_select_low: bool = True
     """Both rear channels follow the rear wheel with the lower speed (stability)."""
 
@@ -596,7 +599,8 @@ P_SLOW_DEEP_BACK_OFF = 84
 P_SLOW_RISE_FRACTION = 85
 P_SLOW_TAIL = 86
 P_SLOW_TAIL_RISE = 87
-N_P = 88
+P_SLOW_OFF_SPEED = 88
+N_P = 89
 
 SIGNAL_LAYOUT = (
     ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
@@ -934,6 +938,7 @@ def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
     if not started:
         I[I_STARTED] = 1
         F[F_REF] = vmax
+        F[F_V0] = vmax  # a run that brakes from its first tick
     else:
         slope = decel + P[P_REF_DECEL_MARGIN]
         if slope < P[P_REF_DECEL_MIN]:
@@ -961,7 +966,10 @@ def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
         F[F_DECEL_LP] += P[P_DECEL_LP_GAIN] * (road - F[F_DECEL_LP])
     else:
         F[F_DECEL_LP] = P[P_REF_DECEL_MAX]
-    active = pedal > 0.0 and ref > P[P_OFF_SPEED]
+    if pedal <= 0.0:
+        F[F_V0] = ref  # until braking begins: then the stop's start speed
+    off = P[P_SLOW_OFF_SPEED] if F[F_V0] < P[P_SLOW_START] else P[P_OFF_SPEED]
+    active = pedal > 0.0 and ref > off
     # GMA: the limit rises at its rate, and falls back with the difference
     if P[P_GMA] != 0.0 and active:
         dp = abs(EF[MF_PRESSURE + 0] - EF[MF_PRESSURE + 1])
@@ -991,8 +999,6 @@ def _ecu(accel_x, pedal, yaw, steer, F, I, P, MI, EF, sig):
     else:
         F[F_PSI] = 0.0
         F[F_YAW_U] = 0.0
-        if not active:
-            F[F_V0] = ref
         I[I_YAW_ON] = 0
     nch = I[I_CHANNELS]
     for c in range(nch):
@@ -1298,6 +1304,7 @@ class AbsController(Controller):
         q[P_SLOW_RISE_FRACTION] = p.slow_rise_fraction
         q[P_SLOW_TAIL] = p.slow_tail_mps
         q[P_SLOW_TAIL_RISE] = p.slow_tail_rise
+        q[P_SLOW_OFF_SPEED] = p.slow_off_speed_mps
         q[P_YAW] = 1.0 if p.yaw_control else 0.0
         q[P_YAW_GAIN] = p.yaw_gain_pa_per_rad_s
         q[P_YAW_HEADING] = p.yaw_heading_time_s

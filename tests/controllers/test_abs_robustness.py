@@ -44,9 +44,6 @@ SLIP_OVER = {  # (case, road): the largest slip above 15 km/h at this commit
 """Where the ABS still runs a wheel past 0.25 slip (its reference speed reads 3-8 % low
 below ~60 km/h on dry asphalt, so its slip-growth test comes late: docs/abs.md 4.6)."""
 
-SLOW_BELOW = {"dry_asphalt": 0.67, "mu=0.5": 0.79}
-"""From 30 km/h: the efficiency reached on these roads at this commit (docs/abs.md 4.4)."""
-
 
 def _marked(pairs, over: dict, what: str):
     return [pytest.param(*p, marks=pytest.mark.xfail(
@@ -87,10 +84,7 @@ def slow_stops():
             for road in mismatch.SURFACES}
 
 
-@pytest.mark.parametrize("road", [
-    pytest.param(r, marks=pytest.mark.xfail(
-        strict=True, reason=f"efficiency {SLOW_BELOW[r]:.2f} at this commit (docs/abs.md 4.4)"))
-    if r in SLOW_BELOW else r for r in mismatch.SURFACES])
+@pytest.mark.parametrize("road", mismatch.SURFACES)
 def test_from_30_kmh_efficiency_at_least_0_80(slow_stops, road):
     s = slow_stops[road]
     assert s["outcome"] == "stopped"
