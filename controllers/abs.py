@@ -134,6 +134,13 @@ class AbsParams:
     reference speed confirms the wheel is past the peak of its mu-slip curve: dump.
     Smaller: earlier dumps on steep curves (asphalt), but false dumps on flat ones
     (cobblestone peaks at 40 % slip), where a stable wheel settles slowly."""
+    hold_growth_lead_s: float = 0.015
+    """...judged on the deficit extrapolated this far ahead with its present rate (-a_rel,
+    when the wheel falls behind): the valve delay (3 ms), the ECU period (5 ms) and the
+    filter's lag pass before a dump acts, and a wheel diving fast on asphalt went on to
+    0.25-0.34 slip in the dump that the growth test started late (13 of the 27 mismatch
+    cases from 100 km/h over 0.25; with this, 6; 0.02 s: 5, but dry cobblestone, whose
+    stable wheels settle slowly, 0.810; 0.03 s: cobblestone 0.76; docs/abs.md 4.7)..."""
     dv_growth_min_mps: float = 0.4
     """...but at least this much growth..."""
     dv_growth_low_speed_m2s2: float = 5.0
@@ -600,7 +607,8 @@ P_SLOW_RISE_FRACTION = 85
 P_SLOW_TAIL = 86
 P_SLOW_TAIL_RISE = 87
 P_SLOW_OFF_SPEED = 88
-N_P = 89
+P_HOLD_LEAD = 89
+N_P = 90
 
 SIGNAL_LAYOUT = (
     ("abs_phase", "code: 0 off, 1 build, 2 hold, 3 dump", 4),
@@ -859,7 +867,10 @@ def _logic(c, a, a_rel, slip, dv, F, I, P, EF):
         low = P[P_DV_GROWTH_LOW] / _max(1.0, ref)
         grow = _max(grow, low)
         recovering = (a_rel - a_rel_prev) > P[P_RECOVERING] * P[P_ECU_DT]
-        if slip_ok and (slip > P[P_SLIP_MAX] or (dv > F[F_DV0 + c] + grow and slip > P[P_SLIP_MIN]
+        # the deficit's growth judged where its present rate takes it within the lead (a
+        # wheel diving fast is past the test by the time the valves act)
+        dv_ahead = dv - P[P_HOLD_LEAD] * _min(a_rel, 0.0)
+        if slip_ok and (slip > P[P_SLIP_MAX] or (dv_ahead > F[F_DV0 + c] + grow and slip > P[P_SLIP_MIN]
                                                  and not recovering)) \
                 or (I[I_TOO_DEEP + c] != 0 and not recovering) \
                 or (slip_ok and slip > P[P_SLIP_HOLD_MAX] and a_rel < P[P_MINUS_A_REL]
@@ -1163,8 +1174,10 @@ _POSITIVE = ("yaw_heading_time_s", "yaw_leak_s")
 _NOT_NEGATIVE = ("yaw_gain_pa_per_rad_s", "yaw_rate_weight", "yaw_deadband_rad_s",
                  "yaw_drift_free_m", "yaw_max_pa", "yaw_steer_max_rad",
                  "yaw_pressure_filter_s", "low_mode_confirm_s", "low_mode_tol_pa",
-                 "low_mode_slip")
-_FRACTIONS = (("low_mode_creep_back_off", 0.0, 1.0), ("slip_hold_max", 0.0, 1.0))
+                 "low_mode_slip", "hold_growth_lead_s", "slow_growth", "slow_growth_min_mps",
+                 "slow_dv_min_mps", "slow_rise_fraction", "slow_tail_rise")
+_FRACTIONS = (("low_mode_creep_back_off", 0.0, 1.0), ("slip_hold_max", 0.0, 1.0),
+              ("slow_deep_back_off", 0.0, 1.0))
 """(option, lowest (excluded), highest): what the low-speed creep rule and the slip
 ceiling can work with."""
 
@@ -1305,6 +1318,7 @@ class AbsController(Controller):
         q[P_SLOW_TAIL] = p.slow_tail_mps
         q[P_SLOW_TAIL_RISE] = p.slow_tail_rise
         q[P_SLOW_OFF_SPEED] = p.slow_off_speed_mps
+        q[P_HOLD_LEAD] = p.hold_growth_lead_s
         q[P_YAW] = 1.0 if p.yaw_control else 0.0
         q[P_YAW_GAIN] = p.yaw_gain_pa_per_rad_s
         q[P_YAW_HEADING] = p.yaw_heading_time_s

@@ -27,27 +27,20 @@ MAX_SLIP = 0.25  # issue 16: largest slip above 15 km/h
 CASES = [(c, r) for c in mismatch.CASES for r in mismatch.SURFACES]
 
 SLIP_OVER = {  # (case, road): the largest slip above 15 km/h at this commit
-    ("mass +25 %", "dry_asphalt"): 0.28,
-    ("mass -15 %", "dry_asphalt"): 0.30,
-    ("mass -15 %", "mu=0.5"): 0.26,
-    ("mass -15 %", "snow"): 0.34,
-    ("pad mu +25 %", "dry_asphalt"): 0.29,
-    ("pad mu -25 %", "dry_asphalt"): 0.31,
-    ("cg height +20 %", "dry_asphalt"): 0.252,
-    ("cg height +20 %", "snow"): 0.26,
-    ("tyre radius -3 %", "dry_asphalt"): 0.26,
-    ("tyre radius +3 %", "dry_asphalt"): 0.28,
-    ("tyre radius +3 %", "snow"): 0.27,
-    ("sensor noise x3", "dry_asphalt"): 0.27,
-    ("sensor noise x3", "snow"): 0.28,
+    ("mass +25 %", "dry_asphalt"): 0.262,
+    ("pad mu +25 %", "snow"): 0.281,
+    ("pad mu -25 %", "dry_asphalt"): 0.261,
+    ("cg height +20 %", "dry_asphalt"): 0.256,
+    ("tyre radius -3 %", "snow"): 0.268,
+    ("sensor noise x3", "dry_asphalt"): 0.319,
 }
 """Where the ABS still runs a wheel past 0.25 slip (its reference speed reads 3-8 % low
-below ~60 km/h on dry asphalt, so its slip-growth test comes late: docs/abs.md 4.6)."""
+below ~60 km/h on dry asphalt, so its slip-growth test comes late: docs/abs.md 4.6, 4.7)."""
 
 
 def _marked(pairs, over: dict, what: str):
     return [pytest.param(*p, marks=pytest.mark.xfail(
-        strict=True, reason=f"{what} {over[p]:.3f} at this commit (docs/abs.md 4.6)"))
+        strict=True, reason=f"{what} {over[p]:.3f} at this commit (docs/abs.md 4.6, 4.7)"))
         if p in over else p for p in pairs]
 
 
@@ -94,7 +87,8 @@ def test_from_30_kmh_efficiency_at_least_0_80(slow_stops, road):
 @pytest.mark.parametrize("option", ["yaw_leak_s=0", "yaw_heading_time_s=0",
                                     "yaw_pressure_filter_s=-0.005", "low_mode_confirm_s=-1",
                                     "accel_pitch_fraction=-1", "slip_hold_max=0",
-                                    "low_mode_creep_back_off=1.5"])
+                                    "low_mode_creep_back_off=1.5", "hold_growth_lead_s=-0.01",
+                                    "slow_deep_back_off=0"])
 def test_an_option_the_abs_cannot_run_with_is_one_line_and_exit_2(option, capsys):
     """The heading hold's and the low-speed rules' options are checked before the run
     (a zero time the kernel divides by ended in a traceback from the compiled step)."""
