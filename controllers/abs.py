@@ -24,8 +24,10 @@ build-up delay (GMA) lets the higher-pressure front wheel build only while the l
 difference is below a slowly rising limit (split mu). A wheel that stands still after a
 dump keeps dumping (a step from high to low mu, 4.3); below 8 m/s each channel holds its
 pressure below the last instability pressure instead of cycling, so that no dump swings
-a wheel past the car (4.4); and a stable wheel whose pressure has passed the last
-instability pressure builds in growing steps (a step from low to high mu, 4.5).
+a wheel past the car (4.4); a stop that begins below 10 m/s is in that mode from its
+first build, with the inlets open until a confirmed instability (4.7); and a stable wheel
+whose pressure has passed the last instability pressure builds in growing steps (a step
+from low to high mu, 4.5).
 
 Phase codes published in ``abs_phase`` (per wheel): 0 off (not controlling: inlet open,
 outlet closed, the caliper follows the master), 1 build (restore pulse, stepped build or
