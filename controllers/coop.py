@@ -147,7 +147,9 @@ ABLATIONS = (
     ("mu probe", ("the initial mu probe (off: mu_max until a wheel slips)", {"mu_probe": False})),
     ("pressure cap", ("the per-wheel cap on the booster pressure", {"pressure_cap": False})),
     ("regen reserve", ("the motors' torque reserve for the trim", {"regen_reserve": 0.0})),
-    ("booster lead", ("the lead on the pressure target", {"booster_lead_s": 0.0})),
+    ("booster shaping", ("the shaped pressure command through the booster's inverse "
+                         "(and the lead it replaces)",
+                         {"booster_shaping_rad_s": 0.0, "booster_lead_s": 0.0})),
     ("motor lead", ("the motors' friction cancellation extrapolated by their lag",
                     {"motor_lead": False})),
     ("over-slip hand-over", ("a front wheel's trim handed to the booster beyond "
@@ -193,13 +195,16 @@ class CoopTuning:
     to rise from ``mu_initial`` at ``probe_rate_per_s``. False: it is assumed to be
     ``mu_max`` until the wheels' slip says otherwise (the booster builds to the ideal
     curve's pressure at once, as the paper's eq 19-22 with nothing measured yet)."""
-    mu_initial: float = 0.15
-    """mu assumed when braking starts, before any wheel has slipped: low enough that the
-    motors alone can hold it at 100 km/h (no booster pressure yet on an unknown road)."""
+    mu_initial: float = 0.2
+    """mu assumed when braking starts, before any wheel has slipped: about snow's peak
+    (0.19), which the motors and a few bar of line pressure hold at 100 km/h. 0.15 until
+    issue 12's stopping distance (dry asphalt's 100-0 km/h stop: 0.2 is 0.5 % shorter)."""
     probe_rate_per_s: float = 8.0
     """Rise of the assumed mu while a wheel has not yet shown slip (0.15 to 1.15 in 0.17 s)."""
-    mu_rise_rate_per_s: float = 8.0
-    """Slew limit of mu_est upward; downward it follows within ``mu_fall_tau_s``."""
+    mu_rise_rate_per_s: float = 16.0
+    """Slew limit of mu_est upward (a wheel whose curve is measured); downward it follows
+    within ``mu_fall_tau_s``. 8 /s until issue 12: from 0.65 at the first slip to dry
+    asphalt's 1.1 took 0.06 s, with 2.2 m/s^2 of the deceleration missing for it."""
     mu_fall_tau_s: float = 0.05
     mu_max: float = 1.4
     mu_min: float = 0.02
@@ -210,8 +215,11 @@ class CoopTuning:
     """Slip target: the rising-side slip at 99 % of the identified curve's peak, but not
     below this (every Figure 11 curve but the asphalt/cobblestone ones is flat there)."""
     slip_target_max: float = 0.35
-    slip_learned: float = 0.015
-    """A wheel's curve counts as measured once its slip has passed this."""
+    slip_learned: float = 0.01
+    """A wheel's curve counts as measured once its slip has passed this (0.015 until
+    issue 12: snow's curve is at 77 % of its peak there, and the probe, still rising, had
+    overshot it by then; at 0.01 snow's largest slip stays 0.16 with the faster rise
+    above)."""
     id_forget_tau_s: float = 1.0
     """Memory of the curve fit (exponential forgetting)."""
     id_hysteresis: float = 0.7
@@ -234,10 +242,27 @@ class CoopTuning:
     regen_reserve: float = 0.15
     """Fraction of the motors' torque envelope kept free for the slip trim, each way."""
     booster_lead_s: float = 0.03
-    """Lead time on the pressure target: the booster's ramp lag 2 zeta / w_n (0.062 s for
-    22.6 rad/s, zeta 0.8). 0 switches the lead off."""
+    """Lead time on the pressure target, used only with ``booster_shaping_rad_s = 0``:
+    the booster lags a ramp by 2 zeta / w_n (0.062 s for 22.6 rad/s, zeta 0.8). 0
+    switches the lead off."""
     booster_lead_filter_s: float = 0.01
     """Low-pass on the target's rate of change used by the lead."""
+    booster_shaping_rad_s: float = 90.0
+    """In place of the lead: the pressure target passes a critically damped second-order
+    reference at this frequency with its slope limited to ``booster_shaping_rate_pa_s``,
+    and the command is the calibrated booster's second order inverted on that reference,
+    ``r + (2 zeta / w_n) dr/dt + (1 / w_n^2) d2r/dt2`` (its dead time is not inverted).
+    The line pressure then follows the target within about 2 / this (22 ms) instead of
+    the booster's 2 zeta / w_n (62 ms), the first bars included, which a lead on the
+    target's slope does not advance (a booster at rest answers with zero slope). Issue
+    12: the 100-0 km/h dry stop 1.2 % shorter; 120 rad/s was shorter still but took
+    mu = 0.5's largest slip past the paper's 15 %. 0: the lead instead."""
+    booster_shaping_time_s: float = 1e9
+    radius_lam_mu: float = 0.0
+    radius_lam_lo: float = -1e9
+    booster_shaping_rate_pa_s: float = 9.0e7
+    """Slope limit of that reference, 900 bar/s: below the booster's own 1000 bar/s, so
+    the inverse never asks for a slope the booster cannot give."""
     motor_lead: bool = True
     """The motors cancel the friction of the line pressure extrapolated by their own
     delay plus time constant (the calibration's), not the present one. False: eq 23 as
@@ -317,6 +342,17 @@ class CoopTuning:
     """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
     reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
     estimate off."""
+    radius_release_s: float = 0.15
+    """The reference wheel's braking is taken off over this long, and its measurement
+    starts the release's settle time (``radius_params``' ``settle_s``, 0.06 s, or three
+    relaxation lengths) *after* that. Until issue 12 the wheel was let go over
+    ``dyc_release_s`` (0.15 s) and measured 0.06 s after the release began, while it still
+    braked: the faster brake application of issue 12 left a tyre 3 % smaller on dry
+    asphalt with k = 0.942 (truth 0.969) and 0.853 efficiency. 0.05 s ran the wheel 1.3 %
+    past the car."""
+    radius_watch_fraction: float = 0.3
+    """The sign of drift is looked for once the speed has fallen by this fraction
+    (``radius_params``' ``watch_fraction``)."""
     radius_max_slip: float = 0.01
     """A radius measurement whose reference wheel still slips more than this is discarded
     (:func:`controllers.radius.radius_params`' ``lam_max``, 0.03 there). The wheel is let
@@ -331,13 +367,14 @@ class CoopTuning:
  P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD, P_LEADLP,
  P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC, P_TRACK,
  P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0,
- P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON) = range(N_V, N_V + 55)
-N_P = N_V + 55
+ P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON, P_SHW,
+ P_SHR, P_BZW, P_BIW2, P_RADREL, P_SHT, P_LAMMU, P_LAMLO) = range(N_V, N_V + 63)
+N_P = N_V + 63
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
- S_DPM, S_AYR, S_AYD) = range(16)
-N_S = 16
+ S_DPM, S_AYR, S_AYD, S_RF, S_DRF) = range(18)
+N_S = 18
 AY_TAU_S = 0.5
 """Low-pass of the two lateral accelerations of a steered turn (gyro, steering): a steady
 turn passes, a driver's corrections against a yaw disturbance average out."""
@@ -508,7 +545,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
                    prm[P_VUPRATE])
     # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
     kr = int(wst[W_SEL, REF_WHEEL])
-    lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
+    mu_ref = wst[W_MU, REF_WHEEL]
+    if mu_ref < prm[P_LAMMU] * tab[kr, SH_PEAK_MU]:
+        mu_ref = prm[P_LAMMU] * tab[kr, SH_PEAK_MU]
+    lam_ref = wst[W_RHO, REF_WHEEL] / (mu_ref * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
+    if lam_ref < prm[P_LAMLO]:
+        lam_ref = prm[P_LAMLO]
     v = radius_step_compiled(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
                     kbr * p_meas, gear, w[REF_WHEEL], prm[V_TMAX], prm[V_PDRIVE],
                     0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
@@ -716,8 +758,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if t_des < 0.0 or not braking:
             t_des = 0.0
         if i == rel_w:  # the reference wheel rolls free: its motor cancels the friction
-            # (its braking taken off over ``dyc_release_s``, as the yaw control's)
-            t_rel = wst[W_TPREV, i] - t_tgt * prm[P_DYCREL]
+            # (its braking taken off over ``radius_release_s``)
+            t_rel = wst[W_TPREV, i] - t_tgt * prm[P_RADREL]
             t_rel = t_rel if t_rel > 0.0 else 0.0
             t_des = t_des if t_des < t_rel else t_rel
             trim = 0.0
@@ -914,13 +956,27 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         p_t = lo_p if lo_p < hi_p else hi_p
         if p_t < 0.0:
             p_t = 0.0
-        # lead on the pressure target: the booster lags a ramp by about 2 zeta / w_n;
-        # commanding P_t + T_lead dP_t/dt makes the line pressure follow P_t without that
-        # lag, so the target can rise quickly yet stop where the estimate says
+        # lead on the pressure target (without the shaping below): the booster lags a
+        # ramp by about 2 zeta / w_n; commanding P_t + T_lead dP_t/dt makes the line
+        # pressure follow P_t without that lag
         dpt = (p_t - st[S_PT]) / dt
         st[S_DPT] += prm[P_LEADLP] * (dpt - st[S_DPT])
         st[S_PT] = p_t
         p_cmd = p_t + prm[P_LEAD] * st[S_DPT]
+        wf = prm[P_SHW]
+        if wf > 0.0 and st[S_TBRK] < prm[P_SHT]:
+            # (booster_shaping_rad_s) the reference and its two derivatives, Euler at
+            # the period (w_f dt = 0.18), and the command the booster's inverse asks
+            acc = wf * wf * (p_t - st[S_RF]) - 2.0 * wf * st[S_DRF]
+            vr = st[S_DRF] + acc * dt
+            if vr > prm[P_SHR]:
+                vr = prm[P_SHR]
+            elif vr < -prm[P_SHR]:
+                vr = -prm[P_SHR]
+            acc = (vr - st[S_DRF]) / dt
+            st[S_DRF] = vr
+            st[S_RF] += vr * dt
+            p_cmd = st[S_RF] + prm[P_BZW] * vr + prm[P_BIW2] * acc
         if p_cmd < 0.0:
             p_cmd = 0.0
         elif p_cmd > prm[V_PMAX]:
@@ -928,6 +984,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     else:
         st[S_PT] = 0.0
         st[S_DPT] = 0.0
+        st[S_RF] = 0.0
+        st[S_DRF] = 0.0
     # ---- motors, eq 23 with the measured friction torque, as it will be when the
     # motor's torque arrives (its delay and time constant later): against a falling
     # line pressure the cancellation of the present friction turns into drive on a
@@ -1116,7 +1174,16 @@ class CoopController(Controller):
         q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
         q[P_SLIPPI] = 1.0 if tu.slip_pi else 0.0
         q[P_CAPON] = 1.0 if tu.pressure_cap else 0.0
+        q[P_SHW] = tu.booster_shaping_rad_s
+        q[P_SHR] = tu.booster_shaping_rate_pa_s
+        q[P_SHT] = tu.booster_shaping_time_s
+        q[P_LAMMU] = tu.radius_lam_mu
+        q[P_LAMLO] = tu.radius_lam_lo
+        wn = p.booster.natural_frequency_rad_s
+        q[P_BZW] = 2.0 * p.booster.damping_ratio / wn
+        q[P_BIW2] = 1.0 / (wn * wn)
         q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
+        q[P_RADREL] = dt / tu.radius_release_s if tu.radius_release_s > 0.0 else 1.0
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
@@ -1128,7 +1195,8 @@ class CoopController(Controller):
         self.idb[:] = 0.0
         self.rprm = radius_params(dt, t.relaxation_length_m,
                                   release_fraction=tu.radius_release_fraction,
-                                  lam_max=tu.radius_max_slip)
+                                  lam_max=tu.radius_max_slip,
+                                  watch_fraction=tu.radius_watch_fraction)
         self.rad[:] = radius_state()
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._fallback_nm = np.zeros(4)
