@@ -257,9 +257,6 @@ class CoopTuning:
     target's slope does not advance (a booster at rest answers with zero slope). Issue
     12: the 100-0 km/h dry stop 1.2 % shorter; 120 rad/s was shorter still but took
     mu = 0.5's largest slip past the paper's 15 %. 0: the lead instead."""
-    booster_shaping_time_s: float = 1e9
-    radius_lam_mu: float = 0.0
-    radius_lam_lo: float = -1e9
     booster_shaping_rate_pa_s: float = 9.0e7
     """Slope limit of that reference, 900 bar/s: below the booster's own 1000 bar/s, so
     the inverse never asks for a slope the booster cannot give."""
@@ -329,6 +326,15 @@ class CoopTuning:
     yaw_moment_allowed_rate_nm_s: float = 3500.0
     """...built up at this rate from the start of braking (the driver's time to react, as
     the yaw-moment build-up delay of an ABS)."""
+    yaw_moment_split_only: bool = True
+    """The braking targets' left/right moment is let into the reference (and fed
+    forward beyond the allowance) only on a split road (``split_mu_ratio``). On a
+    uniform road that difference is the scatter of the per-wheel mu estimates: with the
+    README's sensor noise it swung the reference by +-2.7 deg/s and the yaw control took
+    a rear wheel's braking off for 0.1-0.6 s at a time; with a tyre 3 % smaller that held
+    wheel's estimate (its slip read high) fell, its target with it, the reference swung
+    further and the control took the braking off the whole side (dry asphalt: the front
+    left from 0.10 to 0.025 slip for 0.25 s). Until issue 12: False (always)."""
     yaw_guard_start_deg: float = 3.0
     """Heading change since brake start (the gyro integrated) toward the braking moment
     at which the allowance starts to shrink..."""
@@ -342,23 +348,23 @@ class CoopTuning:
     """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
     reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
     estimate off."""
-    radius_release_s: float = 0.15
-    """The reference wheel's braking is taken off over this long, and its measurement
-    starts the release's settle time (``radius_params``' ``settle_s``, 0.06 s, or three
-    relaxation lengths) *after* that. Until issue 12 the wheel was let go over
-    ``dyc_release_s`` (0.15 s) and measured 0.06 s after the release began, while it still
-    braked: the faster brake application of issue 12 left a tyre 3 % smaller on dry
-    asphalt with k = 0.942 (truth 0.969) and 0.853 efficiency. 0.05 s ran the wheel 1.3 %
-    past the car."""
-    radius_watch_fraction: float = 0.3
-    """The sign of drift is looked for once the speed has fallen by this fraction
-    (``radius_params``' ``watch_fraction``)."""
+    radius_watch_fraction: float = 0.35
+    """The sign of drift (:mod:`controllers.radius`, ``watch_fraction``) is looked for
+    once the speed has fallen by this fraction: the largest mean mu estimate is taken
+    from there on. 0.3 until issue 12: with the faster brake application the rear
+    wheels' recovery from their first slip (mu_est at 1.4 for ~0.1 s) then still fell
+    inside the watch on the nominal dry car, whose estimate settled 8 % lower after it:
+    a false release, 0.940 -> 0.923."""
     radius_max_slip: float = 0.01
     """A radius measurement whose reference wheel still slips more than this is discarded
     (:func:`controllers.radius.radius_params`' ``lam_max``, 0.03 there). The wheel is let
-    go over ``dyc_release_s``; at 3 % a wheel still braked was read (pad mu -25 %,
-    mu = 0.5: k 1.017, the speed estimate then ran 25 % high at 2 m/s, the slip trim took
-    all braking off and the car rolled on for 115 s)."""
+    go over ``dyc_release_s`` and measured the settle time *after* that (``ramp_s``);
+    at 3 % a wheel still braked was read (pad mu -25 %, mu = 0.5: k 1.017, the speed
+    estimate then ran 25 % high at 2 m/s, the slip trim took all braking off and the car
+    rolled on for 115 s). Until issue 12 the settle time (0.06 s) ran from the release's
+    start, while the wheel still braked: the reading was discarded (slip 0.023) or taken
+    through the force observer's error (-0.054 slip on dry asphalt, k 0.942 for the
+    true 0.969), and only a wheel the yaw control had already let go gave a clean one."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -368,8 +374,8 @@ class CoopTuning:
  P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC, P_TRACK,
  P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0,
  P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON, P_SHW,
- P_SHR, P_BZW, P_BIW2, P_RADREL, P_SHT, P_LAMMU, P_LAMLO) = range(N_V, N_V + 63)
-N_P = N_V + 63
+ P_SHR, P_BZW, P_BIW2, P_YSPLIT) = range(N_V, N_V + 60)
+N_P = N_V + 60
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
@@ -382,8 +388,15 @@ turn passes, a driver's corrections against a yaw disturbance average out."""
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
  W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
- W_DYC, W_TTGT, W_DYCP, W_TPREV) = range(28)
-N_W = 28
+ W_DYC, W_TTGT, W_DYCP, W_TPREV, W_BN) = range(29)
+N_W = 29
+
+N_BUF = 2048
+"""Fit points kept per wheel for the re-expression at a radius re-anchor (4.1 s at the
+2 ms period: older points weigh under 2 % at ``id_forget_tau_s`` = 1 s)."""
+B_LAM, B_RHO, B_WT, B_V = range(4)
+N_B = 4
+"""Columns of a stored fit point: (filtered) slip, rho, weight, the speed estimate then."""
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -440,14 +453,51 @@ def _split(wst, ratio):  # pragma: no cover - compiled
     return ml < ratio * mr or mr < ratio * ml
 
 
+@compiled_only
+def _reexpress_fit(i, tab, buf, wst, ida, idb, forget, dv, ratio):  # pragma: no cover
+    """The rolling radius was re-anchored (scale ``ratio = k_new / k_old`` on every
+    wheel speed, ``dv`` added to the speed estimate): wheel ``i``'s points of this stop
+    are re-expressed as the new radius reads them and its curve fit is made again from
+    them alone (points of earlier stops, with the old radius, are dropped).
+
+    Before the re-anchor the speed estimate was off by a fixed offset (it integrates the
+    accelerometer, in true units, from a start the old radius read), so at a point's
+    time the speed was ``v + dv``, and its wheel's speed ``ratio`` times what was read:
+    ``1 - lam' = (1 - lam) ratio v / (v + dv)``."""
+    n = int(wst[W_BN, i])
+    if n == 0:
+        return
+    m = n if n < N_BUF else N_BUF
+    for k in range(tab.shape[0]):
+        ida[i, k] = 0.0
+        idb[i, k] = 0.0
+    wst[W_IDC, i] = 0.0
+    lmax = 0.0
+    for q in range(n - m, n):
+        r = i * N_BUF + q % N_BUF
+        vs = buf[r, B_V]
+        vn = vs + dv
+        if vn < 0.1:
+            continue
+        lam = 1.0 - (1.0 - buf[r, B_LAM]) * ratio * vs / vn
+        buf[r, B_LAM] = lam
+        buf[r, B_V] = vn
+        if lam > 0.0 and lam < 0.6:
+            fit_update(i, tab, lam, buf[r, B_RHO], buf[r, B_WT], forget, ida, idb, wst[W_IDC])
+            if lam > lmax:
+                lmax = lam
+    wst[W_LMAX, i] = lmax
+
+
 @numba.njit(cache=True)
 def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
-                regen_limit, motor_cmd, caliper_cmd, sig, rprm,
-                rad):  # pragma: no cover - compiled
+                regen_limit, motor_cmd, caliper_cmd, sig, rprm, rad,
+                buf):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
     the booster line) and ``sig``; returns the booster pressure command (Pa).
     ``regen_limit``: the battery's regenerative power limit per motor now (W, the BMS's
-    signal), below the calibrated motor's own limit when the battery takes less."""
+    signal), below the calibrated motor's own limit when the battery takes less.
+    ``buf``: this stop's fit points per wheel (``N_BUF`` rows a wheel, columns ``B_*``)."""
     dt = prm[V_DT]
     gear = prm[V_GEAR]
     m = prm[V_M]
@@ -545,15 +595,27 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
                    prm[P_VUPRATE])
     # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
     kr = int(wst[W_SEL, REF_WHEEL])
-    mu_ref = wst[W_MU, REF_WHEEL]
-    if mu_ref < prm[P_LAMMU] * tab[kr, SH_PEAK_MU]:
-        mu_ref = prm[P_LAMMU] * tab[kr, SH_PEAK_MU]
-    lam_ref = wst[W_RHO, REF_WHEEL] / (mu_ref * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
-    if lam_ref < prm[P_LAMLO]:
-        lam_ref = prm[P_LAMLO]
+    lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
+    if lam_ref < 0.0:
+        # the reference wheel's motor cancels its friction and never drives it: what
+        # force is left brakes it, so its slip is >= 0, and a negative estimate (-0.054 on
+        # dry asphalt, the force observer's error on a wheel whose true slip was within
+        # +-0.5 %) would scale its speed down by 5 % and the radius with it
+        lam_ref = 0.0
+    k_old = rad[RS_K]
+    v_old = v
     v = radius_step_compiled(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
                     kbr * p_meas, gear, w[REF_WHEEL], prm[V_TMAX], prm[V_PDRIVE],
                     0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
+    if rad[RS_K] != k_old:
+        # re-anchored: the curve fit was made of slips the old radius read (a tyre 3 %
+        # smaller: ~5 % high by then), which fit a flatter curve than the road's once
+        # the slips are read right (dry asphalt's wheels then ran to 0.75-0.99 slip)
+        ratio = rad[RS_K] / k_old
+        for i in range(4):
+            _reexpress_fit(i, tab, buf, wst, ida, idb, prm[P_FORGET], v - v_old, ratio)
+            wst[W_VW, i] *= ratio
+            wst[W_LAMF, i] = 1.0 - (1.0 - wst[W_LAMF, i]) * ratio * v_old / (v if v > 0.1 else 0.1)
     rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
     st[S_V] = v
     vd = v if v > 1.0 else 1.0
@@ -571,6 +633,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             wst[W_LEARN, i] = 0.0
             wst[W_PINT, i] = 0.0
             wst[W_LMAX, i] = 0.0
+            wst[W_BN, i] = 0.0
             if wst[W_MU, i] > prm[P_MU0]:
                 wst[W_MU, i] = prm[P_MU0]
         st[S_TBRK] = 0.0
@@ -619,6 +682,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if valid:
             fzk = 1e-3 * wst[W_FZ, i]
             fit_update(i, tab, lamf, rho, fzk * fzk, forget, ida, idb, wst[W_IDC])
+            r = i * N_BUF + int(wst[W_BN, i]) % N_BUF
+            buf[r, B_LAM] = lamf
+            buf[r, B_RHO] = rho
+            buf[r, B_WT] = fzk * fzk
+            buf[r, B_V] = v
+            wst[W_BN, i] += 1.0
             if lamf > wst[W_LMAX, i]:
                 wst[W_LMAX, i] = lamf
     for side in range(2):
@@ -758,8 +827,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if t_des < 0.0 or not braking:
             t_des = 0.0
         if i == rel_w:  # the reference wheel rolls free: its motor cancels the friction
-            # (its braking taken off over ``radius_release_s``)
-            t_rel = wst[W_TPREV, i] - t_tgt * prm[P_RADREL]
+            # (its braking taken off over ``dyc_release_s``, as the yaw control's)
+            t_rel = wst[W_TPREV, i] - t_tgt * prm[P_DYCREL]
             t_rel = t_rel if t_rel > 0.0 else 0.0
             t_des = t_des if t_des < t_rel else t_rel
             trim = 0.0
@@ -791,6 +860,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         fi = wst[W_TTGT, i] / wst[W_RR, i]
         mt += fi if i % 2 == 0 else -fi
     mt *= half_track
+    if prm[P_YSPLIT] > 0.0 and not _split(wst, prm[P_SPLIT]):
+        mt = 0.0
     m_allow = prm[P_YRATE] * st[S_TBRK]
     if m_allow > prm[P_YALLOW]:
         m_allow = prm[P_YALLOW]
@@ -964,7 +1035,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         st[S_PT] = p_t
         p_cmd = p_t + prm[P_LEAD] * st[S_DPT]
         wf = prm[P_SHW]
-        if wf > 0.0 and st[S_TBRK] < prm[P_SHT]:
+        if wf > 0.0:
             # (booster_shaping_rad_s) the reference and its two derivatives, Euler at
             # the period (w_f dt = 0.18), and the command the booster's inverse asks
             acc = wf * wf * (p_t - st[S_RF]) - 2.0 * wf * st[S_DRF]
@@ -1107,6 +1178,7 @@ class CoopController(Controller):
         self.ida = np.zeros((4, N_SHAPES))
         self.idb = np.zeros((4, N_SHAPES))
         self.rad = radius_state()
+        self.buf = np.zeros((4 * N_BUF, N_B))
 
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
@@ -1176,27 +1248,26 @@ class CoopController(Controller):
         q[P_CAPON] = 1.0 if tu.pressure_cap else 0.0
         q[P_SHW] = tu.booster_shaping_rad_s
         q[P_SHR] = tu.booster_shaping_rate_pa_s
-        q[P_SHT] = tu.booster_shaping_time_s
-        q[P_LAMMU] = tu.radius_lam_mu
-        q[P_LAMLO] = tu.radius_lam_lo
         wn = p.booster.natural_frequency_rad_s
         q[P_BZW] = 2.0 * p.booster.damping_ratio / wn
         q[P_BIW2] = 1.0 / (wn * wn)
         q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
-        q[P_RADREL] = dt / tu.radius_release_s if tu.radius_release_s > 0.0 else 1.0
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
+        q[P_YSPLIT] = 1.0 if tu.yaw_moment_split_only else 0.0
         q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
         q[P_CSTAR] = tu.yaw_ref_cornering_fraction * cs
         self.st[:] = 0.0
         self.wst[:] = 0.0
         self.ida[:] = 0.0
         self.idb[:] = 0.0
+        self.buf[:] = 0.0
         self.rprm = radius_params(dt, t.relaxation_length_m,
                                   release_fraction=tu.radius_release_fraction,
                                   lam_max=tu.radius_max_slip,
-                                  watch_fraction=tu.radius_watch_fraction)
+                                  watch_fraction=tu.radius_watch_fraction,
+                                  ramp_s=tu.dyc_release_s)
         self.rad[:] = radius_state()
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._fallback_nm = np.zeros(4)
@@ -1208,7 +1279,8 @@ class CoopController(Controller):
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
                     self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
-                    np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy())
+                    np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy(),
+                    self.buf.copy())
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
         cmd.booster_pressure_cmd_pa = coop_kernel(
@@ -1218,7 +1290,7 @@ class CoopController(Controller):
             float(sensors.demand_decel_mps2), float(sensors.yaw_rate_rad_s),
             float(sensors.steer_angle_rad), float(sensors.regen_power_limit_w),
             cmd.motor_torque_cmd_nm,
-            cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad)
+            cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad, self.buf)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel
             self._motor_fallback.step(t_s, sensors, fb)
@@ -1229,7 +1301,7 @@ class CoopController(Controller):
         controller's arrays, whose addresses the context holds (valid until the next
         :meth:`reset`)."""
         arrays = (self.prm, self.shapes, self.st, self.wst, self.ida, self.idb, self.rprm,
-                  self.rad)
+                  self.rad, self.buf)
         ctx = []
         for a in arrays:
             if not (a.flags.c_contiguous and a.dtype == np.float64):
@@ -1245,11 +1317,11 @@ class CoopController(Controller):
 
 
 def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
-    # the context: prm, shapes (2-D), st, wst (2-D), ida (2-D), idb (2-D), rprm, rad, as
-    # address and shape; then the signals' size
+    # the context: prm, shapes (2-D), st, wst (2-D), ida (2-D), idb (2-D), rprm, rad,
+    # buf (2-D), as address and shape; then the signals' size
     s = numba.carray(sens, (N_SENSORS,))
     c = numba.carray(cmd, (N_COMMANDS,))
-    x = numba.carray(ctx, (21,))
+    x = numba.carray(ctx, (24,))
     a1, a2 = f64_array_1d, f64_array_2d
     # the compiled path never has a booster fault (only a booster other than the model's
     # reports one, and such a run takes the Python path): no motor fallback here
@@ -1259,13 +1331,14 @@ def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
                        c[K_CALIPER:K_CALIPER + 4])
     p, a, d, y, st_rad, rg = (s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
                               s[S_REGEN])
-    g, rprm, rad = numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],))
+    g, rprm, rad = numba.carray(sig, (x[23],)), a1(x[16], (x[17],)), a1(x[18], (x[19],))
+    buf = a2(x[20], (x[21], x[22]))
     # the try holds the one call, its arguments made before it (none of them can raise):
     # on Python 3.11 numba splits a try's code at each instruction that could, and the
     # argument expressions inside it cost 2-3 s of the cold compile
     try:
         out = coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p, a, d, y, st_rad, rg, mot, cal,
-                          g, rprm, rad)
+                          g, rprm, rad, buf)
     except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
         c[K_ERROR] = 1.0
         return

@@ -41,8 +41,8 @@ from mjcoop.plant.native import compiled_only
 # -------------------------------------------------------------- parameters
 (RP_DT, RP_FRAC, RP_VMIN, RP_SETTLE0, RP_SETTLE_SIGMA, RP_SIGMA, RP_AVG, RP_TMAX, RP_KMIN,
  RP_KMAX, RP_LAMMAX, RP_V0LP, RP_VSTART_MIN, RP_ENV, RP_DEAD, RP_MUDROP, RP_WATCH,
- RP_MULP, RP_STEP) = range(19)
-N_RP = 19
+ RP_MULP, RP_STEP, RP_RAMP) = range(20)
+N_RP = 20
 
 # -------------------------------------------------------------- state
 (RS_K, RS_PHASE, RS_V0, RS_DV, RS_T, RS_N, RS_SVW, RS_SDV, RS_V0F, RS_LEARNED, RS_KRAW,
@@ -62,7 +62,7 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
                   mu_drop: float = 0.05, watch_fraction: float = 0.3,
                   mu_filter_s: float = 0.1,
                   v0_filter_s: float = 0.02, v_start_min_mps: float = 6.0,
-                  road_step: float = 0.6) -> np.ndarray:
+                  road_step: float = 0.6, ramp_s: float = 0.0) -> np.ndarray:
     """The parameter vector. ``release_fraction``: the reference wheel is released once
     the speed has fallen by this fraction of its start value (the larger the drop, the
     surer ``k``); ``max(settle_s, settle_sigmas * sigma / v)``: time from the release to
@@ -85,7 +85,10 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     ``v_start_min_mps``: no release on a stop that starts slower than this;
     ``road_step``: a mean mu estimate that falls below ``road_step`` of its largest value
     is a step onto a slipperier road, not a radius drift (which shows as a slow fall): no
-    release on that stop."""
+    release on that stop; ``ramp_s``: the caller takes the reference wheel's braking off
+    over this long, and the settle time starts after it (a wheel measured while it still
+    brakes reads the slip its force leaves: discarded beyond ``lam_max``, or corrected
+    through the observer's force, whose error is then the measurement's)."""
     p = np.zeros(N_RP)
     p[RP_DT] = dt
     p[RP_FRAC] = release_fraction
@@ -106,6 +109,7 @@ def radius_params(dt: float, sigma_m: float, *, release_fraction: float = 0.45,
     p[RP_V0LP] = 1.0 - np.exp(-dt / v0_filter_s)
     p[RP_VSTART_MIN] = v_start_min_mps
     p[RP_STEP] = road_step
+    p[RP_RAMP] = ramp_s
     return p
 
 
@@ -187,6 +191,7 @@ def radius_step(rp, rs, braking, v, a_mps2, vw, lam_ref, t_fric_nm, gear, w_ref,
         settle = rp[RP_SETTLE_SIGMA] * rp[RP_SIGMA] / vv
         if settle < rp[RP_SETTLE0]:
             settle = rp[RP_SETTLE0]
+        settle += rp[RP_RAMP]
         if rs[RS_T] > settle:
             rs[RS_N] += 1.0
             rs[RS_SVW] += vw[REF_WHEEL] / kc
