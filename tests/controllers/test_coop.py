@@ -219,13 +219,7 @@ def test_step_runs_standalone_on_a_long_sensor_sequence():
         assert np.all(np.isfinite(cmd.motor_torque_cmd_nm))
 
 
-@pytest.mark.parametrize("demand_mps2", [
-    2.0, 4.0,
-    pytest.param(6.0, marks=pytest.mark.xfail(strict=True, reason=(
-        "not met: 5.18 m/s^2; the inner wheels' mu estimates fall (combined slip), the "
-        "braking targets' left/right difference lowers the yaw reference and the yaw "
-        "control turns the car out of the circle"))),
-])
+@pytest.mark.parametrize("demand_mps2", [2.0, 4.0, 6.0])
 def test_braking_in_a_turn_gives_the_demanded_deceleration(demand_mps2):
     """ISO 7975's manoeuvre: a steady 100 m circle at 5 m/s^2 on dry asphalt, steering
     held, then a braking demand. The friction ellipse leaves sqrt((mu g)^2 - a_y^2) =
@@ -233,7 +227,11 @@ def test_braking_in_a_turn_gives_the_demanded_deceleration(demand_mps2):
     controller must give it (within 10 %, over 0.5-1.5 s after the brake application,
     once the booster has built up). coop's yaw reference used to be capped at the yaw
     rate its cautious starting mu estimate allowed (0.15 g): the yaw control then steered
-    the car out of the turn and took the braking off (1.45 m/s^2 at every demand)."""
+    the car out of the turn and took the braking off (1.45 m/s^2 at every demand). Until
+    issue 12's ninth session 6 m/s^2 gave 5.18: the inner wheels' mu estimates fell
+    (combined slip), the braking targets' left/right difference entered the yaw
+    reference and the yaw control turned the car out of the circle (now that difference
+    counts only on a split road, ``yaw_moment_split_only``)."""
     p = VehicleParams()
     v0 = math.sqrt(5.0 * 100.0)
     sc = Scenario(speed_kmh=3.6 * (v0 + 1.2), road="dry_asphalt", controller="coop",
