@@ -388,8 +388,8 @@ turn passes, a driver's corrections against a yaw disturbance average out."""
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
  W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
- W_DYC, W_TTGT, W_DYCP, W_TPREV, W_BN) = range(29)
-N_W = 29
+ W_DYC, W_TTGT, W_DYCP, W_TPREV, W_BN, W_REAPPLY) = range(30)
+N_W = 30
 
 N_BUF = 2048
 """Fit points kept per wheel for the re-expression at a radius re-anchor (4.1 s at the
@@ -833,6 +833,18 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             t_des = t_des if t_des < t_rel else t_rel
             trim = 0.0
             wst[W_PINT, i] = pint0
+            wst[W_REAPPLY, i] = 1.0 if braking else 0.0
+        elif wst[W_REAPPLY, i] > 0.0:
+            # ... and given it back as gradually: a step back to the full target on the
+            # wheel at its car's speed overshot it to 0.25 slip (pad mu -25 %, mu = 0.5),
+            # its slip loop's integrator held meanwhile (the ramp is not its error)
+            t_up = wst[W_TPREV, i] + t_tgt * prm[P_DYCREL]
+            if t_des > t_up and braking:
+                t_des = t_up
+                trim = 0.0
+                wst[W_PINT, i] = pint0
+            else:
+                wst[W_REAPPLY, i] = 0.0
         wst[W_TRIM, i] = trim
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
