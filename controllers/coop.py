@@ -1183,6 +1183,14 @@ class CoopController(Controller):
             raise InputError(
                 f"controller.yaw_guard_end_deg: must exceed yaw_guard_start_deg "
                 f"({self.tuning.yaw_guard_start_deg:g}), got {self.tuning.yaw_guard_end_deg:g}")
+        tu = self.tuning
+        for key, ok, allowed in (
+                ("booster_shaping_rad_s", tu.booster_shaping_rad_s >= 0.0, ">= 0 (0: the lead)"),
+                ("booster_shaping_rate_pa_s", tu.booster_shaping_rate_pa_s > 0.0, "> 0"),
+                ("radius_watch_fraction", 0.0 <= tu.radius_watch_fraction < 1.0,
+                 "in [0, 1)")):
+            if not ok:
+                raise InputError(f"controller.{key}: must be {allowed}, got {getattr(tu, key):g}")
         self.shapes = shape_table()
         self.prm = np.zeros(N_P)
         self.st = np.zeros(N_S)

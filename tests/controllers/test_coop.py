@@ -15,6 +15,7 @@ from replay_helpers import assert_replays, recording
 
 from controllers.coop import SIGNAL_LAYOUT, CoopController, ideal_rear_force, pressure_command_pa
 from controllers.estimators import SH_SLIP99, observer_step, pi_observer_design, shape_table
+from mjcoop.errors import InputError
 from mjcoop.inputs.params import GRAVITY_MPS2, VehicleParams
 from mjcoop.inputs.road import BURCKHARDT, surface
 from mjcoop.inputs.scenario import Scenario
@@ -217,6 +218,17 @@ def test_step_runs_standalone_on_a_long_sensor_sequence():
         c.step(k * c.period_s, s, cmd)
         assert math.isfinite(cmd.booster_pressure_cmd_pa)
         assert np.all(np.isfinite(cmd.motor_torque_cmd_nm))
+
+
+@pytest.mark.parametrize("key, value", [("booster_shaping_rad_s", -1.0),
+                                        ("booster_shaping_rate_pa_s", 0.0),
+                                        ("radius_watch_fraction", 1.0)])
+def test_coop_refuses_shaping_and_watch_options_outside_their_range(key, value):
+    """A negative shaping frequency (an unstable reference), a slope limit of zero (the
+    pressure never rises) and a drift watch that starts at standstill are refused, naming
+    the option (the CLI turns InputError into one line and exit status 2)."""
+    with pytest.raises(InputError, match=f"controller.{key}: must be"):
+        CoopController.from_options({key: value})
 
 
 @pytest.mark.parametrize("demand_mps2", [2.0, 4.0, 6.0])
