@@ -348,6 +348,12 @@ class CoopTuning:
     """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
     reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
     estimate off."""
+    radius_reapply_s: float = 0.1
+    """After its measurement the reference wheel's braking is given back over this long
+    (0: at once, as until issue 12's ninth session): the step back to the full target on
+    a wheel at its car's speed overshot it to 0.25 slip (pad mu -25 %, mu = 0.5; 0.22-0.24
+    over ten noise seeds now). Over ``dyc_release_s`` (0.15 s) the tyre 3 % smaller on dry
+    asphalt lost 0.4 % more (0.900 against 0.904 over the seeds)."""
     radius_watch_fraction: float = 0.35
     """The sign of drift (:mod:`controllers.radius`, ``watch_fraction``) is looked for
     once the speed has fallen by this fraction: the largest mean mu estimate is taken
@@ -374,8 +380,8 @@ class CoopTuning:
  P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC, P_TRACK,
  P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0,
  P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON, P_SHW,
- P_SHR, P_BZW, P_BIW2, P_YSPLIT) = range(N_V, N_V + 60)
-N_P = N_V + 60
+ P_SHR, P_BZW, P_BIW2, P_YSPLIT, P_REAPPLY) = range(N_V, N_V + 61)
+N_P = N_V + 61
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
@@ -835,10 +841,9 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             wst[W_PINT, i] = pint0
             wst[W_REAPPLY, i] = 1.0 if braking else 0.0
         elif wst[W_REAPPLY, i] > 0.0:
-            # ... and given it back as gradually: a step back to the full target on the
-            # wheel at its car's speed overshot it to 0.25 slip (pad mu -25 %, mu = 0.5),
-            # its slip loop's integrator held meanwhile (the ramp is not its error)
-            t_up = wst[W_TPREV, i] + t_tgt * prm[P_DYCREL]
+            # ... and given it back gradually (``radius_reapply_s``), its slip loop's
+            # integrator held meanwhile (the ramp is not its error)
+            t_up = wst[W_TPREV, i] + t_tgt * prm[P_REAPPLY]
             if t_des > t_up and braking:
                 t_des = t_up
                 trim = 0.0
@@ -1188,7 +1193,8 @@ class CoopController(Controller):
                 ("booster_shaping_rad_s", tu.booster_shaping_rad_s >= 0.0, ">= 0 (0: the lead)"),
                 ("booster_shaping_rate_pa_s", tu.booster_shaping_rate_pa_s > 0.0, "> 0"),
                 ("radius_watch_fraction", 0.0 <= tu.radius_watch_fraction < 1.0,
-                 "in [0, 1)")):
+                 "in [0, 1)"),
+                ("radius_reapply_s", tu.radius_reapply_s >= 0.0, ">= 0 (0: at once)")):
             if not ok:
                 raise InputError(f"controller.{key}: must be {allowed}, got {getattr(tu, key):g}")
         self.shapes = shape_table()
@@ -1276,6 +1282,7 @@ class CoopController(Controller):
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
         q[P_YSPLIT] = 1.0 if tu.yaw_moment_split_only else 0.0
+        q[P_REAPPLY] = dt / tu.radius_reapply_s if tu.radius_reapply_s > 0.0 else 1.0
         q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
         q[P_CSTAR] = tu.yaw_ref_cornering_fraction * cs
         self.st[:] = 0.0

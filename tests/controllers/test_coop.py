@@ -222,11 +222,13 @@ def test_step_runs_standalone_on_a_long_sensor_sequence():
 
 @pytest.mark.parametrize("key, value", [("booster_shaping_rad_s", -1.0),
                                         ("booster_shaping_rate_pa_s", 0.0),
-                                        ("radius_watch_fraction", 1.0)])
+                                        ("radius_watch_fraction", 1.0),
+                                        ("radius_reapply_s", -0.1)])
 def test_coop_refuses_shaping_and_watch_options_outside_their_range(key, value):
     """A negative shaping frequency (an unstable reference), a slope limit of zero (the
-    pressure never rises) and a drift watch that starts at standstill are refused, naming
-    the option (the CLI turns InputError into one line and exit status 2)."""
+    pressure never rises), a drift watch that starts at standstill and a negative
+    give-back time are refused, naming the option (the CLI turns InputError into one
+    line and exit status 2)."""
     with pytest.raises(InputError, match=f"controller.{key}: must be"):
         CoopController.from_options({key: value})
 
