@@ -147,7 +147,9 @@ ABLATIONS = (
     ("mu probe", ("the initial mu probe (off: mu_max until a wheel slips)", {"mu_probe": False})),
     ("pressure cap", ("the per-wheel cap on the booster pressure", {"pressure_cap": False})),
     ("regen reserve", ("the motors' torque reserve for the trim", {"regen_reserve": 0.0})),
-    ("booster lead", ("the lead on the pressure target", {"booster_lead_s": 0.0})),
+    ("booster shaping", ("the shaped pressure command through the booster's inverse "
+                         "(and the lead it replaces)",
+                         {"booster_shaping_rad_s": 0.0, "booster_lead_s": 0.0})),
     ("motor lead", ("the motors' friction cancellation extrapolated by their lag",
                     {"motor_lead": False})),
     ("over-slip hand-over", ("a front wheel's trim handed to the booster beyond "
@@ -193,13 +195,16 @@ class CoopTuning:
     to rise from ``mu_initial`` at ``probe_rate_per_s``. False: it is assumed to be
     ``mu_max`` until the wheels' slip says otherwise (the booster builds to the ideal
     curve's pressure at once, as the paper's eq 19-22 with nothing measured yet)."""
-    mu_initial: float = 0.15
-    """mu assumed when braking starts, before any wheel has slipped: low enough that the
-    motors alone can hold it at 100 km/h (no booster pressure yet on an unknown road)."""
+    mu_initial: float = 0.2
+    """mu assumed when braking starts, before any wheel has slipped: about snow's peak
+    (0.19), which the motors and a few bar of line pressure hold at 100 km/h. 0.15 until
+    issue 12's stopping distance (dry asphalt's 100-0 km/h stop: 0.2 is 0.5 % shorter)."""
     probe_rate_per_s: float = 8.0
     """Rise of the assumed mu while a wheel has not yet shown slip (0.15 to 1.15 in 0.17 s)."""
-    mu_rise_rate_per_s: float = 8.0
-    """Slew limit of mu_est upward; downward it follows within ``mu_fall_tau_s``."""
+    mu_rise_rate_per_s: float = 16.0
+    """Slew limit of mu_est upward (a wheel whose curve is measured); downward it follows
+    within ``mu_fall_tau_s``. 8 /s until issue 12: from 0.65 at the first slip to dry
+    asphalt's 1.1 took 0.06 s, with 2.2 m/s^2 of the deceleration missing for it."""
     mu_fall_tau_s: float = 0.05
     mu_max: float = 1.4
     mu_min: float = 0.02
@@ -210,8 +215,11 @@ class CoopTuning:
     """Slip target: the rising-side slip at 99 % of the identified curve's peak, but not
     below this (every Figure 11 curve but the asphalt/cobblestone ones is flat there)."""
     slip_target_max: float = 0.35
-    slip_learned: float = 0.015
-    """A wheel's curve counts as measured once its slip has passed this."""
+    slip_learned: float = 0.01
+    """A wheel's curve counts as measured once its slip has passed this (0.015 until
+    issue 12: snow's curve is at 77 % of its peak there, and the probe, still rising, had
+    overshot it by then; at 0.01 snow's largest slip stays 0.16 with the faster rise
+    above)."""
     id_forget_tau_s: float = 1.0
     """Memory of the curve fit (exponential forgetting)."""
     id_hysteresis: float = 0.7
@@ -234,10 +242,24 @@ class CoopTuning:
     regen_reserve: float = 0.15
     """Fraction of the motors' torque envelope kept free for the slip trim, each way."""
     booster_lead_s: float = 0.03
-    """Lead time on the pressure target: the booster's ramp lag 2 zeta / w_n (0.062 s for
-    22.6 rad/s, zeta 0.8). 0 switches the lead off."""
+    """Lead time on the pressure target, used only with ``booster_shaping_rad_s = 0``:
+    the booster lags a ramp by 2 zeta / w_n (0.062 s for 22.6 rad/s, zeta 0.8). 0
+    switches the lead off."""
     booster_lead_filter_s: float = 0.01
     """Low-pass on the target's rate of change used by the lead."""
+    booster_shaping_rad_s: float = 90.0
+    """In place of the lead: the pressure target passes a critically damped second-order
+    reference at this frequency with its slope limited to ``booster_shaping_rate_pa_s``,
+    and the command is the calibrated booster's second order inverted on that reference,
+    ``r + (2 zeta / w_n) dr/dt + (1 / w_n^2) d2r/dt2`` (its dead time is not inverted).
+    The line pressure then follows the target within about 2 / this (22 ms) instead of
+    the booster's 2 zeta / w_n (62 ms), the first bars included, which a lead on the
+    target's slope does not advance (a booster at rest answers with zero slope). Issue
+    12: the 100-0 km/h dry stop 1.2 % shorter; 120 rad/s was shorter still but took
+    mu = 0.5's largest slip past the paper's 15 %. 0: the lead instead."""
+    booster_shaping_rate_pa_s: float = 9.0e7
+    """Slope limit of that reference, 900 bar/s: below the booster's own 1000 bar/s, so
+    the inverse never asks for a slope the booster cannot give."""
     motor_lead: bool = True
     """The motors cancel the friction of the line pressure extrapolated by their own
     delay plus time constant (the calibration's), not the present one. False: eq 23 as
@@ -304,6 +326,15 @@ class CoopTuning:
     yaw_moment_allowed_rate_nm_s: float = 3500.0
     """...built up at this rate from the start of braking (the driver's time to react, as
     the yaw-moment build-up delay of an ABS)."""
+    yaw_moment_split_only: bool = True
+    """The braking targets' left/right moment is let into the reference (and fed
+    forward beyond the allowance) only on a split road (``split_mu_ratio``). On a
+    uniform road that difference is the scatter of the per-wheel mu estimates: with the
+    README's sensor noise it swung the reference by +-2.7 deg/s and the yaw control took
+    a rear wheel's braking off for 0.1-0.6 s at a time; with a tyre 3 % smaller that held
+    wheel's estimate (its slip read high) fell, its target with it, the reference swung
+    further and the control took the braking off the whole side (dry asphalt: the front
+    left from 0.10 to 0.025 slip for 0.25 s). Until issue 12: False (always)."""
     yaw_guard_start_deg: float = 3.0
     """Heading change since brake start (the gyro integrated) toward the braking moment
     at which the allowance starts to shrink..."""
@@ -317,12 +348,29 @@ class CoopTuning:
     """Rolling-radius drift estimate (:mod:`controllers.radius`): on a sign of drift the
     reference wheel rolls free once the speed has fallen by this fraction; 0 switches the
     estimate off."""
+    radius_reapply_s: float = 0.1
+    """After its measurement the reference wheel's braking is given back over this long
+    (0: at once, as until issue 12's ninth session): the step back to the full target on
+    a wheel at its car's speed overshot it to 0.25 slip (pad mu -25 %, mu = 0.5; 0.22-0.24
+    over ten noise seeds now). Over ``dyc_release_s`` (0.15 s) the tyre 3 % smaller on dry
+    asphalt lost 0.4 % more (0.900 against 0.904 over the seeds)."""
+    radius_watch_fraction: float = 0.35
+    """The sign of drift (:mod:`controllers.radius`, ``watch_fraction``) is looked for
+    once the speed has fallen by this fraction: the largest mean mu estimate is taken
+    from there on. 0.3 until issue 12: with the faster brake application the rear
+    wheels' recovery from their first slip (mu_est at 1.4 for ~0.1 s) then still fell
+    inside the watch on the nominal dry car, whose estimate settled 8 % lower after it:
+    a false release, 0.940 -> 0.923."""
     radius_max_slip: float = 0.01
     """A radius measurement whose reference wheel still slips more than this is discarded
     (:func:`controllers.radius.radius_params`' ``lam_max``, 0.03 there). The wheel is let
-    go over ``dyc_release_s``; at 3 % a wheel still braked was read (pad mu -25 %,
-    mu = 0.5: k 1.017, the speed estimate then ran 25 % high at 2 m/s, the slip trim took
-    all braking off and the car rolled on for 115 s)."""
+    go over ``dyc_release_s`` and measured the settle time *after* that (``ramp_s``);
+    at 3 % a wheel still braked was read (pad mu -25 %, mu = 0.5: k 1.017, the speed
+    estimate then ran 25 % high at 2 m/s, the slip trim took all braking off and the car
+    rolled on for 115 s). Until issue 12 the settle time (0.06 s) ran from the release's
+    start, while the wheel still braked: the reading was discarded (slip 0.023) or taken
+    through the force observer's error (-0.054 slip on dry asphalt, k 0.942 for the
+    true 0.969), and only a wheel the yaw control had already let go gave a clean one."""
 
 
 # -------------------------------------------------------------- parameter vector
@@ -331,13 +379,14 @@ class CoopTuning:
  P_SLIPBW, P_SLIPKI, P_TRIMADD, P_RESERVE, P_VLOW, P_WMIN, P_ADMIT, P_LEAD, P_LEADLP,
  P_OVERSLIP, P_G, P_VUPRATE, P_TFREE, P_FREEFRAC, P_FREEACC, P_WACCLP, P_DYC, P_TRACK,
  P_KUS, P_YMU, P_YKP, P_YMAX, P_YALLOW, P_YRATE, P_CSTAR, P_SPLIT, P_REARFIRST, P_PSI0,
- P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON) = range(N_V, N_V + 55)
-N_P = N_V + 55
+ P_PSI1, P_DUMPSLIP, P_OVERREAR, P_TMOT, P_DPMLP, P_DYCREL, P_SLIPPI, P_CAPON, P_SHW,
+ P_SHR, P_BZW, P_BIW2, P_YSPLIT, P_REAPPLY) = range(N_V, N_V + 61)
+N_P = N_V + 61
 
 # -------------------------------------------------------------- scalar state
 (S_INIT, S_V, S_AF, S_PROBE, S_BRAKING, S_A, S_PT, S_DPT, S_MZ, S_RREF, S_TBRK, S_PSI, S_PM,
- S_DPM, S_AYR, S_AYD) = range(16)
-N_S = 16
+ S_DPM, S_AYR, S_AYD, S_RF, S_DRF) = range(18)
+N_S = 18
 AY_TAU_S = 0.5
 """Low-pass of the two lateral accelerations of a steered turn (gyro, steering): a steady
 turn passes, a driver's corrections against a yaw disturbance average out."""
@@ -345,8 +394,15 @@ turn passes, a driver's corrections against a yaw disturbance average out."""
 # -------------------------------------------------------------- per-wheel state rows
 (W_WH, W_I, W_FX, W_RHO, W_LAM, W_LAMF, W_MU, W_PINT, W_SEL, W_LEARN, W_FZ, W_RR, W_VW,
  W_IDC, W_TLIM, W_TDES, W_TRIM, W_LAMT, W_RGW, W_SAT, W_LMAX, W_VALID, W_FREET, W_WACC,
- W_DYC, W_TTGT, W_DYCP, W_TPREV) = range(28)
-N_W = 28
+ W_DYC, W_TTGT, W_DYCP, W_TPREV, W_BN, W_REAPPLY) = range(30)
+N_W = 30
+
+N_BUF = 2048
+"""Fit points kept per wheel for the re-expression at a radius re-anchor (4.1 s at the
+2 ms period: older points weigh under 2 % at ``id_forget_tau_s`` = 1 s)."""
+B_LAM, B_RHO, B_WT, B_V = range(4)
+N_B = 4
+"""Columns of a stored fit point: (filtered) slip, rho, weight, the speed estimate then."""
 
 SIGNAL_LAYOUT = (
     ("mu_est", "1", 4),
@@ -403,14 +459,51 @@ def _split(wst, ratio):  # pragma: no cover - compiled
     return ml < ratio * mr or mr < ratio * ml
 
 
+@compiled_only
+def _reexpress_fit(i, tab, buf, wst, ida, idb, forget, dv, ratio):  # pragma: no cover
+    """The rolling radius was re-anchored (scale ``ratio = k_new / k_old`` on every
+    wheel speed, ``dv`` added to the speed estimate): wheel ``i``'s points of this stop
+    are re-expressed as the new radius reads them and its curve fit is made again from
+    them alone (points of earlier stops, with the old radius, are dropped).
+
+    Before the re-anchor the speed estimate was off by a fixed offset (it integrates the
+    accelerometer, in true units, from a start the old radius read), so at a point's
+    time the speed was ``v + dv``, and its wheel's speed ``ratio`` times what was read:
+    ``1 - lam' = (1 - lam) ratio v / (v + dv)``."""
+    n = int(wst[W_BN, i])
+    if n == 0:
+        return
+    m = n if n < N_BUF else N_BUF
+    for k in range(tab.shape[0]):
+        ida[i, k] = 0.0
+        idb[i, k] = 0.0
+    wst[W_IDC, i] = 0.0
+    lmax = 0.0
+    for q in range(n - m, n):
+        r = i * N_BUF + q % N_BUF
+        vs = buf[r, B_V]
+        vn = vs + dv
+        if vn < 0.1:
+            continue
+        lam = 1.0 - (1.0 - buf[r, B_LAM]) * ratio * vs / vn
+        buf[r, B_LAM] = lam
+        buf[r, B_V] = vn
+        if lam > 0.0 and lam < 0.6:
+            fit_update(i, tab, lam, buf[r, B_RHO], buf[r, B_WT], forget, ida, idb, wst[W_IDC])
+            if lam > lmax:
+                lmax = lam
+    wst[W_LMAX, i] = lmax
+
+
 @numba.njit(cache=True)
 def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_rate, steer,
-                regen_limit, motor_cmd, caliper_cmd, sig, rprm,
-                rad):  # pragma: no cover - compiled
+                regen_limit, motor_cmd, caliper_cmd, sig, rprm, rad,
+                buf):  # pragma: no cover - compiled
     """One controller period; writes ``motor_cmd`` (rotor N m), ``caliper_cmd`` (NaN:
     the booster line) and ``sig``; returns the booster pressure command (Pa).
     ``regen_limit``: the battery's regenerative power limit per motor now (W, the BMS's
-    signal), below the calibrated motor's own limit when the battery takes less."""
+    signal), below the calibrated motor's own limit when the battery takes less.
+    ``buf``: this stop's fit points per wheel (``N_BUF`` rows a wheel, columns ``B_*``)."""
     dt = prm[V_DT]
     gear = prm[V_GEAR]
     m = prm[V_M]
@@ -509,9 +602,26 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     # rolling-radius drift (controllers/radius.py): may roll the reference wheel free
     kr = int(wst[W_SEL, REF_WHEEL])
     lam_ref = wst[W_RHO, REF_WHEEL] / (wst[W_MU, REF_WHEEL] * tab[kr, SH_SLOPE0] / tab[kr, SH_PEAK_MU])
+    if lam_ref < 0.0:
+        # the reference wheel's motor cancels its friction and never drives it: what
+        # force is left brakes it, so its slip is >= 0, and a negative estimate (-0.054 on
+        # dry asphalt, the force observer's error on a wheel whose true slip was within
+        # +-0.5 %) would scale its speed down by 5 % and the radius with it
+        lam_ref = 0.0
+    k_old = rad[RS_K]
+    v_old = v
     v = radius_step_compiled(rprm, rad, braking, v, a, wst[W_VW], lam_ref,
                     kbr * p_meas, gear, w[REF_WHEEL], prm[V_TMAX], prm[V_PDRIVE],
                     0.25 * (wst[W_MU, 0] + wst[W_MU, 1] + wst[W_MU, 2] + wst[W_MU, 3]))
+    if rad[RS_K] != k_old:
+        # re-anchored: the curve fit was made of slips the old radius read (a tyre 3 %
+        # smaller: ~5 % high by then), which fit a flatter curve than the road's once
+        # the slips are read right (dry asphalt's wheels then ran to 0.75-0.99 slip)
+        ratio = rad[RS_K] / k_old
+        for i in range(4):
+            _reexpress_fit(i, tab, buf, wst, ida, idb, prm[P_FORGET], v - v_old, ratio)
+            wst[W_VW, i] *= ratio
+            wst[W_LAMF, i] = 1.0 - (1.0 - wst[W_LAMF, i]) * ratio * v_old / (v if v > 0.1 else 0.1)
     rel_w = REF_WHEEL if rad[RS_PHASE] == PH_RELEASE else -1
     st[S_V] = v
     vd = v if v > 1.0 else 1.0
@@ -529,6 +639,7 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             wst[W_LEARN, i] = 0.0
             wst[W_PINT, i] = 0.0
             wst[W_LMAX, i] = 0.0
+            wst[W_BN, i] = 0.0
             if wst[W_MU, i] > prm[P_MU0]:
                 wst[W_MU, i] = prm[P_MU0]
         st[S_TBRK] = 0.0
@@ -577,6 +688,12 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         if valid:
             fzk = 1e-3 * wst[W_FZ, i]
             fit_update(i, tab, lamf, rho, fzk * fzk, forget, ida, idb, wst[W_IDC])
+            r = i * N_BUF + int(wst[W_BN, i]) % N_BUF
+            buf[r, B_LAM] = lamf
+            buf[r, B_RHO] = rho
+            buf[r, B_WT] = fzk * fzk
+            buf[r, B_V] = v
+            wst[W_BN, i] += 1.0
             if lamf > wst[W_LMAX, i]:
                 wst[W_LMAX, i] = lamf
     for side in range(2):
@@ -722,6 +839,17 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
             t_des = t_des if t_des < t_rel else t_rel
             trim = 0.0
             wst[W_PINT, i] = pint0
+            wst[W_REAPPLY, i] = 1.0 if braking else 0.0
+        elif wst[W_REAPPLY, i] > 0.0:
+            # ... and given it back gradually (``radius_reapply_s``), its slip loop's
+            # integrator held meanwhile (the ramp is not its error)
+            t_up = wst[W_TPREV, i] + t_tgt * prm[P_REAPPLY]
+            if t_des > t_up and braking:
+                t_des = t_up
+                trim = 0.0
+                wst[W_PINT, i] = pint0
+            else:
+                wst[W_REAPPLY, i] = 0.0
         wst[W_TRIM, i] = trim
         wst[W_TDES, i] = t_des
         # store the drive envelope (wheel side) temporarily in the command array
@@ -749,6 +877,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         fi = wst[W_TTGT, i] / wst[W_RR, i]
         mt += fi if i % 2 == 0 else -fi
     mt *= half_track
+    if prm[P_YSPLIT] > 0.0 and not _split(wst, prm[P_SPLIT]):
+        mt = 0.0
     m_allow = prm[P_YRATE] * st[S_TBRK]
     if m_allow > prm[P_YALLOW]:
         m_allow = prm[P_YALLOW]
@@ -914,13 +1044,27 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
         p_t = lo_p if lo_p < hi_p else hi_p
         if p_t < 0.0:
             p_t = 0.0
-        # lead on the pressure target: the booster lags a ramp by about 2 zeta / w_n;
-        # commanding P_t + T_lead dP_t/dt makes the line pressure follow P_t without that
-        # lag, so the target can rise quickly yet stop where the estimate says
+        # lead on the pressure target (without the shaping below): the booster lags a
+        # ramp by about 2 zeta / w_n; commanding P_t + T_lead dP_t/dt makes the line
+        # pressure follow P_t without that lag
         dpt = (p_t - st[S_PT]) / dt
         st[S_DPT] += prm[P_LEADLP] * (dpt - st[S_DPT])
         st[S_PT] = p_t
         p_cmd = p_t + prm[P_LEAD] * st[S_DPT]
+        wf = prm[P_SHW]
+        if wf > 0.0:
+            # (booster_shaping_rad_s) the reference and its two derivatives, Euler at
+            # the period (w_f dt = 0.18), and the command the booster's inverse asks
+            acc = wf * wf * (p_t - st[S_RF]) - 2.0 * wf * st[S_DRF]
+            vr = st[S_DRF] + acc * dt
+            if vr > prm[P_SHR]:
+                vr = prm[P_SHR]
+            elif vr < -prm[P_SHR]:
+                vr = -prm[P_SHR]
+            acc = (vr - st[S_DRF]) / dt
+            st[S_DRF] = vr
+            st[S_RF] += vr * dt
+            p_cmd = st[S_RF] + prm[P_BZW] * vr + prm[P_BIW2] * acc
         if p_cmd < 0.0:
             p_cmd = 0.0
         elif p_cmd > prm[V_PMAX]:
@@ -928,6 +1072,8 @@ def coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p_meas, a_meas, demand, yaw_
     else:
         st[S_PT] = 0.0
         st[S_DPT] = 0.0
+        st[S_RF] = 0.0
+        st[S_DRF] = 0.0
     # ---- motors, eq 23 with the measured friction torque, as it will be when the
     # motor's torque arrives (its delay and time constant later): against a falling
     # line pressure the cancellation of the present friction turns into drive on a
@@ -1042,6 +1188,15 @@ class CoopController(Controller):
             raise InputError(
                 f"controller.yaw_guard_end_deg: must exceed yaw_guard_start_deg "
                 f"({self.tuning.yaw_guard_start_deg:g}), got {self.tuning.yaw_guard_end_deg:g}")
+        tu = self.tuning
+        for key, ok, allowed in (
+                ("booster_shaping_rad_s", tu.booster_shaping_rad_s >= 0.0, ">= 0 (0: the lead)"),
+                ("booster_shaping_rate_pa_s", tu.booster_shaping_rate_pa_s > 0.0, "> 0"),
+                ("radius_watch_fraction", 0.0 <= tu.radius_watch_fraction < 1.0,
+                 "in [0, 1)"),
+                ("radius_reapply_s", tu.radius_reapply_s >= 0.0, ">= 0 (0: at once)")):
+            if not ok:
+                raise InputError(f"controller.{key}: must be {allowed}, got {getattr(tu, key):g}")
         self.shapes = shape_table()
         self.prm = np.zeros(N_P)
         self.st = np.zeros(N_S)
@@ -1049,6 +1204,7 @@ class CoopController(Controller):
         self.ida = np.zeros((4, N_SHAPES))
         self.idb = np.zeros((4, N_SHAPES))
         self.rad = radius_state()
+        self.buf = np.zeros((4 * N_BUF, N_B))
 
     def reset(self, ctx: ControllerContext) -> None:
         super().reset(ctx)
@@ -1116,19 +1272,29 @@ class CoopController(Controller):
         q[P_DPMLP] = 1.0 - math.exp(-dt / tu.pressure_rate_filter_s)
         q[P_SLIPPI] = 1.0 if tu.slip_pi else 0.0
         q[P_CAPON] = 1.0 if tu.pressure_cap else 0.0
+        q[P_SHW] = tu.booster_shaping_rad_s
+        q[P_SHR] = tu.booster_shaping_rate_pa_s
+        wn = p.booster.natural_frequency_rad_s
+        q[P_BZW] = 2.0 * p.booster.damping_ratio / wn
+        q[P_BIW2] = 1.0 / (wn * wn)
         q[P_DYCREL] = dt / tu.dyc_release_s if tu.dyc_release_s > 0.0 else 1.0
         q[P_PSI0] = math.radians(tu.yaw_guard_start_deg)
         q[P_PSI1] = math.radians(tu.yaw_guard_end_deg)
         q[P_YALLOW] = tu.yaw_moment_allowed_nm
+        q[P_YSPLIT] = 1.0 if tu.yaw_moment_split_only else 0.0
+        q[P_REAPPLY] = dt / tu.radius_reapply_s if tu.radius_reapply_s > 0.0 else 1.0
         q[P_YRATE] = tu.yaw_moment_allowed_rate_nm_s
         q[P_CSTAR] = tu.yaw_ref_cornering_fraction * cs
         self.st[:] = 0.0
         self.wst[:] = 0.0
         self.ida[:] = 0.0
         self.idb[:] = 0.0
+        self.buf[:] = 0.0
         self.rprm = radius_params(dt, t.relaxation_length_m,
                                   release_fraction=tu.radius_release_fraction,
-                                  lam_max=tu.radius_max_slip)
+                                  lam_max=tu.radius_max_slip,
+                                  watch_fraction=tu.radius_watch_fraction,
+                                  ramp_s=tu.dyc_release_s)
         self.rad[:] = radius_state()
         self._motor_fallback = MotorFallback(ctx, self.period_s)  # booster_fault (hil)
         self._fallback_nm = np.zeros(4)
@@ -1140,7 +1306,8 @@ class CoopController(Controller):
         w = np.full(4, 10.0)
         coop_kernel(self.prm, self.shapes, self.st.copy(), self.wst.copy(), self.ida.copy(),
                     self.idb.copy(), w, np.zeros(4), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.zeros(4),
-                    np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy())
+                    np.zeros(4), np.zeros(self.signals.size), self.rprm, self.rad.copy(),
+                    self.buf.copy())
 
     def step(self, t_s: float, sensors: Sensors, cmd: Commands) -> None:
         cmd.booster_pressure_cmd_pa = coop_kernel(
@@ -1150,7 +1317,7 @@ class CoopController(Controller):
             float(sensors.demand_decel_mps2), float(sensors.yaw_rate_rad_s),
             float(sensors.steer_angle_rad), float(sensors.regen_power_limit_w),
             cmd.motor_torque_cmd_nm,
-            cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad)
+            cmd.caliper_pressure_pa, self.signals, self.rprm, self.rad, self.buf)
         if sensors.booster_fault:  # booster not to be trusted (hil): at least the
             fb = self._fallback_nm  # motor fallback's braking on every wheel
             self._motor_fallback.step(t_s, sensors, fb)
@@ -1161,7 +1328,7 @@ class CoopController(Controller):
         controller's arrays, whose addresses the context holds (valid until the next
         :meth:`reset`)."""
         arrays = (self.prm, self.shapes, self.st, self.wst, self.ida, self.idb, self.rprm,
-                  self.rad)
+                  self.rad, self.buf)
         ctx = []
         for a in arrays:
             if not (a.flags.c_contiguous and a.dtype == np.float64):
@@ -1177,11 +1344,11 @@ class CoopController(Controller):
 
 
 def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
-    # the context: prm, shapes (2-D), st, wst (2-D), ida (2-D), idb (2-D), rprm, rad, as
-    # address and shape; then the signals' size
+    # the context: prm, shapes (2-D), st, wst (2-D), ida (2-D), idb (2-D), rprm, rad,
+    # buf (2-D), as address and shape; then the signals' size
     s = numba.carray(sens, (N_SENSORS,))
     c = numba.carray(cmd, (N_COMMANDS,))
-    x = numba.carray(ctx, (21,))
+    x = numba.carray(ctx, (24,))
     a1, a2 = f64_array_1d, f64_array_2d
     # the compiled path never has a booster fault (only a booster other than the model's
     # reports one, and such a run takes the Python path): no motor fallback here
@@ -1191,13 +1358,14 @@ def _coop_step(sens, cmd, sig, ctx):  # pragma: no cover - compiled
                        c[K_CALIPER:K_CALIPER + 4])
     p, a, d, y, st_rad, rg = (s[S_BOOSTER], s[S_ACCEL], s[S_DEMAND], s[S_YAW], s[S_STEER],
                               s[S_REGEN])
-    g, rprm, rad = numba.carray(sig, (x[20],)), a1(x[16], (x[17],)), a1(x[18], (x[19],))
+    g, rprm, rad = numba.carray(sig, (x[23],)), a1(x[16], (x[17],)), a1(x[18], (x[19],))
+    buf = a2(x[20], (x[21], x[22]))
     # the try holds the one call, its arguments made before it (none of them can raise):
     # on Python 3.11 numba splits a try's code at each instruction that could, and the
     # argument expressions inside it cost 2-3 s of the cold compile
     try:
         out = coop_kernel(prm, tab, st, wst, ida, idb, w, tm, p, a, d, y, st_rad, rg, mot, cal,
-                          g, rprm, rad)
+                          g, rprm, rad, buf)
     except Exception:  # a cfunc cannot raise: the loop stops the run (K_ERROR)
         c[K_ERROR] = 1.0
         return
