@@ -1177,9 +1177,11 @@ _NOT_NEGATIVE = ("yaw_gain_pa_per_rad_s", "yaw_rate_weight", "yaw_deadband_rad_s
                  "yaw_drift_free_m", "yaw_max_pa", "yaw_steer_max_rad",
                  "yaw_pressure_filter_s", "low_mode_confirm_s", "low_mode_tol_pa",
                  "low_mode_slip", "hold_growth_lead_s", "slow_growth", "slow_growth_min_mps",
-                 "slow_dv_min_mps", "slow_rise_fraction", "slow_tail_rise")
+                 "slow_dv_min_mps", "slow_rise_fraction", "slow_tail_rise", "slow_start_mps",
+                 "slow_off_speed_mps", "slow_tail_mps", "slow_rise_s")
 _FRACTIONS = (("low_mode_creep_back_off", 0.0, 1.0), ("slip_hold_max", 0.0, 1.0),
-              ("slow_deep_back_off", 0.0, 1.0))
+              ("slow_deep_back_off", 0.0, 1.0), ("slow_sign_slip", 0.0, 1.0),
+              ("slow_creep_slip", 0.0, 1.0), ("slow_slip_high", 0.0, 1.0))
 """(option, lowest (excluded), highest): what the low-speed creep rule and the slip
 ceiling can work with."""
 

@@ -1190,7 +1190,13 @@ class CoopController(Controller):
                 f"({self.tuning.yaw_guard_start_deg:g}), got {self.tuning.yaw_guard_end_deg:g}")
         tu = self.tuning
         for key, ok, allowed in (
-                ("booster_shaping_rad_s", tu.booster_shaping_rad_s >= 0.0, ">= 0 (0: the lead)"),
+                # the shaping reference's Euler step at the period is stable for
+                # w_f dt < 0.83 (spectral radius 1): 0.8 keeps a margin
+                ("booster_shaping_rad_s",
+                 0.0 <= tu.booster_shaping_rad_s < 0.8 / self.period_s,
+                 f">= 0 (0: the lead) and below {0.8 / self.period_s:g} rad/s (0.8 over the "
+                 f"{self.period_s * 1e3:g} ms period: the shaping's Euler step is unstable "
+                 f"beyond)"),
                 ("booster_shaping_rate_pa_s", tu.booster_shaping_rate_pa_s > 0.0, "> 0"),
                 ("radius_watch_fraction", 0.0 <= tu.radius_watch_fraction < 1.0,
                  "in [0, 1)"),

@@ -530,10 +530,10 @@ def run_scenarios(scenarios, *, workers: int | None = None, client=None,
         label = f"sweep, {min(workers, max(n, 1))} worker{'s' if workers > 1 else ''}"
     serial = client is None and ((executor is None and (workers <= 1 or n <= 1)) or raise_errors)
     own = None
-    if client is None and not serial and executor is None:
-        # before the progress bar's first call: its thread would rule out the fork
-        executor = own = make_pool(min(workers, n), controllers)
     try:
+        if client is None and not serial and executor is None:
+            # before the progress bar's first call: its thread would rule out the fork
+            executor = own = make_pool(min(workers, n), controllers)
         if progress is not None:
             progress(0, n, label)
         if n == 0:
@@ -559,7 +559,11 @@ def start_method() -> str:
     fresh interpreter per worker, as on a Dask worker). A fork copies another thread's
     locks, held or not (a progress bar's); rerun's native side runs threads Python does
     not count, whose state a forked worker writing a recording would inherit; macOS's
-    system libraries are not fork-safe, which is why Python spawns there."""
+    system libraries are not fork-safe, which is why Python spawns there. pyarrow's
+    thread pools (after ``--resume`` read the old rows) are native threads too; Arrow
+    re-creates them in a forked child (its at-fork handlers), and a forked worker read and
+    wrote Parquet. A forked worker keeps the parent's BLAS thread count (the command sets
+    ``OPENBLAS_NUM_THREADS=1`` before numpy loads; a spawned worker sets it itself)."""
     import multiprocessing
     import sys
     import threading
@@ -578,7 +582,9 @@ def _noop(i: int) -> int:
 def make_pool(workers: int, controllers: Iterable[str] = ("none", "abs", "coop")):
     """A process pool of ``workers`` warm workers (:func:`warm_worker`), forked where
     :func:`start_method` says it is safe (0.5 s against 4-5 s to spawn two warm workers
-    on the 2-core machine), all of them started before this returns."""
+    on the 2-core machine; on the fork path every worker exists when this returns, and
+    one has finished its warm-up), else spawned as their first jobs arrive. An interrupt
+    or a failure during the warm-up ends the workers before it is raised again."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -588,8 +594,30 @@ def make_pool(workers: int, controllers: Iterable[str] = ("none", "abs", "coop")
     if method == "fork":
         # the first submit forks every worker before the pool's manager thread starts;
         # a later submit from a process with more threads (a progress bar's) forks none
-        ex.submit(_noop, 0).result()
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            ex.submit(_noop, 0).result()
+        except BaseException as exc:
+            _end_pool(ex)
+            if isinstance(exc, BrokenProcessPool):  # one line, not a trace
+                raise InputError(_DIED) from None
+            raise
     return ex
+
+
+def _end_pool(ex) -> None:
+    """End a pool's workers now, not after what they run (ProcessPoolExecutor has no
+    public way to)."""
+    procs = getattr(ex, "_processes", None) or {}
+    for p in list(procs.values()):
+        with contextlib.suppress(Exception):
+            p.terminate()
+    ex.shutdown(wait=True, cancel_futures=True)
+
+
+_DIED = ("sweep: a worker process died (killed, or out of memory?); the finished rows are "
+         "kept, --resume runs the others")
 
 
 def _run_pool(workers: int, jobs, controllers, done, executor=None, job_fn=None) -> None:
@@ -618,14 +646,9 @@ def _run_pool(workers: int, jobs, controllers, done, executor=None, job_fn=None)
                     pending.add(ex.submit(job_fn, *nxt))
     except BaseException as exc:
         # an interrupt or a failed output: stop now, not after the running stops
-        # (ProcessPoolExecutor has no public way to end its workers)
-        for p in list(getattr(ex, "_processes", {}).values()):
-            with contextlib.suppress(Exception):
-                p.terminate()
-        ex.shutdown(wait=True, cancel_futures=True)
+        _end_pool(ex)
         if isinstance(exc, BrokenProcessPool):  # killed, out of memory: one line, not a trace
-            raise InputError("sweep: a worker process died (killed, or out of memory?); "
-                             "the finished rows are kept, --resume runs the others") from None
+            raise InputError(_DIED) from None
         raise
     if executor is None:
         ex.shutdown(wait=True)

@@ -34,7 +34,7 @@ def _entries() -> dict[str, str]:
             while stack and stack[-1][0] >= indent:
                 stack.pop()
             parent = stack[-1][1] if stack else ""
-            out[parent] = out.get(parent, "") + " " + line
+            out[parent] = out.get(parent, "") + " ; " + line  # ends the item before it
             if name.endswith("/"):
                 stack.append((indent, parent + name))
                 current = parent + name
@@ -52,14 +52,29 @@ def _modules() -> list[Path]:
 
 
 def test_every_module_is_named_under_its_folder():
-    entries = _entries()
-    missing = []
-    for p in _modules():
-        folder = p.parent.relative_to(ROOT).as_posix() + "/"
-        text = entries.get(folder, "")
-        if not re.search(rf"(?<![\w.]){re.escape(p.stem)}(\.py)?(?![\w])", text):
-            missing.append(p.relative_to(ROOT).as_posix())
+    missing = [m for m in _modules() if not _named(m, _entries())]
     assert not missing, f"modules the README's layout does not name: {missing}"
+
+
+def _named(module: Path, entries: dict[str, str]) -> bool:
+    """``module`` is an entry of its folder (``name.py``), or an item of its folder's
+    list (after the start, a comma, colon, semicolon or parenthesis, and followed by one
+    of those or the end): a word in a description ("the results table") does not count."""
+    folder = module.parent.relative_to(ROOT).as_posix() + "/"
+    text = " ".join(entries.get(folder, "").split())
+    name = re.escape(module.stem)
+    return bool(re.search(rf"(?<![\w.]){name}\.py(?!\w)", text)
+                or re.search(rf"(?:^|[,:;(])\s*{name}(?=\s*(?:[(,;:)]|$))", text))
+
+
+def test_a_module_named_only_in_a_description_is_missing():
+    """The check itself: with ``table.py``'s entry taken out of the layout, the words
+    "channel table" and "results table" left in the block do not name it."""
+    entries = _entries()
+    cut = {k: v.replace("table.py", "") for k, v in entries.items()}
+    assert "table" in cut["mjcoop/"]
+    assert not _named(ROOT / "mjcoop" / "table.py", cut)
+    assert _named(ROOT / "mjcoop" / "table.py", entries)
 
 
 def test_every_folder_the_layout_names_exists():

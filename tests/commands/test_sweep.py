@@ -186,15 +186,14 @@ def test_rows_are_the_direct_runs_and_every_backend_gives_the_same_rows(tmp_path
 
 
 def test_a_forked_pool_gives_the_serial_rows_and_forks_only_a_one_thread_process():
-    """make_pool forks its workers where the process has one thread and has not loaded
-    rerun (they start at once) and spawns them otherwise (a fork would copy another
-    thread's locks); the forked pool's rows are the serial rows, bit for bit but the
-    wall-clock columns."""
-    import multiprocessing
+    """make_pool forks its workers where the process has one Python thread and has not
+    loaded rerun (they start at once) and spawns them otherwise (a fork would copy another
+    thread's locks). In a fresh process (this one has loaded rerun and started threads),
+    run_scenarios on two workers, through its own forked pool, gives the serial rows, bit
+    for bit but the wall-clock columns."""
     import threading
-    from concurrent.futures import ProcessPoolExecutor
 
-    from mjcoop.sweep import run_scenarios, start_method, warm_worker
+    from mjcoop.sweep import start_method
 
     stop = threading.Event()
     t = threading.Thread(target=stop.wait)
@@ -204,23 +203,29 @@ def test_a_forked_pool_gives_the_serial_rows_and_forks_only_a_one_thread_process
     finally:
         stop.set()
         t.join()
-    # a fresh process forks; once rerun (whose native side runs threads of its own) is
-    # loaded, it spawns
-    probe = subprocess.run([sys.executable, "-c", "from mjcoop.sweep import start_method; "
-                            "print(start_method()); import rerun; print(start_method())"],
-                           capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert probe.stdout.split() == ["fork", "spawn"], probe.stderr[-2000:]
-    scenarios = [Scenario(speed_kmh=v, controller=c, road="mu=0.5", max_time_s=1.5)
-                 for v, c in ((20, "abs"), (30, "coop"), (25, "none"))]
-    serial = run_scenarios(scenarios, workers=1)
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"),
-                             initializer=warm_worker, initargs=(("abs", "coop"), True)) as ex:
-        forked = run_scenarios(scenarios, executor=ex)
-    for a, b in zip(serial, forked):
-        assert a.keys() == b.keys()
-        for k in a.keys() - set(TIMING_COLUMNS):
-            assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), (k, a[k], b[k])
-
+    script = """
+import math, sys
+from mjcoop.sweep import TIMING_COLUMNS, run_scenarios, start_method
+from mjcoop.inputs.scenario import Scenario
+print(start_method())
+sc = [Scenario(speed_kmh=v, controller=c, road="mu=0.5", max_time_s=1.5)
+      for v, c in ((20, "abs"), (30, "coop"), (25, "none"))]
+serial = run_scenarios(sc, workers=1)
+pool = run_scenarios(sc, workers=2)
+assert len(serial) == len(pool) == 3, (len(serial), len(pool))
+for a, b in zip(serial, pool):
+    assert a.keys() == b.keys()
+    for k in a.keys() - set(TIMING_COLUMNS):
+        same = a[k] == b[k] or (isinstance(a[k], float) and math.isnan(a[k])
+                                and isinstance(b[k], float) and math.isnan(b[k]))
+        assert same, (k, a[k], b[k])
+import rerun
+print(start_method())
+"""
+    probe = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                           cwd=ROOT, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    assert probe.stdout.split() == ["fork", "spawn"], probe.stdout + probe.stderr[-2000:]
 
 DIVERGES = """\
 combine = "zip"

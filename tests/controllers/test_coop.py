@@ -221,6 +221,7 @@ def test_step_runs_standalone_on_a_long_sensor_sequence():
 
 
 @pytest.mark.parametrize("key, value", [("booster_shaping_rad_s", -1.0),
+                                        ("booster_shaping_rad_s", 420.0),
                                         ("booster_shaping_rate_pa_s", 0.0),
                                         ("radius_watch_fraction", 1.0),
                                         ("radius_reapply_s", -0.1)])
@@ -231,6 +232,22 @@ def test_coop_refuses_shaping_and_watch_options_outside_their_range(key, value):
     line and exit status 2)."""
     with pytest.raises(InputError, match=f"controller.{key}: must be"):
         CoopController.from_options({key: value})
+
+
+def test_the_shaping_bound_is_where_its_euler_step_stays_stable():
+    """booster_shaping_rad_s is accepted below 0.8 / period: the reference's update
+    (semi-implicit Euler of a critically damped second-order system at the period) has
+    its eigenvalues inside the unit circle there, and outside a little above (0.85)."""
+    def radius(x):  # x = w_f dt; state (reference, its rate times dt)
+        a = np.array([[1.0 - x * x, 1.0 - 2.0 * x], [-x * x, 1.0 - 2.0 * x]])
+        return max(abs(np.linalg.eigvals(a)))
+
+    dt = CoopController.period_s
+    bound = 0.8 / dt
+    assert radius(bound * dt) < 1.0 < radius(0.85)
+    CoopController.from_options({"booster_shaping_rad_s": 0.99 * bound})
+    with pytest.raises(InputError, match="booster_shaping_rad_s"):
+        CoopController.from_options({"booster_shaping_rad_s": bound})
 
 
 @pytest.mark.parametrize("demand_mps2", [2.0, 4.0, 6.0])
