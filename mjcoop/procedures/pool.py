@@ -13,48 +13,24 @@ what; they come back in the order of the scenarios.
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
-import os
 from collections.abc import Callable, Sequence
 
 from mjcoop.sim.result import Result
-from mjcoop.sweep import default_workers, run_results, start_method
-
-
-def _init_worker() -> None:
-    # a worker renders nothing and its matrices are tiny (see mjcoop.cli._as_process)
-    os.environ.setdefault("MUJOCO_GL", "disable")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    import signal
-
-    # Ctrl-C goes to the whole process group: the parent cancels the pool and reports
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # a forked worker has the command's SIGTERM handler: a SIGTERM ends it quietly
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _noop(i: int) -> int:
-    return i
+from mjcoop.sweep import default_workers, make_pool, run_results
 
 
 @contextlib.contextmanager
 def worker_pool(workers: int | None = None):
     """A pool of ``workers`` processes (default: the cores) for several
     :func:`run_many` calls, started at once: enter it before any thread starts (a
-    progress bar's), so that the workers are forked from a one-thread process. Yields
-    None for one worker (the runs then go in this process)."""
+    progress bar's), so that the workers are forked from a one-thread process
+    (:func:`mjcoop.sweep.make_pool`, without its warm-up runs). Yields None for one worker
+    (the runs then go in this process)."""
     workers = default_workers() if workers is None else max(1, int(workers))
     if workers <= 1:
         yield None
         return
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = multiprocessing.get_context(start_method())
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                             initializer=_init_worker) as pool:
-        # the first submit forks every worker (the fork start method launches them all
-        # before the pool's manager thread starts)
-        pool.submit(_noop, 0).result()
+    with make_pool(workers, controllers=()) as pool:
         try:
             yield pool
         except BaseException:
